@@ -1,0 +1,33 @@
+"""Options of the static and dynamic initializers."""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..utils.sensor_calib import ImuNoises
+
+
+@dataclass
+class InitializerOptions:
+    init_window_time: float = 1.0        # init_window_time [s]
+    init_imu_thresh: float = 1.0         # init_imu_thresh (accel std excitation)
+    init_max_disparity: float = 1.0      # init_max_disparity [px]
+    init_max_features: int = 50          # init_max_features
+    init_dyn_use: bool = False           # init_dyn_use
+    init_dyn_mle_opt_calib: bool = False  # init_dyn_mle_opt_calib
+    init_dyn_mle_max_iter: int = 20      # init_dyn_mle_max_iter
+    init_dyn_mle_max_time: float = 0.05  # init_dyn_mle_max_time [s]
+    init_dyn_mle_max_threads: int = 20   # init_dyn_mle_max_threads
+    init_dyn_num_pose: int = 6           # init_dyn_num_pose
+    init_dyn_min_deg: float = 10.0       # init_dyn_min_deg
+    init_dyn_inflation_ori: float = 10.0  # init_dyn_inflation_ori
+    init_dyn_inflation_vel: float = 100.0  # init_dyn_inflation_vel
+    init_dyn_inflation_bg: float = 10.0   # init_dyn_inflation_bg
+    init_dyn_inflation_ba: float = 100.0  # init_dyn_inflation_ba
+    init_dyn_min_rec_cond: float = 1e-15  # init_dyn_min_rec_cond
+    init_dyn_bias_g: np.ndarray = field(default_factory=lambda: np.zeros(3))  # init_dyn_bias_g
+    init_dyn_bias_a: np.ndarray = field(default_factory=lambda: np.zeros(3))  # init_dyn_bias_a
+    # Copied in by the loader from the rest of the config.
+    gravity_mag: float = 9.81
+    sigma_pix: float = 1.0
+    imu_noises: ImuNoises = field(default_factory=ImuNoises)
+    cameras: list = field(default_factory=list)  # list[CameraCalib]

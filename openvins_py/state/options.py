@@ -1,0 +1,36 @@
+"""Options of the filter state (YAML keys of estimator_config.yaml in comments)."""
+from dataclasses import dataclass
+
+FEATURE_REPRESENTATIONS = (
+    "GLOBAL_3D",
+    "GLOBAL_FULL_INVERSE_DEPTH",
+    "ANCHORED_3D",
+    "ANCHORED_FULL_INVERSE_DEPTH",
+    "ANCHORED_MSCKF_INVERSE_DEPTH",
+    "ANCHORED_INVERSE_DEPTH_SINGLE",
+)
+INTEGRATION_METHODS = ("discrete", "rk4", "analytical")
+
+
+@dataclass
+class StateOptions:
+    do_fej: bool = True                      # use_fej
+    integration: str = "rk4"                 # integration: discrete | rk4 | analytical
+    do_calib_camera_pose: bool = False       # calib_cam_extrinsics
+    do_calib_camera_intrinsics: bool = False  # calib_cam_intrinsics
+    do_calib_camera_timeoffset: bool = False  # calib_cam_timeoffset
+    max_clone_size: int = 11                 # max_clones
+    max_slam_features: int = 25              # max_slam
+    max_slam_in_update: int = 1000           # max_slam_in_update
+    max_msckf_in_update: int = 1000          # max_msckf_in_update
+    max_aruco_features: int = 1024           # num_aruco
+    num_cameras: int = 1                     # max_cameras
+    feat_rep_msckf: str = "GLOBAL_3D"        # feat_rep_msckf
+    feat_rep_slam: str = "GLOBAL_3D"         # feat_rep_slam
+    feat_rep_aruco: str = "GLOBAL_3D"        # feat_rep_aruco
+    # Initial standard deviations of the calibration states (OpenVINS defaults).
+    prior_std_ext_ori: float = 0.005         # prior_std_ext_ori [rad]
+    prior_std_ext_pos: float = 0.015         # prior_std_ext_pos [m]
+    prior_std_focal_center: float = 1.0      # prior_std_focal_center [px]
+    prior_std_distortion: float = 0.005      # prior_std_distortion
+    prior_std_timeoffset: float = 0.01       # prior_std_timeoffset [s]

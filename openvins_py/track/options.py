@@ -1,0 +1,24 @@
+"""Options of the visual front-end."""
+from dataclasses import dataclass, field
+
+HISTOGRAM_METHODS = ("NONE", "HISTOGRAM", "CLAHE")
+
+
+@dataclass
+class TrackerOptions:
+    use_klt: bool = True            # use_klt (False: ORB descriptors)
+    num_pts: int = 150              # num_pts (per camera)
+    fast_threshold: int = 20        # fast_threshold
+    grid_x: int = 5                 # grid_x
+    grid_y: int = 5                 # grid_y
+    min_px_dist: int = 10           # min_px_dist
+    knn_ratio: float = 0.70         # knn_ratio
+    track_frequency: float = 20.0   # track_frequency [Hz]
+    downsample_cameras: bool = False  # downsample_cameras
+    num_opencv_threads: int = 4     # num_opencv_threads
+    histogram_method: str = "HISTOGRAM"  # histogram_method
+    use_mask: bool = False          # use_mask
+    masks: dict = field(default_factory=dict)  # mask0, mask1, ... -> image paths
+    use_aruco: bool = False         # use_aruco
+    num_aruco: int = 1024           # num_aruco
+    downsize_aruco: bool = True     # downsize_aruco

@@ -1,0 +1,22 @@
+"""Options of the measurement updaters."""
+from dataclasses import dataclass
+
+
+@dataclass
+class UpdaterOptions:
+    chi2_multipler: float = 5.0  # up_{msckf,slam,aruco}_chi2_multipler
+    sigma_pix: float = 1.0       # up_{msckf,slam,aruco}_sigma_px
+
+    @property
+    def sigma_pix_sq(self):
+        return self.sigma_pix ** 2
+
+
+@dataclass
+class ZuptOptions:
+    try_zupt: bool = False              # try_zupt
+    zupt_chi2_multipler: float = 1.0    # zupt_chi2_multipler (0: disparity-only)
+    zupt_max_velocity: float = 1.0      # zupt_max_velocity [m/s]
+    zupt_noise_multiplier: float = 1.0  # zupt_noise_multiplier
+    zupt_max_disparity: float = 1.0     # zupt_max_disparity [px] (0: IMU-only)
+    zupt_only_at_beginning: bool = False  # zupt_only_at_beginning
