@@ -53,8 +53,16 @@ class VioManagerOptions:
     config_path: str = ""                    # the estimator_config.yaml this was loaded from
 
 
-# The loader needs the classes above; importing it last keeps the import cycle harmless.
-from .config_loader import (  # noqa: E402,F401
-    calibration_to_yaml_dict, config_key_table, diff_options, imu_to_yaml_dict, load_config,
-    options_to_dict, resolve_path, save_config,
-)
+
+# The loader (config_loader.py) imports this module; re-export its API lazily to avoid a cycle.
+_LOADER_API = ("load_config", "save_config", "options_to_dict", "resolve_path", "diff_options",
+               "calibration_to_yaml_dict", "imu_to_yaml_dict", "sync_shared_options", "write_yaml",
+               "config_key_table")
+__all__ = ["VERBOSITY_LEVELS", "ConfigError", "ConfigWarning", "VioManagerOptions", *_LOADER_API]
+
+
+def __getattr__(name):
+    if name in _LOADER_API:
+        from . import config_loader
+        return getattr(config_loader, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

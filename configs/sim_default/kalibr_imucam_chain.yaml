@@ -1,0 +1,19 @@
+%YAML:1.0
+# Kalibr camera-IMU chain: one camK entry per camera (K = 0, 1, ...), read in order of K.
+# Extrinsics as T_imu_cam (camera to IMU) or T_cam_imu (IMU to camera); give one.
+# Simulated camera: the EuRoC cam0 calibration (rpng_sim).
+
+cam0:
+  T_imu_cam:  # camera to IMU: [R_CtoI | p_CinI]
+    - [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975]
+    - [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768]
+    - [-0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949]
+    - [0.0, 0.0, 0.0, 1.0]
+  cam_overlaps: [1]
+  camera_model: pinhole  # the only projection supported
+  distortion_model: radtan  # radtan | equidistant (fisheye)
+  distortion_coeffs: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]  # k1, k2, p1, p2
+  intrinsics: [458.654, 457.296, 367.215, 248.375]  # fx, fy, cx, cy [px]
+  resolution: [752, 480]  # width, height [px]
+  timeshift_cam_imu: 0.0  # [s] t_imu = t_cam + timeshift
+  rostopic: /cam0/image_raw

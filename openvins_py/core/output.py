@@ -1,0 +1,89 @@
+"""Run outputs: TUM trajectories, full-state / std files for NEES, timing CSV.
+
+Every writer flushes after each row so a run that fails part-way leaves valid files with
+everything estimated up to the failure.
+"""
+import os
+
+import numpy as np
+
+TUM_HEADER = "# timestamp tx ty tz qx qy qz qw\n"
+
+
+def full_state_header(num_cams):
+    cols = ["timestamp", "qx", "qy", "qz", "qw", "px", "py", "pz", "vx", "vy", "vz",
+            "bgx", "bgy", "bgz", "bax", "bay", "baz", "t_offset", "num_cams"]
+    for c in range(num_cams):
+        cols += [f"cam{c}_{k}" for k in ("fx", "fy", "cx", "cy", "d0", "d1", "d2", "d3",
+                                         "qx", "qy", "qz", "qw", "px", "py", "pz")]
+    return "# " + " ".join(cols) + "\n"
+
+
+def full_std_header(num_cams):
+    cols = ["timestamp", "thx", "thy", "thz", "px", "py", "pz", "vx", "vy", "vz",
+            "bgx", "bgy", "bgz", "bax", "bay", "baz", "t_offset", "num_cams"]
+    for c in range(num_cams):
+        cols += [f"cam{c}_{k}" for k in ("fx", "fy", "cx", "cy", "d0", "d1", "d2", "d3",
+                                         "thx", "thy", "thz", "px", "py", "pz")]
+    return "# " + " ".join(cols) + "\n"
+
+
+def _fmt(values):
+    return " ".join(f"{v:.9f}" if abs(v) >= 1e-3 or v == 0 else f"{v:.9e}" for v in values)
+
+
+class RunWriter:
+    """Writes the files of one run into ``out_dir``.
+
+    Files: ``estimate.txt``, ``groundtruth.txt`` (TUM), ``state_estimate.txt``,
+    ``state_groundtruth.txt``, ``state_std.txt`` and ``timing.csv``.
+    """
+
+    def __init__(self, out_dir, num_cams, timing_components):
+        os.makedirs(out_dir, exist_ok=True)
+        self.out_dir = out_dir
+        self.num_cams = num_cams
+        self.timing_components = list(timing_components)
+        self._files = {}
+        self._open("estimate", "estimate.txt", TUM_HEADER)
+        self._open("groundtruth", "groundtruth.txt", TUM_HEADER)
+        self._open("state_estimate", "state_estimate.txt", full_state_header(num_cams))
+        self._open("state_groundtruth", "state_groundtruth.txt", full_state_header(num_cams))
+        self._open("state_std", "state_std.txt", full_std_header(num_cams))
+        self._open("timing", "timing.csv", "timestamp," + ",".join(self.timing_components) + ",total\n")
+
+    def _open(self, key, name, header):
+        f = open(os.path.join(self.out_dir, name), "w")
+        f.write(header)
+        f.flush()
+        self._files[key] = f
+
+    def _row(self, key, t, values):
+        f = self._files[key]
+        f.write(f"{t:.9f} " + _fmt(values) + "\n")
+        f.flush()
+
+    def write_pose(self, key, t, q_GtoI, p_IinG):
+        # TUM's Hamilton body-in-global quaternion has the components of the JPL q_GtoI.
+        self._row(key, t, np.concatenate([p_IinG, q_GtoI]))
+
+    def write_full_state(self, key, t, values):
+        self._row(key, t, values)
+
+    def write_timing(self, t, component_seconds):
+        vals = [component_seconds.get(c, 0.0) for c in self.timing_components]
+        f = self._files["timing"]
+        f.write(f"{t:.9f}," + ",".join(f"{v:.9f}" for v in vals) + f",{sum(vals):.9f}\n")
+        f.flush()
+
+    def close(self):
+        for f in self._files.values():
+            if not f.closed:
+                f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

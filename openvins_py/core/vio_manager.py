@@ -1,0 +1,147 @@
+"""VioManager: owns the state, the propagator, the feature database and the updaters.
+
+Measurements come in through ``feed_measurement_imu`` and ``feed_measurement_simulation``
+(tracks from the simulator, a recording or any front-end: raw pixels per camera).
+"""
+import logging
+import time
+
+import numpy as np
+
+from ..feat.feature_database import FeatureDatabase
+from ..state.propagator import Propagator
+from ..state.state import State
+from ..state.state_helper import StateHelper
+from ..update.updater_msckf import UpdaterMSCKF
+
+log = logging.getLogger("openvins_py")
+
+TIMING_COMPONENTS = ("tracking", "propagation", "msckf_update", "slam_update", "slam_delayed",
+                     "marginalization")
+
+# Initial IMU standard deviations when the run is started from the true state (the error is
+# zero; these only keep the unobservable directions from being perfectly known).
+GT_INIT_STD = {"ori": 1e-3, "pos": 1e-3, "vel": 1e-2, "bg": 1e-4, "ba": 1e-3}
+
+
+class VioManager:
+    def __init__(self, options):
+        self.options = options
+        self.state = State(options.state, options.cameras, options.calib_camimu_dt)
+        self.propagator = Propagator(options.imu_noises, options.gravity_mag,
+                                     options.state.integration, options.state.do_fej)
+        self.featdb = FeatureDatabase()
+        self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit)
+        self.is_initialized = False
+        self.last_timing = {}
+        self.frames_processed = 0
+        self.last_imu_time = -np.inf
+
+    # ------------------------------------------------------------------ initialization
+    def initialize_with_gt(self, imu_state):
+        """Start from a known IMU state ``[t, q_GtoI(4), p, v, bg, ba]`` (17 values, IMU time)."""
+        imu_state = np.asarray(imu_state, dtype=np.float64)
+        if imu_state.shape != (17,):
+            raise ValueError(f"initialize_with_gt expects 17 values, got {imu_state.shape}")
+        st = self.state
+        st.imu.set_value(imu_state[1:17])
+        st.imu.set_fej(imu_state[1:17])
+        # The state time is in the camera clock; the IMU time is state time + t_d.
+        st.timestamp = imu_state[0] - st.calib_dt_CAMtoIMU.value[0]
+        P = np.zeros((15, 15))
+        for i, key in enumerate(("ori", "pos", "vel", "bg", "ba")):
+            P[3 * i:3 * i + 3, 3 * i:3 * i + 3] = np.eye(3) * GT_INIT_STD[key] ** 2
+        st.Cov[0:15, 0:15] = P
+        st.Cov[0:15, 15:] = 0.0
+        st.Cov[15:, 0:15] = 0.0
+        self.is_initialized = True
+
+    # ------------------------------------------------------------------ measurements
+    def feed_measurement_imu(self, t, w, a):
+        self.propagator.feed_imu(t, w, a, self.state.margtimestep() if self.state.clones_IMU else -1)
+        self.last_imu_time = t
+
+    def feed_measurement_simulation(self, t, cam_ids, feats):
+        """Feed one synchronized image time ``t`` (camera clock).
+
+        ``feats[i]`` holds camera ``cam_ids[i]``'s tracks as an ``(N, 3)`` array or a list of
+        ``(feature_id, u, v)`` in raw pixels.
+        """
+        t0 = time.perf_counter()
+        for cam_id, fl in zip(cam_ids, feats):
+            arr = np.asarray(fl, dtype=np.float64).reshape(-1, 3)
+            if arr.shape[0] == 0:
+                continue
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"non-finite track values at t={t:.9f} for camera {cam_id}")
+            ids = arr[:, 0].astype(np.int64)
+            uv = np.ascontiguousarray(arr[:, 1:3])
+            uv_norm = self.state.cam_intrinsics_cameras[cam_id].undistort(uv)
+            ok = np.all(np.isfinite(uv_norm), axis=1)
+            self.featdb.update_features(t, cam_id, ids[ok], uv[ok], uv_norm[ok])
+        timing = {"tracking": time.perf_counter() - t0}
+        if not self.is_initialized:
+            self.last_timing = timing
+            return False
+        self._propagate_and_update(t, timing)
+        self.last_timing = timing
+        return True
+
+    # ------------------------------------------------------------------ core step
+    def _propagate_and_update(self, t, timing):
+        st = self.state
+        opts = self.options
+        if t <= st.timestamp:
+            log.warning("image at %.6f is not newer than the state (%.6f); skipped", t, st.timestamp)
+            return
+        t0 = time.perf_counter()
+        self.propagator.propagate_and_clone(st, t)
+        timing["propagation"] = time.perf_counter() - t0
+
+        if len(st.clones_IMU) < min(st.options.max_clone_size, 5):
+            return
+
+        t0 = time.perf_counter()
+        feats_lost = self.featdb.features_not_containing_newer(st.timestamp, False, True)
+        feats_marg = []
+        if len(st.clones_IMU) > st.options.max_clone_size:
+            feats_marg = self.featdb.features_containing(st.margtimestep(), False, True)
+        lost_ids = {f.featid for f in feats_lost}
+        feats = feats_lost + [f for f in feats_marg if f.featid not in lost_ids]
+        # Longest tracks carry the most information: use those first.
+        feats.sort(key=lambda f: f.num_measurements(), reverse=True)
+        use = feats[:st.options.max_msckf_in_update]
+        self.updater_msckf.update(st, use)
+        for f in feats:
+            f.to_delete = True
+        self.featdb.cleanup()
+        timing["msckf_update"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        if len(st.clones_IMU) > st.options.max_clone_size:
+            self.featdb.cleanup_measurements(st.margtimestep())
+            StateHelper.marginalize_old_clone(st)
+        timing["marginalization"] = time.perf_counter() - t0
+        self.frames_processed += 1
+
+    # ------------------------------------------------------------------ outputs
+    def imu_time(self):
+        return self.state.timestamp + self.state.calib_dt_CAMtoIMU.value[0]
+
+    def full_state_row(self):
+        """Values of one ``state_estimate.txt`` row after the timestamp."""
+        st = self.state
+        vals = [st.imu.value, st.calib_dt_CAMtoIMU.value, [len(st.cam_intrinsics)]]
+        for c in sorted(st.cam_intrinsics):
+            vals += [st.cam_intrinsics[c].value, st.calib_IMUtoCAM[c].value]
+        return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])
+
+    def full_std_row(self):
+        """Standard deviations in the order of ``state_std.txt`` (0 where not estimated)."""
+        st = self.state
+        std = lambda var: np.sqrt(np.maximum(np.diag(StateHelper.get_marginal_covariance(st, [var])), 0.0)) \
+            if var.id >= 0 else np.zeros(var.size)
+        vals = [std(st.imu), std(st.calib_dt_CAMtoIMU), [len(st.cam_intrinsics)]]
+        for c in sorted(st.cam_intrinsics):
+            vals += [std(st.cam_intrinsics[c]), std(st.calib_IMUtoCAM[c])]
+        return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])

@@ -1,0 +1,243 @@
+"""Numerical kernels of the updaters: nullspace projection, compression, chi2, ZUPT Jacobian.
+
+- :func:`nullspace_project_inplace`: Givens rotations zero ``H_f`` column by column from the
+  bottom (Golub & Van Loan Alg. 5.2.4, as OpenVINS); the same rotations are applied to ``H_x``
+  and ``res``; rows ``n_f:`` are then ``Q2^T H_x`` and ``Q2^T res`` (seed: "MSCKF Nullspace
+  Projection").
+- :func:`measurement_compress_inplace`: the same Givens QR on ``H_x`` itself when it is tall
+  (seed: "Measurement Compression"); keeps ``H^T H`` and ``H^T r``.
+- :func:`chi2_distance` / :func:`chi2_test_ok`: Mahalanobis gate
+  ``r^T (H P H^T + sigma^2 I)^-1 r < mult * chi2_95(dof)``.
+- :func:`zupt_jacobian_kernel`: the synthetic zero-acceleration / zero-angular-velocity
+  measurement (seed: "Zero Velocity Update"), optionally with velocity rows.
+
+All kernels compile lazily on first call and are cached on disk.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _givens(a, b):
+    """``(c, s)`` with ``[c s; -s c] [a; b] = [hypot(a, b); 0]``."""
+    if b == 0.0:
+        return 1.0, 0.0
+    h = math.hypot(a, b)
+    return a / h, b / h
+
+
+@njit(cache=True)
+def _rotate_rows(M, r0, c, s, col_start):
+    """Rows (r0, r0+1) of ``M`` <- ``[c s; -s c]`` times them, columns ``col_start:``."""
+    for j in range(col_start, M.shape[1]):
+        t = M[r0, j]
+        u = M[r0 + 1, j]
+        M[r0, j] = c * t + s * u
+        M[r0 + 1, j] = -s * t + c * u
+
+
+@njit(cache=True)
+def nullspace_project_inplace(H_f, H_x, res):
+    """Project ``res = H_x dx + H_f df + n`` onto the left nullspace of ``H_f`` (in place).
+
+    ``H_f (m, n_f)``, ``H_x (m, n_x)``, ``res (m,)`` (C-contiguous float64, modified).
+    Returns ``(H_x[n_f:], res[n_f:])`` (views): ``Q2^T H_x`` and ``Q2^T res`` with
+    ``m - n_f`` rows; afterwards ``H_f[n_f:]`` is zero (to rounding) and ``H_f[:n_f]`` is R1.
+    """
+    m = H_f.shape[0]
+    n_f = H_f.shape[1]
+    if m < n_f:
+        raise ValueError("update.kernels.nullspace_project_inplace: H_f has fewer rows than "
+                         "columns (not enough observations for this feature)")
+    for n in range(n_f):
+        for row in range(m - 1, n, -1):
+            c, s = _givens(H_f[row - 1, n], H_f[row, n])
+            if s == 0.0:
+                continue
+            _rotate_rows(H_f, row - 1, c, s, n)
+            H_f[row, n] = 0.0
+            _rotate_rows(H_x, row - 1, c, s, 0)
+            t = res[row - 1]
+            u = res[row]
+            res[row - 1] = c * t + s * u
+            res[row] = -s * t + c * u
+    return H_x[n_f:], res[n_f:]
+
+
+@njit(cache=True)
+def measurement_compress_inplace(H_x, res):
+    """Compress a tall system with a Givens QR of ``H_x`` (in place).
+
+    ``H_x (m, n)``, ``res (m,)``. If ``m > n`` returns ``(H_x[:n], res[:n])`` (views; ``H_x[:n]``
+    is upper triangular R1 and ``res[:n] = Q1^T res``), which keep ``H^T H`` and ``H^T res``.
+    If ``m <= n`` the inputs are returned unchanged.
+    """
+    m = H_x.shape[0]
+    n = H_x.shape[1]
+    if m <= n:
+        return H_x[:m], res[:m]
+    for col in range(n):
+        for row in range(m - 1, col, -1):
+            c, s = _givens(H_x[row - 1, col], H_x[row, col])
+            if s == 0.0:
+                continue
+            _rotate_rows(H_x, row - 1, c, s, col)
+            H_x[row, col] = 0.0
+            t = res[row - 1]
+            u = res[row]
+            res[row - 1] = c * t + s * u
+            res[row] = -s * t + c * u
+    return H_x[:n], res[:n]
+
+
+@njit(cache=True)
+def chi2_distance(res, H_x, P_marg, sigma_px_sq):
+    """``res^T (H_x P_marg H_x^T + sigma_px_sq I)^-1 res`` by Cholesky (inf if not PD).
+
+    ``res (m,)``, ``H_x (m, n)``, ``P_marg (n, n)`` the marginal covariance of the columns.
+    """
+    m = H_x.shape[0]
+    n = H_x.shape[1]
+    HP = np.zeros((m, n))
+    for i in range(m):
+        for l in range(n):
+            h = H_x[i, l]
+            if h != 0.0:
+                for j in range(n):
+                    HP[i, j] += h * P_marg[l, j]
+    S = np.empty((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            s = 0.0
+            for l in range(n):
+                s += HP[i, l] * H_x[j, l]
+            S[i, j] = s
+            S[j, i] = s
+        S[i, i] += sigma_px_sq
+    # Cholesky S = L L^T in the lower triangle, then forward-solve L y = res.
+    for j in range(m):
+        d = S[j, j]
+        for l in range(j):
+            d -= S[j, l] * S[j, l]
+        if not (d > 0.0):
+            return np.inf
+        d = math.sqrt(d)
+        S[j, j] = d
+        for i in range(j + 1, m):
+            s = S[i, j]
+            for l in range(j):
+                s -= S[i, l] * S[j, l]
+            S[i, j] = s / d
+    chi2 = 0.0
+    y = np.empty(m)
+    for i in range(m):
+        s = res[i]
+        for l in range(i):
+            s -= S[i, l] * y[l]
+        y[i] = s / S[i, i]
+        chi2 += y[i] * y[i]
+    return chi2
+
+
+@njit(cache=True)
+def chi2_test_ok(res, H_x, P_marg, sigma_px_sq, chi2_mult, chi2_table):
+    """True if ``chi2_distance(...) < chi2_mult * chi2_table[dof]`` with ``dof = len(res)``.
+
+    ``chi2_table`` is indexed by the degrees of freedom (``update.chi2.chi2_table()``).
+    """
+    dof = res.shape[0]
+    if dof < 1 or dof >= chi2_table.shape[0]:
+        raise ValueError("update.kernels.chi2_test_ok: residual size outside the chi2 table")
+    return chi2_distance(res, H_x, P_marg, sigma_px_sq) < chi2_mult * chi2_table[dof]
+
+
+# ---------------------------------------------------------------------------------------------
+# zero-velocity update
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True)
+def zupt_jacobian_kernel(R_GtoI, R_GtoI_lin, v_IinG, b_g, b_a, gravity, timestamps, w_m, a_m,
+                         sigma_w, sigma_a, with_velocity, replace_accel_with_velocity):
+    """Whitened ZUPT residual and Jacobian from the IMU readings of the window.
+
+    For each interval ``i`` (reading ``i``, ``dt = t[i+1] - t[i]``), with ``w = w_m - b_g`` and
+    ``a = a_m - b_a`` the synthetic measurements "true w = 0" and "true a = 0" have::
+
+        h_w = w_m - b_g                 dh_w/db_g = -I
+        h_a = a_m - b_a - R_GtoI g      dh_a/dtheta = -[R_GtoI g]x, dh_a/db_a = -I
+
+    and, with ``with_velocity``, the integrated constraint "v at t[i+1] = 0"::
+
+        h_v = v_IinG - g dt + R_GtoI^T a dt
+        dh_v/dtheta = -R_GtoI^T [a]x dt, dh_v/db_a = -R_GtoI^T dt, dh_v/dv = I
+
+    Residual ``res = 0 - h``. Rows are whitened (OpenVINS): gyro rows by ``sqrt(dt)/sigma_w``,
+    accel rows by ``sqrt(dt)/sigma_a``, velocity rows by ``1/(sqrt(dt) sigma_a)``, so the
+    measurement noise is ``I`` (times the ZUPT noise multiplier).
+    Rows per interval: ``[w (3), a (3)]``; with velocity ``[w, a, v]`` (9), or ``[w, v]`` (6,
+    OpenVINS's ``integrated_accel_constraint``) if ``replace_accel_with_velocity``.
+    Columns: ``[dtheta (3), b_g (3), b_a (3)]`` plus ``v_IinG (3)`` with velocity.
+    ``R_GtoI_lin`` is the linearization (FEJ) rotation for the Jacobians.
+    Returns ``(res (m,), H (m, 9 or 12))``.
+    """
+    n = timestamps.shape[0]
+    if n < 2:
+        raise ValueError("update.kernels.zupt_jacobian_kernel: need at least two IMU readings")
+    use_accel = not (with_velocity and replace_accel_with_velocity)
+    rows_per = 3 + (3 if use_accel else 0) + (3 if with_velocity else 0)
+    n_cols = 12 if with_velocity else 9
+    m = rows_per * (n - 1)
+    res = np.zeros(m)
+    H = np.zeros((m, n_cols))
+    Rg = np.empty(3)
+    Rg_lin = np.empty(3)
+    for a in range(3):
+        Rg[a] = R_GtoI[a, 0] * gravity[0] + R_GtoI[a, 1] * gravity[1] + R_GtoI[a, 2] * gravity[2]
+        Rg_lin[a] = (R_GtoI_lin[a, 0] * gravity[0] + R_GtoI_lin[a, 1] * gravity[1]
+                     + R_GtoI_lin[a, 2] * gravity[2])
+    w_hat = np.empty(3)
+    a_hat = np.empty(3)
+    for i in range(n - 1):
+        dt = timestamps[i + 1] - timestamps[i]
+        if not (dt > 0.0):
+            raise ValueError("update.kernels.zupt_jacobian_kernel: timestamps must increase")
+        for a in range(3):
+            w_hat[a] = w_m[i, a] - b_g[a]
+            a_hat[a] = a_m[i, a] - b_a[a]
+        row = rows_per * i
+        wt_w = math.sqrt(dt) / sigma_w
+        for a in range(3):
+            res[row + a] = -wt_w * w_hat[a]
+            H[row + a, 3 + a] = -wt_w
+        row += 3
+        if use_accel:
+            wt_a = math.sqrt(dt) / sigma_a
+            for a in range(3):
+                res[row + a] = -wt_a * (a_hat[a] - Rg[a])
+                H[row + a, 6 + a] = -wt_a
+            # -[Rg]x
+            H[row + 0, 1] = wt_a * Rg_lin[2]
+            H[row + 0, 2] = -wt_a * Rg_lin[1]
+            H[row + 1, 0] = -wt_a * Rg_lin[2]
+            H[row + 1, 2] = wt_a * Rg_lin[0]
+            H[row + 2, 0] = wt_a * Rg_lin[1]
+            H[row + 2, 1] = -wt_a * Rg_lin[0]
+            row += 3
+        if with_velocity:
+            wt_v = 1.0 / (math.sqrt(dt) * sigma_a)
+            for a in range(3):
+                ra = R_GtoI[0, a] * a_hat[0] + R_GtoI[1, a] * a_hat[1] + R_GtoI[2, a] * a_hat[2]
+                res[row + a] = -wt_v * (v_IinG[a] - gravity[a] * dt + ra * dt)
+                H[row + a, 9 + a] = wt_v
+            # -R^T [a]x dt and -R^T dt (R = R_GtoI_lin)
+            S0 = (0.0, -a_hat[2], a_hat[1])
+            S1 = (a_hat[2], 0.0, -a_hat[0])
+            S2 = (-a_hat[1], a_hat[0], 0.0)
+            for a in range(3):
+                for j in range(3):
+                    rs = (R_GtoI_lin[0, a] * S0[j] + R_GtoI_lin[1, a] * S1[j]
+                          + R_GtoI_lin[2, a] * S2[j])
+                    H[row + a, j] = -wt_v * rs * dt
+                    H[row + a, 6 + j] = -wt_v * R_GtoI_lin[j, a] * dt
+    return res, H

@@ -1,0 +1,134 @@
+"""Gathers the sliding window of a State into arrays for the update kernels.
+
+One ``UpdateWindow`` is built per update: it stacks every clone pose, every camera's
+extrinsics and intrinsics once, and defines the common column layout of ``H_x``
+(``[clone_0 .. clone_K-1 | per camera: extrinsic?, intrinsic?]``) together with the matching
+``H_order`` of state variables, so per-feature work is only kernel calls.
+"""
+import numpy as np
+
+from ..feat.feature_initializer import triangulate_features
+from .jacobians import feature_jacobian_kernel
+from .representations import (
+    ANCHORED_INVERSE_DEPTH_SINGLE,
+    GLOBAL_3D,
+    bearing_from_global,
+    is_anchored,
+    lambda_from_global,
+)
+
+
+class UpdateWindow:
+    def __init__(self, state):
+        self.state = state
+        opts = state.options
+        self.times = np.array(list(state.clones_IMU.keys()), dtype=np.float64)
+        clones = list(state.clones_IMU.values())
+        self.clone_vars = clones
+        self.R_GtoI = np.ascontiguousarray(np.stack([c.Rot() for c in clones]))
+        self.p_IinG = np.ascontiguousarray(np.stack([c.pos() for c in clones]))
+        if opts.do_fej:
+            self.R_GtoI_lin = np.ascontiguousarray(np.stack([c.Rot_fej() for c in clones]))
+            self.p_IinG_lin = np.ascontiguousarray(np.stack([c.pos_fej() for c in clones]))
+        else:
+            self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI, self.p_IinG
+        self.zeros_K3 = np.zeros((len(clones), 3))
+
+        self.cam_ids = sorted(state.calib_IMUtoCAM.keys())
+        self.cam_index = {cid: i for i, cid in enumerate(self.cam_ids)}
+        exts = [state.calib_IMUtoCAM[c] for c in self.cam_ids]
+        self.R_ItoC = np.ascontiguousarray(np.stack([e.Rot() for e in exts]))
+        self.p_IinC = np.ascontiguousarray(np.stack([e.pos() for e in exts]))
+        self.calib8 = np.ascontiguousarray(np.stack([state.cam_intrinsics[c].value for c in self.cam_ids]))
+        self.model_codes = np.array([state.cam_intrinsics_cameras[c].model_code for c in self.cam_ids],
+                                    dtype=np.int64)
+        self.calib_ext = bool(opts.do_calib_camera_pose)
+        self.calib_intr = bool(opts.do_calib_camera_intrinsics)
+
+        order = list(clones)
+        for c in self.cam_ids:
+            if self.calib_ext:
+                order.append(state.calib_IMUtoCAM[c])
+            if self.calib_intr:
+                order.append(state.cam_intrinsics[c])
+        self.H_order = order
+        self.num_cols = sum(v.size for v in order)
+
+    # ------------------------------------------------------------------ geometry
+    def clones_cam(self):
+        """``{cam_id: {t: (R_GtoC, p_CinG)}}`` for triangulation."""
+        out = {}
+        for cid in self.cam_ids:
+            i = self.cam_index[cid]
+            R_ItoC, p_IinC = self.R_ItoC[i], self.p_IinC[i]
+            d = {}
+            for k, t in enumerate(self.times):
+                R_GtoC = R_ItoC @ self.R_GtoI[k]
+                d[float(t)] = (R_GtoC, self.p_IinG[k] - R_GtoC.T @ p_IinC)
+            out[cid] = d
+        return out
+
+    def triangulate(self, initializer, features):
+        return triangulate_features(features, self.clones_cam(), initializer.options)
+
+    def marginal_covariance(self):
+        from ..state.state_helper import StateHelper
+        return StateHelper.get_marginal_covariance(self.state, self.H_order)
+
+    def clone_index(self, t):
+        k = int(np.searchsorted(self.times, t))
+        if k >= len(self.times) or self.times[k] != t:
+            raise KeyError(f"no clone at time {t:.9f}")
+        return k
+
+    # ------------------------------------------------------------------ observations
+    def observations(self, feat):
+        """Stacked ``(obs_clone, obs_cam, uv)`` of the feature's measurements in the window."""
+        clone_idx, cam_idx, uvs = [], [], []
+        for cid, ts in feat.timestamps.items():
+            ts = np.asarray(ts, dtype=np.float64)
+            if ts.size == 0:
+                continue
+            k = np.searchsorted(self.times, ts)
+            k = np.minimum(k, len(self.times) - 1)
+            ok = self.times[k] == ts
+            clone_idx.append(k[ok])
+            cam_idx.append(np.full(int(ok.sum()), self.cam_index[cid], dtype=np.int64))
+            uvs.append(np.asarray(feat.uvs[cid], dtype=np.float64).reshape(-1, 2)[ok])
+        if not clone_idx:
+            return None
+        return (np.ascontiguousarray(np.concatenate(clone_idx).astype(np.int64)),
+                np.ascontiguousarray(np.concatenate(cam_idx)),
+                np.ascontiguousarray(np.concatenate(uvs)))
+
+    def representation_params(self, rep, p_FinG, anchor_clone, anchor_cam):
+        """``(lambda, bearing)`` of a global point in representation ``rep``."""
+        bearing = np.zeros(3)
+        if rep == GLOBAL_3D:
+            return np.array(p_FinG, dtype=np.float64), bearing
+        args = (self.R_GtoI[anchor_clone], self.p_IinG[anchor_clone],
+                self.R_ItoC[anchor_cam], self.p_IinC[anchor_cam])
+        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+            bearing = bearing_from_global(np.asarray(p_FinG, dtype=np.float64), *args)
+        lam = lambda_from_global(rep, np.asarray(p_FinG, dtype=np.float64), *args, bearing)
+        return lam, bearing
+
+    def feature_jacobian(self, feat, rep):
+        """``(r, H_f, H_x)`` of a triangulated feature in the window layout, or None."""
+        obs = self.observations(feat)
+        if obs is None or obs[0].size < 2:
+            return None
+        obs_clone, obs_cam, uv = obs
+        anchor_clone, anchor_cam = 0, 0
+        if is_anchored(rep):
+            anchor_clone = self.clone_index(feat.anchor_clone_timestamp)
+            anchor_cam = self.cam_index[feat.anchor_cam_id]
+        lam, bearing = self.representation_params(rep, feat.p_FinG, anchor_clone, anchor_cam)
+        r, H_f, H_x, ok = feature_jacobian_kernel(
+            rep, lam, bearing, anchor_clone, anchor_cam,
+            self.R_GtoI, self.p_IinG, self.R_GtoI_lin, self.p_IinG_lin, self.zeros_K3, self.zeros_K3,
+            obs_clone, obs_cam, uv, self.R_ItoC, self.p_IinC, self.calib8, self.model_codes,
+            self.calib_ext, self.calib_intr, False)
+        if not ok:
+            return None
+        return r, H_f, H_x
