@@ -1,0 +1,264 @@
+"""Feature triangulation (linear 3D or 1D depth) and inverse-depth Levenberg-Marquardt refinement.
+
+``clonesCAM`` is ``dict[cam_id, dict[timestamp, (R_GtoCi (3,3), p_CiinG (3,))]]``: the camera
+poses at the clone times (built by the caller from the IMU clones and the extrinsics). It can be
+converted once per frame with :class:`StackedClones` and passed in that form to save time.
+
+Anchor frame (as OpenVINS): the camera with the most measurements of the feature (ties: lowest
+camera id), at the time of its newest measurement; the newest clone stays longest in the window.
+"""
+import numpy as np
+
+from . import kernels
+from .options import FeatureInitializerOptions
+
+
+class StackedClones:
+    """Clone camera poses of ``clonesCAM`` in contiguous arrays.
+
+    ``R_GtoC`` (K,3,3), ``p_CinG`` (K,3); camera ``c`` owns rows ``offsets[c] : offsets[c] +
+    len(times[c])`` with ``times[c]`` sorted increasing.
+    """
+
+    def __init__(self, clonesCAM):
+        R_list = []
+        p_list = []
+        self.times = {}
+        self.offsets = {}
+        k = 0
+        for cam_id in sorted(clonesCAM):
+            poses = clonesCAM[cam_id]
+            keys = list(poses.keys())
+            ts = np.array(keys, dtype=np.float64).reshape(-1)
+            order = np.argsort(ts, kind="stable")
+            for j in order.tolist():
+                pose = poses[keys[j]]
+                try:
+                    R, p = pose
+                except (TypeError, ValueError):
+                    raise ValueError(f"clonesCAM[{cam_id}][{keys[j]!r}]: expected a pair "
+                                     f"(R_GtoCi (3,3), p_CiinG (3,)), got {type(pose).__name__}")
+                R = np.asarray(R, dtype=np.float64)
+                p = np.asarray(p, dtype=np.float64).reshape(-1)
+                if R.shape != (3, 3) or p.shape != (3,):
+                    raise ValueError(f"clonesCAM[{cam_id}][{keys[j]!r}]: R_GtoCi must be (3,3) "
+                                     f"and p_CiinG (3,), got {R.shape} and {p.shape}")
+                R_list.append(R)
+                p_list.append(p)
+            self.times[cam_id] = ts[order]
+            self.offsets[cam_id] = k
+            k += ts.shape[0]
+        self.R_GtoC = np.ascontiguousarray(np.array(R_list, dtype=np.float64).reshape(-1, 3, 3))
+        self.p_CinG = np.ascontiguousarray(np.array(p_list, dtype=np.float64).reshape(-1, 3))
+
+    def pose_indices(self, cam_id, ts):
+        """Rows of the poses of camera ``cam_id`` at times ``ts`` (exact match); -1 if absent."""
+        times = self.times.get(cam_id)
+        ts = np.asarray(ts, dtype=np.float64)
+        if times is None or times.shape[0] == 0:
+            return np.full(ts.shape[0], -1, dtype=np.int64)
+        idx = np.searchsorted(times, ts)
+        np.minimum(idx, times.shape[0] - 1, out=idx)
+        ok = times[idx] == ts
+        out = idx.astype(np.int64) + self.offsets[cam_id]
+        out[~ok] = -1
+        return out
+
+
+def _as_stacked(clonesCAM):
+    return clonesCAM if isinstance(clonesCAM, StackedClones) else StackedClones(clonesCAM)
+
+
+class _Stack:
+    """Measurements of several features stacked for :func:`kernels.triangulate_batch`."""
+    __slots__ = ("pose_idx", "uv_norm", "offsets", "anchor_meas", "anchor_cams", "anchor_times")
+
+
+def _stack_features(features, clones):
+    t_chunks = []
+    uv_chunks = []
+    cam_chunks = []
+    size_chunks = []
+    offsets = [0]
+    anchor_meas = []
+    anchor_cams = []
+    anchor_times = []
+    total = 0
+    for feat in features:
+        best_cam = None
+        best_n = 0
+        best_end = 0
+        uvs_norm = feat.uvs_norm
+        for cam_id, ts in feat.timestamps.items():
+            n = len(ts)
+            if n == 0:
+                continue
+            t_chunks.append(ts)
+            uv_chunks.append(uvs_norm[cam_id])
+            cam_chunks.append(cam_id)
+            size_chunks.append(n)
+            total += n
+            if n > best_n or (n == best_n and cam_id < best_cam):
+                best_cam = cam_id
+                best_n = n
+                best_end = total
+        offsets.append(total)
+        anchor_meas.append(best_end - 1)
+        anchor_cams.append(best_cam)
+        anchor_times.append(None if best_cam is None else float(feat.timestamps[best_cam][-1]))
+
+    st = _Stack()
+    st.offsets = np.array(offsets, dtype=np.int64)
+    st.anchor_meas = np.array(anchor_meas, dtype=np.int64)
+    st.anchor_cams = anchor_cams
+    st.anchor_times = anchor_times
+    if total == 0:
+        st.pose_idx = np.zeros(0, dtype=np.int64)
+        st.uv_norm = np.zeros((0, 2))
+        return st
+    ts_all = np.concatenate(t_chunks).astype(np.float64, copy=False)
+    st.uv_norm = np.ascontiguousarray(np.concatenate(uv_chunks), dtype=np.float64).reshape(-1, 2)
+    if len(set(cam_chunks)) == 1:
+        pose_idx = clones.pose_indices(cam_chunks[0], ts_all)
+    else:
+        cam_all = np.repeat(np.array(cam_chunks), size_chunks)
+        pose_idx = np.empty(total, dtype=np.int64)
+        for cam_id in set(cam_chunks):
+            mask = cam_all == cam_id
+            pose_idx[mask] = clones.pose_indices(cam_id, ts_all[mask])
+    if (pose_idx < 0).any():
+        j = int(np.flatnonzero(pose_idx < 0)[0])
+        f = int(np.searchsorted(st.offsets, j, side="right")) - 1
+        cam_all = np.repeat(np.array(cam_chunks), size_chunks)
+        raise KeyError(f"feature {features[f].featid}: no clone pose for camera {cam_all[j]} at "
+                       f"time {ts_all[j]!r} in clonesCAM (clean the measurements first)")
+    st.pose_idx = pose_idx
+    return st
+
+
+def _options_args(o):
+    return (float(o.max_cond_number), float(o.min_dist), float(o.max_dist),
+            float(o.max_baseline), float(o.init_lamda), float(o.max_lamda), float(o.lam_mult),
+            float(o.min_dx), float(o.min_dcost), int(o.max_runs))
+
+
+def triangulate_features(features, clonesCAM, options=None):
+    """Triangulates (``options.triangulate_1d``: 1D, else 3D) and, if ``options.refine_features``,
+    refines every feature of ``features`` in one kernel call.
+
+    Sets ``anchor_cam_id`` and ``anchor_clone_timestamp`` of every feature with measurements,
+    and ``p_FinA``/``p_FinG`` of the successful ones. Features with fewer than two measurements
+    fail. Raises KeyError when a measurement time has no clone pose. Returns ``list[bool]``.
+    """
+    if options is None:
+        options = FeatureInitializerOptions()
+    features = list(features)
+    if not features:
+        return []
+    clones = _as_stacked(clonesCAM)
+    st = _stack_features(features, clones)
+    mode = kernels.MODE_1D if options.triangulate_1d else kernels.MODE_3D
+    p_A, p_G, ok = kernels.triangulate_batch(
+        clones.R_GtoC, clones.p_CinG, st.pose_idx, st.uv_norm, st.offsets, st.anchor_meas,
+        mode, bool(options.refine_features), *_options_args(options))
+    ok_list = ok.tolist()
+    for i, feat in enumerate(features):
+        if st.anchor_cams[i] is not None:
+            feat.anchor_cam_id = st.anchor_cams[i]
+            feat.anchor_clone_timestamp = st.anchor_times[i]
+        if ok_list[i]:
+            feat.p_FinA = p_A[i]
+            feat.p_FinG = p_G[i]
+    return ok_list
+
+
+class FeatureInitializer:
+    """Triangulation and refinement of single features (OpenVINS ``FeatureInitializer``)."""
+
+    def __init__(self, options=None):
+        self.options = FeatureInitializerOptions() if options is None else options
+
+    def config(self):
+        """The :class:`FeatureInitializerOptions` in use."""
+        return self.options
+
+    def _prepare(self, feat, clones, use_feature_anchor=False):
+        st = _stack_features([feat], clones)
+        if not use_feature_anchor and st.anchor_cams[0] is not None:
+            feat.anchor_cam_id = st.anchor_cams[0]
+            feat.anchor_clone_timestamp = st.anchor_times[0]
+        if st.offsets[1] < 2:
+            return None
+        if use_feature_anchor:
+            a = clones.pose_indices(feat.anchor_cam_id, [feat.anchor_clone_timestamp])[0]
+            if a < 0:
+                raise KeyError(f"feature {feat.featid}: no clone pose for anchor camera "
+                               f"{feat.anchor_cam_id} at time {feat.anchor_clone_timestamp!r}")
+        else:
+            a = st.pose_idx[st.anchor_meas[0]]
+        R_AtoCi, p_AinCi = kernels.relative_poses(clones.R_GtoC, clones.p_CinG, st.pose_idx, a)
+        return st, a, R_AtoCi, p_AinCi
+
+    def _store(self, feat, clones, a, p_FinA):
+        R_GtoA = clones.R_GtoC[a]
+        feat.p_FinA = np.array(p_FinA, dtype=np.float64)
+        feat.p_FinG = R_GtoA.T @ feat.p_FinA + clones.p_CinG[a]
+
+    def _linear_ok(self, p, cond_ok):
+        o = self.options
+        return bool(cond_ok and np.all(np.isfinite(p)) and o.min_dist <= p[2] <= o.max_dist)
+
+    def single_triangulation(self, feat, clonesCAM):
+        """Linear 3D triangulation in the anchor frame; rejects a condition number above
+        ``max_cond_number`` and an anchor depth outside ``[min_dist, max_dist]``."""
+        clones = _as_stacked(clonesCAM)
+        prep = self._prepare(feat, clones)
+        if prep is None:
+            return False
+        st, a, R_AtoCi, p_AinCi = prep
+        p, cond = kernels.linear_triangulation(R_AtoCi, p_AinCi, st.uv_norm)
+        if not self._linear_ok(p, abs(cond) <= self.options.max_cond_number):
+            return False
+        self._store(feat, clones, a, p)
+        return True
+
+    def single_triangulation_1d(self, feat, clonesCAM):
+        """Depth-only triangulation along the bearing of the anchor measurement."""
+        clones = _as_stacked(clonesCAM)
+        prep = self._prepare(feat, clones)
+        if prep is None:
+            return False
+        st, a, R_AtoCi, p_AinCi = prep
+        p, A = kernels.linear_triangulation_1d(R_AtoCi, p_AinCi, st.uv_norm, int(st.anchor_meas[0]))
+        if not self._linear_ok(p, A > 0.0):
+            return False
+        self._store(feat, clones, a, p)
+        return True
+
+    def single_gaussnewton(self, feat, clonesCAM):
+        """Levenberg-Marquardt refinement of ``feat.p_FinA`` (from a triangulation) in inverse
+        depth, then the validity checks (in front of every camera, distance limits, ratio of
+        distance to the largest baseline at most ``max_baseline``)."""
+        if feat.p_FinA is None or feat.anchor_cam_id is None:
+            raise ValueError(f"feature {feat.featid}: single_gaussnewton needs p_FinA and the "
+                             f"anchor from a triangulation first")
+        clones = _as_stacked(clonesCAM)
+        prep = self._prepare(feat, clones, use_feature_anchor=True)
+        if prep is None:
+            return False
+        st, a, R_AtoCi, p_AinCi = prep
+        o = self.options
+        p0 = np.ascontiguousarray(feat.p_FinA, dtype=np.float64).reshape(3)
+        p, _cost, _runs = kernels.gauss_newton_refine(
+            R_AtoCi, p_AinCi, st.uv_norm, p0, float(o.init_lamda), float(o.max_lamda),
+            float(o.lam_mult), float(o.min_dx), float(o.min_dcost), int(o.max_runs))
+        if not kernels.refined_feature_valid(R_AtoCi, p_AinCi, p, float(o.min_dist),
+                                             float(o.max_dist), float(o.max_baseline)):
+            return False
+        self._store(feat, clones, a, p)
+        return True
+
+    def triangulate_features(self, features, clonesCAM):
+        """Batched triangulation (+ refinement) with these options, see
+        :func:`triangulate_features`."""
+        return triangulate_features(features, clonesCAM, self.options)
