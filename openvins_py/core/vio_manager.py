@@ -92,6 +92,9 @@ class VioManager:
         st = self.state
         opts = self.options
         if t <= st.timestamp:
+            if t == st.timestamp and not st.clones_IMU:
+                log.debug("first image at the initial state time %.6f: nothing to propagate", t)
+                return
             log.warning("image at %.6f is not newer than the state (%.6f); skipped", t, st.timestamp)
             return
         t0 = time.perf_counter()

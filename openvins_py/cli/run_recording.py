@@ -1,0 +1,69 @@
+"""Run the estimator on a measurement recording (the simulator's export, or tracks from your
+own front-end in the same layout).
+
+    python scripts/run_recording.py CONFIG RECORDING_DIR [--out DIR] [--set KEY=VALUE ...]
+
+The estimator starts from the recording's calibration_perturbed.yaml (its initial guess) unless
+``--calib config`` is given, which keeps the camera calibration of CONFIG. The filter is started
+from the recording's first ground-truth state.
+"""
+import argparse
+import sys
+from pathlib import Path
+
+from ..core.options import ConfigError, load_config, save_config, sync_shared_options
+from ..core.runner import interpolated_truth, recording_stream, run_stream
+from ..datasets.recording import RecordingError, load_recording
+from .common import add_common_args, parse_overrides, setup_logging, write_json
+
+
+def run_on_recording(opts, rec, out_dir):
+    truth = interpolated_truth(rec.gt_states)
+    stream = recording_stream(rec, opts.calib_camimu_dt)
+    return run_stream(opts, stream, truth, (rec.calib_true_dt, rec.calib_true), out_dir,
+                      init_state=truth(float(rec.imu_t[0])))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="run_recording.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it)")
+    ap.add_argument("recording", help="recording folder (imu.csv, tracks_camK.csv, ...)")
+    ap.add_argument("--out", default="output/run_recording", help="output folder of the run")
+    ap.add_argument("--calib", choices=("recording", "config"), default="recording",
+                    help="initial camera calibration: the recording's perturbed one, or CONFIG's")
+    add_common_args(ap)
+    args = ap.parse_args(argv)
+    setup_logging(args.verbose)
+    try:
+        opts = load_config(args.config, overrides=parse_overrides(args.set))
+        rec = load_recording(args.recording)
+    except (ConfigError, RecordingError, FileNotFoundError) as exc:
+        print(f"run_recording: {exc}", file=sys.stderr)
+        return 2
+    if args.calib == "recording":
+        opts.cameras = [c.copy() for c in rec.calib_perturbed]
+        for c in opts.cameras:
+            c.timeshift_cam_imu = rec.calib_perturbed_dt
+        opts.calib_camimu_dt = rec.calib_perturbed_dt
+    if len(opts.cameras) < rec.num_cameras:
+        print(f"run_recording: the recording has {rec.num_cameras} cameras, the config "
+              f"{len(opts.cameras)}", file=sys.stderr)
+        return 2
+    opts.cameras = opts.cameras[:rec.num_cameras]
+    opts.max_cameras = rec.num_cameras
+    opts.state.num_cameras = rec.num_cameras
+    sync_shared_options(opts)
+    save_config(opts, Path(args.out) / "config")
+    summary = run_on_recording(opts, rec, args.out)
+    print(summary.line())
+    if args.json:
+        write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
+    if summary.error:
+        print(f"run_recording: stopped early: {summary.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

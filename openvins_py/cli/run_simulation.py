@@ -1,0 +1,90 @@
+"""Simulate a config's trajectory and run the estimator on it (or export a recording).
+
+    python scripts/run_simulation.py CONFIG [--traj FILE] [--seed N] [--out DIR]
+                                     [--duration S] [--export DIR] [--set KEY=VALUE ...]
+
+Writes the run outputs into ``--out`` (see README "Outputs") and prints one summary line
+``ATE pos X m ori Y deg | NEES pos A ori B | Z ms/frame``. ``--seed`` replaces
+``sim_seed_measurements`` (IMU and pixel noise; the map and the calibration perturbation keep
+their own seeds). ``--export DIR`` also writes the measurement recording; with ``--no-estimate``
+only the recording is written.
+"""
+import argparse
+import copy
+import logging
+import sys
+from pathlib import Path
+
+from ..core.options import ConfigError, load_config, resolve_path, save_config, sync_shared_options
+from ..core.runner import run_stream, simulation_stream
+from ..sim.simulator import SimulationError, Simulator
+from .common import add_common_args, parse_overrides, setup_logging, write_json
+
+log = logging.getLogger("openvins_py")
+
+
+def build_simulation(config, traj=None, seed=None, duration=None, overrides=None):
+    """``(options, simulator)``: options carry the estimator's (possibly perturbed) calibration."""
+    overrides = dict(overrides or {})
+    if seed is not None:
+        overrides["sim_seed_measurements"] = int(seed)
+    opts = load_config(config, overrides=overrides)
+    traj_path = str(Path(traj).resolve()) if traj else str(resolve_path(opts, opts.sim.sim_traj_path))
+    opts.sim.sim_traj_path = traj_path
+    sim = Simulator(opts.sim, traj_path=traj_path, duration=duration)
+    est_opts = copy.deepcopy(opts)
+    est_opts.cameras = [c.copy() for c in sim.perturbed_cameras]
+    for c in est_opts.cameras:
+        c.timeshift_cam_imu = sim.perturbed_calib_dt
+    est_opts.calib_camimu_dt = sim.perturbed_calib_dt
+    sync_shared_options(est_opts)
+    return est_opts, sim
+
+
+def run_estimator_on_simulation(est_opts, sim, out_dir):
+    t_imu0 = float(sim.imu_times[0])
+    stream = simulation_stream(sim, est_opts.calib_camimu_dt)
+    return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
+                      out_dir, init_state=sim.get_state(t_imu0))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="run_simulation.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it)")
+    ap.add_argument("--traj", help="trajectory file (TUM layout); replaces sim_traj_path")
+    ap.add_argument("--seed", type=int, help="measurement seed; replaces sim_seed_measurements")
+    ap.add_argument("--duration", type=float, help="simulate only this many seconds")
+    ap.add_argument("--out", default="output/run_simulation", help="output folder of the run")
+    ap.add_argument("--export", help="also write the measurement recording into this folder")
+    ap.add_argument("--no-estimate", action="store_true", help="only export the recording")
+    add_common_args(ap)
+    args = ap.parse_args(argv)
+    setup_logging(args.verbose)
+    try:
+        est_opts, sim = build_simulation(args.config, args.traj, args.seed, args.duration,
+                                         parse_overrides(args.set))
+    except (ConfigError, SimulationError, FileNotFoundError) as exc:
+        print(f"run_simulation: {exc}", file=sys.stderr)
+        return 2
+    if args.export:
+        sim.write_recording(args.export, info={"config": str(Path(args.config).resolve())})
+        save_config(est_opts, Path(args.export) / "config")
+        print(f"recording: {sim.num_imu} IMU readings, {sim.num_frames} frames x "
+              f"{sim.num_cameras} camera(s) -> {args.export}")
+    if args.no_estimate:
+        return 0
+    save_config(est_opts, Path(args.out) / "config")
+    summary = run_estimator_on_simulation(est_opts, sim, args.out)
+    print(summary.line())
+    if args.json:
+        write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
+    if summary.error:
+        print(f"run_simulation: stopped early: {summary.error} (outputs up to then are in "
+              f"{args.out})", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""Drive a VioManager over a measurement stream and write the run outputs.
+
+Used by ``run_simulation.py`` (simulator in memory) and ``run_recording.py`` (a recording on
+disk): both produce the same stream, so both give the same estimate.
+"""
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..eval.alignment import align
+from ..eval.loaders import Trajectory
+from ..eval.metrics import ate, left_orientation_errors
+from .output import RunWriter
+from .vio_manager import TIMING_COMPONENTS, VioManager
+
+log = logging.getLogger("openvins_py")
+
+
+@dataclass
+class RunSummary:
+    frames: int = 0
+    ate_pos: float = float("nan")
+    ate_ori: float = float("nan")
+    nees_pos: float = float("nan")
+    nees_ori: float = float("nan")
+    ms_per_frame: float = float("nan")
+    wall_s: float = 0.0
+    error: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def line(self):
+        return (f"ATE pos {self.ate_pos:.3f} m ori {self.ate_ori:.3f} deg | "
+                f"NEES pos {self.nees_pos:.2f} ori {self.nees_ori:.2f} | "
+                f"{self.ms_per_frame:.1f} ms/frame")
+
+    def as_dict(self):
+        d = {k: getattr(self, k) for k in ("frames", "ate_pos", "ate_ori", "nees_pos", "nees_ori",
+                                             "ms_per_frame", "wall_s", "error")}
+        d.update(self.extra)
+        return d
+
+
+def ns_time(t):
+    """Seconds rounded to whole nanoseconds, as recordings store them (``ns * 1e-9``)."""
+    return np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64) * 1e-9
+
+
+def merge_stream(imu_t, imu_w, imu_a, frames, t_offset_est):
+    """Time-ordered measurement stream from IMU arrays and camera frames.
+
+    ``frames`` is a sequence of ``(t_cam, cam_ids, feats)``. A frame is delivered right after
+    the first IMU reading at or past its (estimated) IMU time ``t_cam + t_offset_est``, so the
+    propagator never extrapolates; simulation and recordings use this same rule, which makes
+    their estimates identical.
+    """
+    j, n = 0, len(imu_t)
+    for t_cam, cam_ids, feats in frames:
+        t_need = t_cam + t_offset_est
+        while j < n and (j == 0 or imu_t[j - 1] < t_need):
+            yield "imu", float(imu_t[j]), imu_w[j], imu_a[j]
+            j += 1
+        yield "cam", float(t_cam), cam_ids, feats
+    while j < n:
+        yield "imu", float(imu_t[j]), imu_w[j], imu_a[j]
+        j += 1
+
+
+def simulation_stream(sim, t_offset_est):
+    """The simulator's measurements (times rounded to ns, as in a recording)."""
+    imu_t, imu_w, imu_a = sim.generate_imu()
+    imu_t = ns_time(imu_t)
+    cam_ids = list(range(sim.num_cameras))
+
+    def frames():
+        for k in range(sim.num_frames):
+            t_cam, _, per_cam = sim.camera_frame(k)
+            feats = [np.column_stack([ids.astype(np.float64), uv]) for ids, uv in per_cam]
+            yield float(ns_time(t_cam)), cam_ids, feats
+    return merge_stream(imu_t, imu_w, imu_a, frames(), t_offset_est)
+
+
+def recording_stream(rec, t_offset_est):
+    """A recording's measurements, in the same order as :func:`simulation_stream`."""
+    cam_ids = list(range(rec.num_cameras))
+    tracks = rec.tracks
+    times = [tr.timestamps_ns for tr in tracks]
+    all_ns = np.unique(np.concatenate(times)) if times else np.zeros(0, np.int64)
+
+    def frames():
+        cursors = [0] * len(tracks)
+        for ns in all_ns:
+            feats = []
+            for c, tr in enumerate(tracks):
+                k = cursors[c]
+                if k < len(tr) and tr.timestamps_ns[k] == ns:
+                    _, ids, uv = tr.frame(k)
+                    cursors[c] += 1
+                    feats.append(np.column_stack([ids.astype(np.float64), uv]))
+                else:
+                    feats.append(np.zeros((0, 3)))
+            yield float(ns * 1e-9), cam_ids, feats
+    return merge_stream(rec.imu_t, rec.imu_w, rec.imu_a, frames(), t_offset_est)
+
+
+def interpolated_truth(states):
+    """``gt_fn(t)`` from ``(G,17)`` true states: linear interpolation, slerp-free (rates are
+    high, quaternions renormalized)."""
+    states = np.asarray(states, dtype=np.float64)
+    t = states[:, 0]
+
+    def gt_fn(tq):
+        k = int(np.clip(np.searchsorted(t, tq), 1, len(t) - 1))
+        a = (tq - t[k - 1]) / (t[k] - t[k - 1])
+        q0, q1 = states[k - 1, 1:5], states[k, 1:5]
+        if np.dot(q0, q1) < 0:
+            q1 = -q1
+        out = (1 - a) * states[k - 1] + a * np.concatenate([states[k, :1], q1, states[k, 5:]])
+        out[0] = tq
+        out[1:5] /= np.linalg.norm(out[1:5])
+        return out
+    return gt_fn
+
+
+def true_state_row(gt17, calib_dt, cameras):
+    """A ``state_groundtruth.txt`` row (after the timestamp) from a true IMU state and calibration."""
+    vals = [gt17[1:17], [calib_dt, len(cameras)]]
+    for c in cameras:
+        vals += [c.calib8, c.q_ItoC, c.p_IinC]
+    return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])
+
+
+def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, skip_nees_s=5.0):
+    """Run the estimator over ``stream`` and write every output file into ``out_dir``.
+
+    ``stream`` yields ``('imu', t, w, a)`` and ``('cam', t_cam, cam_ids, feats)`` in time order;
+    ``gt_fn(t_imu) -> 17-vector`` gives the true state; ``true_calib = (calib_dt, cameras)``.
+    ``init_state`` (17-vector) starts the filter from that state before the first IMU reading.
+    The files are flushed row by row: if the run fails, what was estimated so far stays valid
+    and the error is reported in the summary (and re-raised by the caller if wanted).
+    """
+    vio = VioManager(options)
+    true_dt, true_cams = true_calib
+    if init_state is not None:
+        vio.initialize_with_gt(init_state)
+    summary = RunSummary()
+    est_rows, gt_rows, nees_pos, nees_ori, frame_times = [], [], [], [], []
+    t_start = None
+    wall0 = time.perf_counter()
+    with RunWriter(out_dir, len(options.cameras), TIMING_COMPONENTS) as writer:
+        try:
+            for msg in stream:
+                if msg[0] == "imu":
+                    vio.feed_measurement_imu(msg[1], msg[2], msg[3])
+                    continue
+                _, t_cam, cam_ids, feats = msg
+                tf0 = time.perf_counter()
+                updated = vio.feed_measurement_simulation(t_cam, cam_ids, feats)
+                dt_frame = time.perf_counter() - tf0
+                if not updated:
+                    continue
+                frame_times.append(dt_frame)
+                st = vio.state
+                t_true = t_cam + true_dt
+                gt = gt_fn(t_true)
+                if t_start is None:
+                    t_start = t_true
+                q_est, p_est = st.imu.value[0:4], st.imu.value[4:7]
+                writer.write_pose("estimate", t_true, q_est, p_est)
+                writer.write_pose("groundtruth", t_true, gt[1:5], gt[5:8])
+                writer.write_full_state("state_estimate", t_true, vio.full_state_row())
+                writer.write_full_state("state_groundtruth", t_true, true_state_row(gt, true_dt, true_cams))
+                std = vio.full_std_row()
+                writer.write_full_state("state_std", t_true, std)
+                writer.write_timing(t_true, vio.last_timing)
+                est_rows.append(np.concatenate([[t_true], p_est, q_est]))
+                gt_rows.append(np.concatenate([[t_true], gt[5:8], gt[1:5]]))
+                if t_true - t_start >= skip_nees_s:
+                    e_th = left_orientation_errors(gt[1:5][None], q_est[None])[0]
+                    e_p = gt[5:8] - p_est
+                    nees_ori.append(float(np.sum((e_th / std[0:3]) ** 2)))
+                    nees_pos.append(float(np.sum((e_p / std[3:6]) ** 2)))
+        except Exception as exc:  # keep what was estimated; report and let the caller decide
+            summary.error = f"{type(exc).__name__}: {exc}"
+            log.error("run stopped at an error: %s", summary.error)
+    summary.wall_s = time.perf_counter() - wall0
+    summary.frames = len(est_rows)
+    if frame_times:
+        summary.ms_per_frame = 1e3 * float(np.mean(frame_times))
+    if len(est_rows) >= 3:
+        E, G = np.array(est_rows), np.array(gt_rows)
+        est = Trajectory(E[:, 0], E[:, 1:4], E[:, 4:8])
+        gtt = Trajectory(G[:, 0], G[:, 1:4], G[:, 4:8])
+        a = align(est, gtt, "se3")
+        stats = ate(a.apply(est), gtt)
+        summary.ate_pos = float(stats["rmse_pos"])
+        summary.ate_ori = float(stats["rmse_ori"])
+    if nees_pos:
+        summary.nees_pos = float(np.mean(nees_pos))
+        summary.nees_ori = float(np.mean(nees_ori))
+    summary.extra["vio"] = vio
+    return summary

@@ -1,0 +1,398 @@
+"""Numba kernels of the filter state: IMU integration with error-state transition and noise,
+in-place covariance propagation, Givens QR split and covariance health checks.
+
+IMU vector layout ``x = [q_GtoI (4), p_IinG (3), v_IinG (3), b_g (3), b_a (3)]`` and error
+order ``[dtheta, dp, dv, dbg, dba]`` (left quaternion error, ``R = (I - [dtheta]x) R_hat``).
+Integration method codes: 0 discrete (zero-order hold), 1 RK4 (readings linear in time),
+2 analytical (zero-order hold, closed-form integrals with Jl / Xi).
+"""
+import numpy as np
+from numba import njit
+
+from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_multiply, \
+    quat_normalize, rotvec_2_quat, skew_x
+
+METHOD_DISCRETE = 0
+METHOD_RK4 = 1
+METHOD_ANALYTICAL = 2
+METHOD_CODES = {"discrete": METHOD_DISCRETE, "rk4": METHOD_RK4, "analytical": METHOD_ANALYTICAL}
+
+
+# ---------------------------------------------------------------- 3x3 helpers
+@njit(cache=True)
+def _mv(A, x):
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+    return out
+
+
+@njit(cache=True)
+def _mtv(A, x):
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
+    return out
+
+
+@njit(cache=True)
+def _mm(A, B):
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@njit(cache=True)
+def _omega_dq(w, q):
+    """``0.5 * Omega(w) q`` (JPL)."""
+    out = np.empty(4)
+    out[0] = 0.5 * (-(w[1] * q[2] - w[2] * q[1]) + w[0] * q[3])
+    out[1] = 0.5 * (-(w[2] * q[0] - w[0] * q[2]) + w[1] * q[3])
+    out[2] = 0.5 * (-(w[0] * q[1] - w[1] * q[0]) + w[2] * q[3])
+    out[3] = 0.5 * (-(w[0] * q[0] + w[1] * q[1] + w[2] * q[2]))
+    return out
+
+
+@njit(cache=True)
+def xi2_so3(w, dt):
+    """``Xi2 = int_0^dt (dt - tau) exp([w tau]x) dtau`` in closed form."""
+    phi = w * dt
+    theta = np.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    W = skew_x(phi)
+    if theta < 1e-4:
+        t2 = theta * theta
+        b = 1.0 / 6.0 - t2 / 120.0
+        c = 1.0 / 24.0 - t2 / 720.0
+    else:
+        b = (theta - np.sin(theta)) / theta ** 3
+        c = (0.5 * theta * theta - 1.0 + np.cos(theta)) / theta ** 4
+    return dt * dt * (0.5 * np.eye(3) + b * W + c * (W @ W))
+
+
+# ---------------------------------------------------------------- mean integration
+@njit(cache=True)
+def imu_mean_discrete(q, p, v, w, a, dt, g):
+    """Zero-order hold (seed "Discrete-time IMU Propagation")."""
+    RT_a = _mtv(quat_2_rot(q), a)
+    new_q = quat_multiply(rotvec_2_quat(w * dt), q)
+    new_v = v + (RT_a - g) * dt
+    new_p = p + v * dt + 0.5 * (RT_a - g) * dt * dt
+    return new_q, new_p, new_v
+
+
+@njit(cache=True)
+def imu_mean_analytical(q, p, v, w, a, dt, g):
+    """Constant corrected readings over the step, integrals in closed form:
+    ``v+ = v - g dt + R^T dt Jl(w dt) a``, ``p+ = p + v dt - g dt^2/2 + R^T Xi2 a``."""
+    RT = quat_2_rot(q).T.copy()
+    new_q = quat_multiply(rotvec_2_quat(w * dt), q)
+    new_v = v - g * dt + _mv(RT, _mv(Jl_so3(w * dt), a)) * dt
+    new_p = p + v * dt - 0.5 * g * dt * dt + _mv(RT, _mv(xi2_so3(w, dt), a))
+    return new_q, new_p, new_v
+
+
+@njit(cache=True)
+def imu_mean_rk4(q, p, v, w1, a1, w2, a2, dt, g):
+    """RK4 on the relative quaternion, velocity and position; readings linear in time."""
+    RT0 = quat_2_rot(q).T.copy()
+    wm = 0.5 * (w1 + w2)
+    am = 0.5 * (a1 + a2)
+    dq0 = np.array([0.0, 0.0, 0.0, 1.0])
+    k1q = _omega_dq(w1, dq0) * dt
+    k1p = v * dt
+    k1v = (_mv(RT0, _mtv(quat_2_rot(dq0), a1)) - g) * dt
+    dq1 = quat_normalize(dq0 + 0.5 * k1q)
+    v1 = v + 0.5 * k1v
+    k2q = _omega_dq(wm, dq1) * dt
+    k2p = v1 * dt
+    k2v = (_mv(RT0, _mtv(quat_2_rot(dq1), am)) - g) * dt
+    dq2 = quat_normalize(dq0 + 0.5 * k2q)
+    v2 = v + 0.5 * k2v
+    k3q = _omega_dq(wm, dq2) * dt
+    k3p = v2 * dt
+    k3v = (_mv(RT0, _mtv(quat_2_rot(dq2), am)) - g) * dt
+    dq3 = quat_normalize(dq0 + k3q)
+    v3 = v + k3v
+    k4q = _omega_dq(w2, dq3) * dt
+    k4p = v3 * dt
+    k4v = (_mv(RT0, _mtv(quat_2_rot(dq3), a2)) - g) * dt
+    dq = quat_normalize(dq0 + (k1q + 2.0 * k2q + 2.0 * k3q + k4q) / 6.0)
+    new_q = quat_multiply(dq, q)
+    new_p = p + (k1p + 2.0 * k2p + 2.0 * k3p + k4p) / 6.0
+    new_v = v + (k1v + 2.0 * k2v + 2.0 * k3v + k4v) / 6.0
+    return new_q, new_p, new_v
+
+
+# ---------------------------------------------------------------- error-state transition
+@njit(cache=True)
+def _bg_coupling_integrand(w, a, tau):
+    """``exp([w tau]x) [a]x Jr(w tau) tau``: sensitivity of the integrated specific force."""
+    return _mm(_mm(exp_so3(w * tau), skew_x(a)), Jr_so3(w * tau)) * tau
+
+
+@njit(cache=True)
+def step_blocks(method, R_lin, p_lin, v_lin, new_q, new_p, new_v, w, a, dt, g, A):
+    """Non-trivial 3x3 blocks of one step's transition into ``A`` (8,3,3):
+    ``[tt, t_bg, p_t, p_bg, p_ba, v_t, v_bg, v_ba]``; the others are I, dt I or 0.
+
+    Linearized at ``(R_lin, p_lin, v_lin)`` (the first estimates with FEJ) and the new
+    estimate. Discrete uses the seed's Phi (exact for the zero-order-hold map); RK4 and
+    analytical add the within-step bias couplings of the constant-rate flow (integrals of
+    ``exp([w tau]x)`` in closed form or by Simpson's rule).
+    """
+    RT = R_lin.T.copy()
+    dR = _mm(quat_2_rot(new_q), RT)
+    A[0] = dR
+    A[1] = -_mm(dR, Jr_so3(-w * dt)) * dt
+    dp = new_p - p_lin - v_lin * dt + 0.5 * g * dt * dt
+    dv = new_v - v_lin + g * dt
+    A[2] = -_mm(skew_x(dp), RT)
+    A[5] = -_mm(skew_x(dv), RT)
+    if method == METHOD_DISCRETE:
+        A[3] = 0.0
+        A[6] = 0.0
+        A[4] = -0.5 * RT * dt * dt
+        A[7] = -RT * dt
+    else:
+        F_half = _bg_coupling_integrand(w, a, 0.5 * dt)
+        F_full = _bg_coupling_integrand(w, a, dt)
+        A[6] = _mm(RT, (4.0 * F_half + F_full) * (dt / 6.0))
+        A[3] = _mm(RT, F_half * (dt * dt / 3.0))
+        A[7] = -_mm(RT, Jl_so3(w * dt)) * dt
+        A[4] = -_mm(RT, xi2_so3(w, dt))
+
+
+@njit(cache=True)
+def phi_left_multiply(A, dt, M, out):
+    """``out = Phi M`` for a step transition ``Phi`` given by its blocks ``A`` (M is 15 x n)."""
+    n = M.shape[1]
+    for c in range(n):
+        for i in range(3):
+            st = 0.0
+            sp = M[3 + i, c] + dt * M[6 + i, c]
+            sv = M[6 + i, c]
+            for j in range(3):
+                mt = M[j, c]
+                mg = M[9 + j, c]
+                ma = M[12 + j, c]
+                st += A[0, i, j] * mt + A[1, i, j] * mg
+                sp += A[2, i, j] * mt + A[3, i, j] * mg + A[4, i, j] * ma
+                sv += A[5, i, j] * mt + A[6, i, j] * mg + A[7, i, j] * ma
+            out[i, c] = st
+            out[3 + i, c] = sp
+            out[6 + i, c] = sv
+            out[9 + i, c] = M[9 + i, c]
+            out[12 + i, c] = M[12 + i, c]
+
+
+@njit(cache=True)
+def step_phi_dense(A, dt):
+    """Dense 15x15 ``Phi`` of one step from its blocks (for tests and the general helper)."""
+    Phi = np.empty((15, 15))
+    phi_left_multiply(A, dt, np.eye(15), Phi)
+    return Phi
+
+
+@njit(cache=True)
+def step_noise(A, dt, noise):
+    """Discrete noise ``Qd = G diag(sw^2, sa^2, swb^2, sab^2)/dt G^T`` of one step.
+
+    ``G`` columns: gyro noise enters like the gyro bias (blocks t_bg, p_bg, v_bg), accel noise
+    like the accel bias (p_ba, v_ba), the bias random walks as ``dt I``.
+    """
+    sw2 = noise[0] * noise[0] / dt
+    sa2 = noise[1] * noise[1] / dt
+    Gg = np.zeros((9, 3))
+    Ga = np.zeros((9, 3))
+    for i in range(3):
+        for j in range(3):
+            Gg[i, j] = A[1, i, j]
+            Gg[3 + i, j] = A[3, i, j]
+            Gg[6 + i, j] = A[6, i, j]
+            Ga[3 + i, j] = A[4, i, j]
+            Ga[6 + i, j] = A[7, i, j]
+    Qd = np.zeros((15, 15))
+    for r in range(9):
+        for c in range(r, 9):
+            s = 0.0
+            for k in range(3):
+                s += sw2 * Gg[r, k] * Gg[c, k] + sa2 * Ga[r, k] * Ga[c, k]
+            Qd[r, c] = s
+            Qd[c, r] = s
+    for i in range(3):
+        Qd[9 + i, 9 + i] = noise[2] * noise[2] * dt
+        Qd[12 + i, 12 + i] = noise[3] * noise[3] * dt
+    return Qd
+
+
+@njit(cache=True)
+def propagate_imu_interval(x, x_fej, ts, wms, ams, gravity_mag, method, do_fej, noise):
+    """Integrate all IMU steps ``ts[k] -> ts[k+1]`` and accumulate the interval's transition.
+
+    Returns ``(x_new (16,), Phi (15x15), Qd (15x15))`` with ``P+ = Phi P Phi^T + Qd`` for the
+    IMU block. ``noise = [sigma_w, sigma_a, sigma_wb, sigma_ab]`` (continuous densities).
+    With ``do_fej`` the first step is linearized at ``x_fej`` (q, p, v), later steps at the
+    previous propagated estimate (which becomes the first estimate of the next state).
+    """
+    g = np.array([0.0, 0.0, gravity_mag])
+    q = x[0:4].copy()
+    p = x[4:7].copy()
+    v = x[7:10].copy()
+    bg = x[10:13].copy()
+    ba = x[13:16].copy()
+    if do_fej:
+        qL = x_fej[0:4].copy()
+        pL = x_fej[4:7].copy()
+        vL = x_fej[7:10].copy()
+    else:
+        qL = q.copy()
+        pL = p.copy()
+        vL = v.copy()
+    Phi = np.eye(15)
+    Qd = np.zeros((15, 15))
+    A = np.zeros((8, 3, 3))
+    T = np.empty((15, 15))
+    TT = np.empty((15, 15))
+    Phi_new = np.empty((15, 15))
+    for k in range(ts.shape[0] - 1):
+        dt = ts[k + 1] - ts[k]
+        w1 = wms[k] - bg
+        a1 = ams[k] - ba
+        if method == METHOD_RK4:
+            w2 = wms[k + 1] - bg
+            a2 = ams[k + 1] - ba
+            nq, np_, nv = imu_mean_rk4(q, p, v, w1, a1, w2, a2, dt, g)
+            w_lin = 0.5 * (w1 + w2)
+            a_lin = 0.5 * (a1 + a2)
+        elif method == METHOD_ANALYTICAL:
+            nq, np_, nv = imu_mean_analytical(q, p, v, w1, a1, dt, g)
+            w_lin = w1
+            a_lin = a1
+        else:
+            nq, np_, nv = imu_mean_discrete(q, p, v, w1, a1, dt, g)
+            w_lin = w1
+            a_lin = a1
+        step_blocks(method, quat_2_rot(qL), pL, vL, nq, np_, nv, w_lin, a_lin, dt, g, A)
+        phi_left_multiply(A, dt, Phi, Phi_new)
+        Phi[:, :] = Phi_new
+        phi_left_multiply(A, dt, Qd, T)
+        for i in range(15):
+            for j in range(15):
+                TT[i, j] = T[j, i]
+        phi_left_multiply(A, dt, TT, T)
+        Qk = step_noise(A, dt, noise)
+        for i in range(15):
+            for j in range(15):
+                Qd[i, j] = 0.5 * (T[i, j] + T[j, i]) + Qk[i, j]
+        q, p, v = nq, np_, nv
+        qL, pL, vL = nq, np_, nv
+    x_new = np.empty(16)
+    x_new[0:4] = q
+    x_new[4:7] = p
+    x_new[7:10] = v
+    x_new[10:13] = bg
+    x_new[13:16] = ba
+    return x_new, Phi, Qd
+
+
+@njit(cache=True)
+def apply_imu_propagation(P, i0, Phi, Qd):
+    """In place: ``P_II <- Phi P_II Phi^T + Qd`` and ``P_Ix <- Phi P_Ix`` (IMU rows at i0)."""
+    n = P.shape[0]
+    tmp = np.empty(15)
+    for c in range(n):
+        if i0 <= c < i0 + 15:
+            continue
+        for i in range(15):
+            s = 0.0
+            for k in range(15):
+                s += Phi[i, k] * P[i0 + k, c]
+            tmp[i] = s
+        for i in range(15):
+            P[i0 + i, c] = tmp[i]
+            P[c, i0 + i] = tmp[i]
+    PI = np.empty((15, 15))
+    for i in range(15):
+        for j in range(15):
+            s = 0.0
+            for k in range(15):
+                s += Phi[i, k] * P[i0 + k, i0 + j]
+            PI[i, j] = s
+    for i in range(15):
+        for j in range(i, 15):
+            s = 0.0
+            for k in range(15):
+                s += PI[i, k] * Phi[j, k]
+            s += 0.5 * (Qd[i, j] + Qd[j, i])
+            P[i0 + i, i0 + j] = s
+            P[i0 + j, i0 + i] = s
+
+
+# ---------------------------------------------------------------- linear algebra helpers
+@njit(cache=True)
+def givens_split(H_L, H_R, res):
+    """In place Givens QR of ``H_L`` (m x n, m >= n), the same rotations applied to ``H_R``
+    and ``res``: afterwards ``H_L[n:] = 0`` and ``H_L[:n]`` is upper triangular."""
+    m, n = H_L.shape
+    nr = H_R.shape[1]
+    for col in range(n):
+        for row in range(m - 1, col, -1):
+            a = H_L[row - 1, col]
+            b = H_L[row, col]
+            if b == 0.0:
+                continue
+            r = np.hypot(a, b)
+            c = a / r
+            s = b / r
+            for j in range(col, n):
+                x0 = H_L[row - 1, j]
+                x1 = H_L[row, j]
+                H_L[row - 1, j] = c * x0 + s * x1
+                H_L[row, j] = -s * x0 + c * x1
+            H_L[row, col] = 0.0
+            for j in range(nr):
+                x0 = H_R[row - 1, j]
+                x1 = H_R[row, j]
+                H_R[row - 1, j] = c * x0 + s * x1
+                H_R[row, j] = -s * x0 + c * x1
+            x0 = res[row - 1]
+            x1 = res[row]
+            res[row - 1] = c * x0 + s * x1
+            res[row] = -s * x0 + c * x1
+
+
+@njit(cache=True)
+def covariance_health(P, rows, rel_tol):
+    """First problem of ``P``: code 0 ok, 1 non-finite, 2 non-symmetric, 3 negative diagonal.
+
+    Checks the whole diagonal and the listed rows against their columns; the symmetry
+    tolerance is ``rel_tol * max(sqrt(P_ii P_jj), |P_ij|, |P_ji|)``. Returns (code, i, j).
+    """
+    n = P.shape[0]
+    for i in range(n):
+        d = P[i, i]
+        if not np.isfinite(d):
+            return 1, i, i
+        if d < 0.0:
+            return 3, i, i
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        for j in range(n):
+            a = P[i, j]
+            b = P[j, i]
+            if not np.isfinite(a):
+                return 1, i, j
+            if not np.isfinite(b):
+                return 1, j, i
+            diff = abs(a - b)
+            if diff > 0.0:
+                scale = np.sqrt(P[i, i] * P[j, j])
+                if abs(a) > scale:
+                    scale = abs(a)
+                if abs(b) > scale:
+                    scale = abs(b)
+                if diff > rel_tol * scale:
+                    return 2, i, j
+    return 0, -1, -1

@@ -1,0 +1,215 @@
+"""IMU propagation of the state mean and covariance (discrete / RK4 / analytical, FEJ)."""
+import warnings
+from collections import namedtuple
+
+import numpy as np
+
+from ..utils.sensor_calib import ImuNoises
+from . import kernels
+from .options import INTEGRATION_METHODS
+from .state_helper import StateHelper
+
+ImuData = namedtuple("ImuData", ["t", "wm", "am"])
+ImuData.__doc__ = "IMU readings: times (N,), gyroscope (N,3) and accelerometer (N,3)."
+
+
+def _interp(t_a, t_b, x_a, x_b, t):
+    lam = (t - t_a) / (t_b - t_a)
+    return (1.0 - lam) * x_a + lam * x_b
+
+
+def select_imu_readings(imu_data, t0, t1, warn=True):
+    """Readings to integrate over ``[t0, t1]``: those strictly inside, plus the readings
+    linearly interpolated at ``t0`` and ``t1`` (zero-order hold with a warning where the
+    buffer does not cover the interval). Returns :class:`ImuData` with ``t[0] = t0`` and
+    ``t[-1] = t1`` and strictly increasing times (steps below 1e-12 s are dropped)."""
+    ts, wm, am = (np.asarray(a, dtype=np.float64) for a in imu_data)
+    if ts.shape[0] == 0:
+        raise ValueError(f"select_imu_readings: no IMU data to propagate from {t0} to {t1}")
+    if not t1 > t0:
+        raise ValueError(f"select_imu_readings: need t1 > t0, got t0={t0}, t1={t1}")
+
+    def value_at(t):
+        j = int(np.searchsorted(ts, t, side="left"))
+        if j < ts.shape[0] and ts[j] == t:
+            return wm[j], am[j]
+        if j == 0 or j == ts.shape[0]:
+            k = 0 if j == 0 else ts.shape[0] - 1
+            if warn:
+                warnings.warn(f"select_imu_readings: IMU buffer [{ts[0]:.6f}, {ts[-1]:.6f}] does "
+                              f"not cover t={t:.6f} (interval [{t0:.6f}, {t1:.6f}]); holding "
+                              "the nearest reading", RuntimeWarning, stacklevel=3)
+            return wm[k], am[k]
+        return (_interp(ts[j - 1], ts[j], wm[j - 1], wm[j], t),
+                _interp(ts[j - 1], ts[j], am[j - 1], am[j], t))
+
+    lo = int(np.searchsorted(ts, t0, side="right"))
+    hi = int(np.searchsorted(ts, t1, side="left"))
+    w0, a0 = value_at(t0)
+    w1, a1 = value_at(t1)
+    t_sel = np.concatenate([[t0], ts[lo:hi], [t1]])
+    w_sel = np.vstack([w0[None], wm[lo:hi], w1[None]])
+    a_sel = np.vstack([a0[None], am[lo:hi], a1[None]])
+    keep = [0]
+    for i in range(1, t_sel.shape[0]):
+        if t_sel[i] - t_sel[keep[-1]] >= 1e-12:
+            keep.append(i)
+        elif i == t_sel.shape[0] - 1 and len(keep) > 1:
+            keep[-1] = i  # keep the exact end time
+    if len(keep) < 2:
+        raise ValueError(f"select_imu_readings: interval [{t0}, {t1}] is too short")
+    return ImuData(np.ascontiguousarray(t_sel[keep]), np.ascontiguousarray(w_sel[keep]),
+                   np.ascontiguousarray(a_sel[keep]))
+
+
+class Propagator:
+    """Propagates the IMU state and covariance with buffered IMU readings.
+
+    ``integration`` is one of ``discrete``, ``rk4``, ``analytical``. With ``do_fej`` the
+    transition is linearized at the first estimates (the previous propagated q, p, v).
+    ``state.timestamp`` is on the camera clock; the IMU clock time of the state is
+    ``state.timestamp + last_prop_time_offset``.
+    """
+
+    def __init__(self, noises=None, gravity_mag=9.81, integration="rk4", do_fej=True):
+        self.noises = noises if noises is not None else ImuNoises()
+        if integration not in INTEGRATION_METHODS:
+            raise ValueError(f"Propagator: integration {integration!r} not in {INTEGRATION_METHODS}")
+        if not (np.isfinite(gravity_mag) and gravity_mag > 0):
+            raise ValueError(f"Propagator: gravity_mag must be positive, got {gravity_mag}")
+        self.gravity_mag = float(gravity_mag)
+        self.integration = integration
+        self.method_code = kernels.METHOD_CODES[integration]
+        self.do_fej = bool(do_fej)
+        self.last_prop_time_offset = None
+        self._cap = 1024
+        self._t = np.empty(self._cap)
+        self._w = np.empty((self._cap, 3))
+        self._a = np.empty((self._cap, 3))
+        self._start = 0
+        self._end = 0
+
+    # ------------------------------------------------------------------ buffer
+    @property
+    def noise_vector(self):
+        n = self.noises
+        return np.array([n.sigma_w, n.sigma_a, n.sigma_wb, n.sigma_ab], dtype=np.float64)
+
+    @property
+    def imu_data(self):
+        """Buffered readings as :class:`ImuData` (views, do not modify)."""
+        s, e = self._start, self._end
+        return ImuData(self._t[s:e], self._w[s:e], self._a[s:e])
+
+    def _reserve(self, extra):
+        count = self._end - self._start
+        if self._end + extra <= self._cap:
+            return
+        cap = max(self._cap, 2 * (count + extra))
+        t, w, a = np.empty(cap), np.empty((cap, 3)), np.empty((cap, 3))
+        t[:count] = self._t[self._start:self._end]
+        w[:count] = self._w[self._start:self._end]
+        a[:count] = self._a[self._start:self._end]
+        self._t, self._w, self._a, self._cap = t, w, a, cap
+        self._start, self._end = 0, count
+
+    def feed_imu(self, t, wm, am, oldest_time=-1.0):
+        """Append one reading; drop readings older than ``oldest_time - 0.1`` s."""
+        self.feed_imu_batch(np.array([t], dtype=np.float64), np.reshape(wm, (1, 3)),
+                            np.reshape(am, (1, 3)), oldest_time)
+
+    def feed_imu_batch(self, ts, wms, ams, oldest_time=-1.0):
+        """Append readings (times strictly increasing and after the buffered ones)."""
+        ts = np.asarray(ts, dtype=np.float64).reshape(-1)
+        wms = np.asarray(wms, dtype=np.float64).reshape(-1, 3)
+        ams = np.asarray(ams, dtype=np.float64).reshape(-1, 3)
+        if wms.shape[0] != ts.shape[0] or ams.shape[0] != ts.shape[0]:
+            raise ValueError(f"feed_imu: {ts.shape[0]} times but {wms.shape[0]} gyro and "
+                             f"{ams.shape[0]} accel readings")
+        bad = ~(np.isfinite(ts) & np.all(np.isfinite(wms), axis=1) & np.all(np.isfinite(ams), axis=1))
+        if np.any(bad):
+            raise ValueError(f"feed_imu: non-finite IMU reading at t={float(ts[np.argmax(bad)])!r}")
+        prev = np.concatenate([[self._t[self._end - 1]] if self._end > self._start else [-np.inf],
+                               ts[:-1]])
+        nonincr = ts <= prev
+        if np.any(nonincr):
+            k = int(np.argmax(nonincr))
+            raise ValueError(f"feed_imu: non-increasing IMU time t={float(ts[k])!r} (previous "
+                             f"{float(prev[k])!r})")
+        self._reserve(ts.shape[0])
+        e = self._end
+        self._t[e:e + ts.shape[0]] = ts
+        self._w[e:e + ts.shape[0]] = wms
+        self._a[e:e + ts.shape[0]] = ams
+        self._end += ts.shape[0]
+        if oldest_time is not None and oldest_time > 0:
+            s = self._start + int(np.searchsorted(self._t[self._start:self._end],
+                                                  oldest_time - 0.1, side="left"))
+            self._start = min(s, self._end)
+
+    select_imu_readings = staticmethod(select_imu_readings)
+
+    # ------------------------------------------------------------------ propagation
+    def _interval(self, state, timestamp):
+        t_off_old = (self.last_prop_time_offset if self.last_prop_time_offset is not None
+                     else float(state.calib_dt_CAMtoIMU.value[0]))
+        t_off_new = float(state.calib_dt_CAMtoIMU.value[0])
+        if timestamp == state.timestamp:
+            raise ValueError(f"propagate: state is already at time {timestamp}")
+        if timestamp < state.timestamp:
+            raise ValueError(f"propagate: cannot propagate backwards from {state.timestamp} "
+                             f"to {timestamp}")
+        return state.timestamp + t_off_old, timestamp + t_off_new, t_off_new
+
+    def propagate(self, state, timestamp):
+        """Propagate the state (mean and covariance) to camera-clock time ``timestamp``
+        without cloning. Returns the bias-corrected angular velocity at the end."""
+        t0, t1, t_off_new = self._interval(state, timestamp)
+        if not t1 > t0:
+            raise ValueError(f"propagate: IMU-clock interval [{t0}, {t1}] is empty (time "
+                             "offset change larger than the frame interval)")
+        data = select_imu_readings(self.imu_data, t0, t1)
+        imu = state.imu
+        x_new, Phi, Qd = kernels.propagate_imu_interval(
+            imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
+            self.do_fej, self.noise_vector)
+        kernels.apply_imu_propagation(state.Cov, imu.id, Phi, Qd)
+        imu.set_value(x_new)
+        imu.set_fej(x_new)
+        state.timestamp = float(timestamp)
+        self.last_prop_time_offset = t_off_new
+        StateHelper.check_covariance(state, f"IMU propagation to t={timestamp:.6f}")
+        return data.wm[-1] - imu.bias_g()
+
+    def propagate_and_clone(self, state, timestamp):
+        """Propagate to camera time ``timestamp`` (IMU time ``timestamp + t_d``) and add the
+        stochastic clone ``clones_IMU[timestamp]``."""
+        last_w = self.propagate(state, timestamp)
+        StateHelper.augment_clone(state, last_w)
+        return last_w
+
+    def fast_state_propagate(self, state, timestamp):
+        """Predict the IMU at camera-clock ``timestamp`` without changing the state.
+
+        Returns ``(state_plus, cov)``: ``state_plus = [q_GtoI (4), p_IinG (3), v_IinG (3),
+        w (3)]`` with ``w`` the bias-corrected angular velocity, and the 12x12 covariance of
+        ``[dtheta, dp, dv, dw]`` (``dw = -dbg`` plus the gyro white noise of the last step).
+        """
+        t0, t1, _ = self._interval(state, timestamp)
+        imu = state.imu
+        i0 = imu.id
+        P = np.ascontiguousarray(state.Cov[i0:i0 + 15, i0:i0 + 15])
+        data = select_imu_readings(self.imu_data, t0, t1)
+        x_new, Phi, Qd = kernels.propagate_imu_interval(
+            imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
+            self.do_fej, self.noise_vector)
+        kernels.apply_imu_propagation(P, 0, Phi, Qd)
+        w = data.wm[-1] - x_new[10:13]
+        state_plus = np.concatenate([x_new[0:10], w])
+        J = np.zeros((12, 15))
+        J[0:9, 0:9] = np.eye(9)
+        J[9:12, 9:12] = -np.eye(3)
+        cov = J @ P @ J.T
+        dt_last = data.t[-1] - data.t[-2] if data.t.shape[0] > 1 else 1.0 / max(self.noises.update_rate, 1.0)
+        cov[9:12, 9:12] += self.noises.sigma_w ** 2 / dt_last * np.eye(3)
+        return state_plus, 0.5 * (cov + cov.T)

@@ -1,0 +1,337 @@
+"""EKF operations on a :class:`State`: propagation, update, marginalization, cloning and
+delayed initialization, with covariance health checks."""
+import functools
+
+import numpy as np
+import scipy.linalg
+
+from ..types import Landmark, PoseJPL, Type
+from . import kernels
+from .errors import CovarianceError
+
+_CHECK_NAMES = {1: "non-finite", 2: "non-symmetric", 3: "negative diagonal"}
+SYMMETRY_REL_TOL = 1e-6
+
+
+@functools.lru_cache(maxsize=1)
+def chi2_table():
+    """95th percentiles of the chi-squared distribution for 1..1000 dof (index = dof)."""
+    from scipy.stats import chi2
+    table = np.empty(1001)
+    table[0] = 0.0
+    table[1:] = chi2.ppf(0.95, np.arange(1, 1001))
+    return table
+
+
+def chi2_95(dof):
+    """95th percentile of chi2(dof) (table up to 1000 dof)."""
+    dof = int(dof)
+    if dof <= 0:
+        return 0.0
+    if dof <= 1000:
+        return float(chi2_table()[dof])
+    from scipy.stats import chi2
+    return float(chi2.ppf(0.95, dof))
+
+
+def _indices(variables, what):
+    """Covariance indices of a list of variables (in order), validating their ids."""
+    idx = []
+    for var in variables:
+        if not isinstance(var, Type):
+            raise TypeError(f"{what}: expected Type variables, got {type(var).__name__}")
+        if var.id < 0:
+            raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
+        idx.extend(range(var.id, var.id + var.size))
+    return np.asarray(idx, dtype=np.int64)
+
+
+def _find_owner(state, var):
+    """The top-level variable of ``state.variables`` that is ``var`` or contains it."""
+    for top in state.variables:
+        if top is var or top.check_if_subvariable(var) is not None:
+            return top
+    return None
+
+
+class StateHelper:
+    """Static EKF helpers (names follow OpenVINS's StateHelper)."""
+
+    _rng = np.random.default_rng(12345)  # rows sampled by the cheap symmetry check
+
+    # ------------------------------------------------------------------ health
+    @staticmethod
+    def check_covariance(state, where="", full=False):
+        """Raise :class:`CovarianceError` if the covariance has a non-finite entry, a negative
+        diagonal or an asymmetry beyond ``SYMMETRY_REL_TOL`` (relative).
+
+        The whole diagonal is always checked; symmetry and finiteness of off-diagonal entries on
+        8 random rows, or on all rows with ``full=True``.
+        """
+        P = state.Cov
+        n = P.shape[0]
+        if P.ndim != 2 or P.shape[1] != n:
+            raise CovarianceError("shape", 0, 0, "state", where, f"Cov has shape {P.shape}")
+        if full or n <= 8:
+            rows = np.arange(n, dtype=np.int64)
+        else:
+            rows = StateHelper._rng.choice(n, size=8, replace=False).astype(np.int64)
+        code, i, j = kernels.covariance_health(np.ascontiguousarray(P), rows, SYMMETRY_REL_TOL)
+        if code != 0:
+            var = state.variable_at_row(i)
+            name = state.variable_name(var) if var is not None else "no variable"
+            raise CovarianceError(_CHECK_NAMES[code], i, j, name, where,
+                                  f"P[{i},{j}]={P[i, j]!r}, P[{j},{i}]={P[j, i]!r}")
+
+    # ------------------------------------------------------------------ propagation
+    @staticmethod
+    def EKFPropagation(state, order_NEW, order_OLD, Phi, Q):
+        """General linear propagation: new-order error = Phi (old-order error) + noise(Q).
+
+        ``Phi`` is (sum of new sizes) x (sum of old sizes); ``Q`` is the new-order noise. The
+        variables in ``order_NEW`` must already be in the covariance (they are overwritten,
+        with their cross-covariances to every other variable).
+        """
+        idx_new = _indices(order_NEW, "EKFPropagation(order_NEW)")
+        idx_old = _indices(order_OLD, "EKFPropagation(order_OLD)")
+        Phi = np.asarray(Phi, dtype=np.float64)
+        Q = np.asarray(Q, dtype=np.float64)
+        if Phi.shape != (idx_new.size, idx_old.size):
+            raise ValueError(f"EKFPropagation: Phi must be {(idx_new.size, idx_old.size)}, "
+                             f"got {Phi.shape}")
+        if Q.shape != (idx_new.size, idx_new.size):
+            raise ValueError(f"EKFPropagation: Q must be {(idx_new.size, idx_new.size)}, "
+                             f"got {Q.shape}")
+        P = state.Cov
+        cov_phiT = P[:, idx_old] @ Phi.T                 # n x new
+        new_block = Phi @ cov_phiT[idx_old, :] + Q
+        P[idx_new, :] = cov_phiT.T
+        P[:, idx_new] = cov_phiT
+        P[np.ix_(idx_new, idx_new)] = 0.5 * (new_block + new_block.T)
+        StateHelper.check_covariance(state, "EKFPropagation")
+
+    # ------------------------------------------------------------------ update
+    @staticmethod
+    def EKFUpdate(state, H_order, H, res, R):
+        """EKF update with a Jacobian ``H`` whose columns are the variables of ``H_order``.
+
+        ``P H^T`` is formed from the touched columns only; the covariance update
+        ``P -= P H^T S^-1 H P`` is written as ``W W^T`` with ``W = P H^T L^-T`` (``S = L L^T``),
+        symmetric by construction. The correction is applied to every variable in
+        ``state.variables`` (and camera objects are refreshed when intrinsics are estimated).
+        """
+        idx = _indices(H_order, "EKFUpdate(H_order)")
+        H = np.atleast_2d(np.asarray(H, dtype=np.float64))
+        res = np.asarray(res, dtype=np.float64).reshape(-1)
+        R = np.atleast_2d(np.asarray(R, dtype=np.float64))
+        m = res.shape[0]
+        if H.shape != (m, idx.size):
+            raise ValueError(f"EKFUpdate: H must be {(m, idx.size)} (rows of res x H_order "
+                             f"sizes), got {H.shape}")
+        if R.shape != (m, m):
+            raise ValueError(f"EKFUpdate: R must be {(m, m)}, got {R.shape}")
+        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(res)) and np.all(np.isfinite(R))):
+            raise ValueError("EKFUpdate: H, res or R contains a non-finite value")
+        P = state.Cov
+        M = P[:, idx] @ H.T                          # P H^T  (n x m)
+        S = H @ M[idx, :] + R
+        S = 0.5 * (S + S.T)
+        try:
+            L = np.linalg.cholesky(S)
+        except np.linalg.LinAlgError as exc:
+            raise CovarianceError("innovation not positive definite", 0, 0, "EKFUpdate",
+                                  "EKFUpdate", str(exc)) from exc
+        W = scipy.linalg.solve_triangular(L, M.T, lower=True, check_finite=False).T  # n x m
+        z = scipy.linalg.solve_triangular(L, res, lower=True, check_finite=False)
+        dx = W @ z
+        P -= W @ W.T
+        StateHelper.check_covariance(state, "EKFUpdate")
+        StateHelper._apply_correction(state, dx)
+
+    @staticmethod
+    def _apply_correction(state, dx):
+        for var in state.variables:
+            var.update(dx[var.id:var.id + var.size])
+        if state.options.do_calib_camera_intrinsics:
+            for cid, intr in state.cam_intrinsics.items():
+                state.cam_intrinsics_cameras[cid].set_value(intr.value)
+
+    # ------------------------------------------------------------------ covariance access
+    @staticmethod
+    def get_marginal_covariance(state, small_variables):
+        """Covariance of the listed variables (in the given order)."""
+        idx = _indices(small_variables, "get_marginal_covariance")
+        return state.Cov[np.ix_(idx, idx)].copy()
+
+    @staticmethod
+    def get_full_covariance(state):
+        return state.Cov.copy()
+
+    # ------------------------------------------------------------------ structure
+    @staticmethod
+    def marginalize(state, marg):
+        """Remove a top-level variable from the covariance and from ``state.variables``."""
+        if not any(v is marg for v in state.variables):
+            owner = _find_owner(state, marg)
+            if owner is not None:
+                raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
+                                 f"{state.variable_name(owner)}; only whole variables can be "
+                                 "marginalized")
+            raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+        i0, size = marg.id, marg.size
+        n = state.Cov.shape[0]
+        keep = np.concatenate([np.arange(0, i0), np.arange(i0 + size, n)])
+        state.Cov = np.ascontiguousarray(state.Cov[np.ix_(keep, keep)])
+        remaining = []
+        for var in state.variables:
+            if var is marg:
+                continue
+            if var.id > i0:
+                var.set_local_id(var.id - size)
+            remaining.append(var)
+        state.variables = remaining
+        marg.set_local_id(-1)
+
+    @staticmethod
+    def clone(state, variable_to_clone):
+        """Stochastic clone: append a copy of the variable (or sub-variable) with its full
+        cross-covariance; returns the new variable (already in ``state.variables``)."""
+        owner = _find_owner(state, variable_to_clone)
+        if owner is None:
+            raise ValueError(f"clone: {variable_to_clone!r} is not (part of) a variable of the state")
+        i0, size = variable_to_clone.id, variable_to_clone.size
+        n = state.Cov.shape[0]
+        P = np.empty((n + size, n + size))
+        P[:n, :n] = state.Cov
+        P[n:, :n] = state.Cov[i0:i0 + size, :]
+        P[:n, n:] = state.Cov[:, i0:i0 + size]
+        P[n:, n:] = state.Cov[i0:i0 + size, i0:i0 + size]
+        state.Cov = P
+        new_var = variable_to_clone.clone()
+        new_var.set_local_id(n)
+        state.variables.append(new_var)
+        return new_var
+
+    @staticmethod
+    def initialize(state, new_variable, H_order, H_R, H_L, R, res, chi_2_mult):
+        """Delayed initialization of ``new_variable`` from ``res = H_R x~ + H_L f~ + n``.
+
+        Givens QR on ``H_L`` splits the system into the invertible part (first ``size`` rows)
+        and the remaining rows, which do not depend on the new variable. The remaining rows must
+        pass a chi2 test (95th percentile of chi2(rows) times ``chi_2_mult``); then the variable
+        is added with :meth:`initialize_invertible` and the remaining rows update the state.
+        ``R`` must be isotropic (``sigma^2 I``), as the rotations then leave it unchanged.
+        Returns False (state untouched) when the chi2 test fails.
+        """
+        if any(v is new_variable for v in state.variables):
+            raise ValueError("initialize: the variable is already in the state")
+        H_R = np.array(H_R, dtype=np.float64, order="C")
+        H_L = np.array(H_L, dtype=np.float64, order="C")
+        res = np.array(res, dtype=np.float64).reshape(-1)
+        R = np.atleast_2d(np.asarray(R, dtype=np.float64))
+        m = res.shape[0]
+        nf = new_variable.size
+        if H_L.shape != (m, nf):
+            raise ValueError(f"initialize: H_L must be {(m, nf)}, got {H_L.shape}")
+        if H_R.shape[0] != m:
+            raise ValueError(f"initialize: H_R must have {m} rows, got {H_R.shape}")
+        if m < nf:
+            raise ValueError(f"initialize: need at least {nf} rows, got {m}")
+        if R.shape != (m, m) or not np.array_equal(R, R[0, 0] * np.eye(m)):
+            raise ValueError("initialize: R must be isotropic sigma^2 I of size "
+                             f"{(m, m)} (got shape {R.shape})")
+        idx = _indices(H_order, "initialize(H_order)")
+        if H_R.shape[1] != idx.size:
+            raise ValueError(f"initialize: H_R must have {idx.size} columns, got {H_R.shape[1]}")
+        kernels.givens_split(H_L, H_R, res)
+        H_x_init, H_f_init, res_init = H_R[:nf], H_L[:nf, :nf], res[:nf]
+        H_up, res_up = H_R[nf:], res[nf:]
+        sigma2 = R[0, 0]
+        if H_up.shape[0] > 0:
+            P_small = state.Cov[np.ix_(idx, idx)]
+            S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
+            chi2 = float(res_up @ np.linalg.solve(S, res_up))
+            if chi2 > chi_2_mult * chi2_95(H_up.shape[0]):
+                return False
+        StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
+                                          sigma2 * np.eye(nf), res_init)
+        if H_up.shape[0] > 0:
+            StateHelper.EKFUpdate(state, H_order, H_up, res_up, sigma2 * np.eye(H_up.shape[0]))
+        return True
+
+    @staticmethod
+    def initialize_invertible(state, new_variable, H_order, H_R, H_L, R, res):
+        """Add ``new_variable`` from a square invertible system ``res = H_R x~ + H_L f~ + n``:
+        ``P_ff = H_L^-1 (H_R P H_R^T + R) H_L^-T``, ``P_xf = -P H_R^T H_L^-T``, and
+        ``f <- f + H_L^-1 res``. Any SPD ``R`` is accepted here (no isotropy needed)."""
+        if any(v is new_variable for v in state.variables):
+            raise ValueError("initialize_invertible: the variable is already in the state")
+        idx = _indices(H_order, "initialize_invertible(H_order)")
+        H_R = np.atleast_2d(np.asarray(H_R, dtype=np.float64))
+        H_L = np.atleast_2d(np.asarray(H_L, dtype=np.float64))
+        res = np.asarray(res, dtype=np.float64).reshape(-1)
+        R = np.atleast_2d(np.asarray(R, dtype=np.float64))
+        nf = new_variable.size
+        if H_L.shape != (nf, nf):
+            raise ValueError(f"initialize_invertible: H_L must be {(nf, nf)}, got {H_L.shape}")
+        if H_R.shape != (nf, idx.size) or res.shape[0] != nf or R.shape != (nf, nf):
+            raise ValueError(f"initialize_invertible: shapes H_R {H_R.shape}, res {res.shape}, "
+                             f"R {R.shape} do not match ({nf}, {idx.size})")
+        P = state.Cov
+        n = P.shape[0]
+        M_a = P[:, idx] @ H_R.T                       # n x nf
+        M = H_R @ M_a[idx, :] + R
+        H_Linv = np.linalg.inv(H_L)
+        P_LL = H_Linv @ M @ H_Linv.T
+        P_new = np.empty((n + nf, n + nf))
+        P_new[:n, :n] = P
+        P_new[:n, n:] = -M_a @ H_Linv.T
+        P_new[n:, :n] = P_new[:n, n:].T
+        P_new[n:, n:] = 0.5 * (P_LL + P_LL.T)
+        state.Cov = P_new
+        new_variable.update(H_Linv @ res)
+        new_variable.set_local_id(n)
+        state.variables.append(new_variable)
+        StateHelper.check_covariance(state, "initialize_invertible")
+
+    # ------------------------------------------------------------------ clones
+    @staticmethod
+    def augment_clone(state, last_w):
+        """Clone the IMU pose at ``state.timestamp`` into ``clones_IMU[state.timestamp]``.
+
+        With time-offset calibration the clone depends on the offset:
+        ``d clone / d t_d = [last_w (bias-corrected angular velocity); v_IinG]``.
+        """
+        if state.timestamp in state.clones_IMU:
+            raise ValueError(f"augment_clone: a clone at time {state.timestamp} already exists")
+        pose = StateHelper.clone(state, state.imu.pose())
+        state.clones_IMU[state.timestamp] = pose
+        if state.options.do_calib_camera_timeoffset:
+            dnc_dt = np.concatenate([np.asarray(last_w, dtype=np.float64).reshape(3),
+                                     state.imu.vel()])
+            P = state.Cov
+            tid = state.calib_dt_CAMtoIMU.id
+            i0 = pose.id
+            P[:, i0:i0 + 6] += np.outer(P[:, tid], dnc_dt)
+            P[i0:i0 + 6, :] += np.outer(dnc_dt, P[tid, :])
+        StateHelper.check_covariance(state, "augment_clone")
+        return pose
+
+    @staticmethod
+    def marginalize_old_clone(state):
+        """Marginalize the oldest clone when there are more than ``max_clone_size``."""
+        if len(state.clones_IMU) > state.options.max_clone_size:
+            t_old = state.margtimestep()
+            StateHelper.marginalize(state, state.clones_IMU[t_old])
+            del state.clones_IMU[t_old]
+
+    @staticmethod
+    def marginalize_slam(state):
+        """Marginalize the SLAM landmarks flagged ``should_marg`` (never ArUco ids, i.e. ids
+        below ``4 * max_aruco_features``)."""
+        limit = 4 * state.options.max_aruco_features
+        for featid in list(state.features_SLAM):
+            lm = state.features_SLAM[featid]
+            if lm.should_marg and lm.featid >= limit:
+                StateHelper.marginalize(state, lm)
+                del state.features_SLAM[featid]

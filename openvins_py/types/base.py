@@ -1,0 +1,81 @@
+"""Base class of every estimator variable (a block of the error state)."""
+import numpy as np
+
+
+def _frozen(values, expected_len, owner, what):
+    """Contiguous float64 read-only copy of ``values`` with a length check."""
+    arr = np.array(values, dtype=np.float64).reshape(-1)
+    if arr.shape[0] != expected_len:
+        raise ValueError(f"{owner}.{what}: expected {expected_len} values, got shape "
+                         f"{np.shape(values)}")
+    arr = np.ascontiguousarray(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+class Type:
+    """A variable of the filter state.
+
+    ``id`` is the first row of the variable in the state covariance (-1 when the variable is
+    not in the covariance), ``size`` the number of error-state dofs, ``value`` the current
+    estimate and ``fej`` the first-estimate (FEJ) linearization point. ``value`` and ``fej``
+    are read-only float64 arrays: change them through :meth:`set_value`, :meth:`set_fej` or
+    :meth:`update` so that sub-variables stay consistent.
+    """
+
+    def __init__(self, size, value_len):
+        self._id = -1
+        self._size = int(size)
+        self._value_len = int(value_len)
+        self._value = _frozen(np.zeros(value_len), value_len, type(self).__name__, "value")
+        self._fej = self._value
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def id(self):
+        return self._id
+
+    @property
+    def size(self):
+        return self._size
+
+    @property
+    def value(self):
+        return self._value
+
+    @property
+    def fej(self):
+        return self._fej
+
+    # ------------------------------------------------------------------ mutation
+    def set_local_id(self, new_id):
+        """Set the covariance row of this variable (and of its sub-variables)."""
+        self._id = int(new_id)
+
+    def set_value(self, new_value):
+        self._value = _frozen(new_value, self._value_len, type(self).__name__, "set_value")
+
+    def set_fej(self, new_value):
+        self._fej = _frozen(new_value, self._value_len, type(self).__name__, "set_fej")
+
+    def update(self, dx):
+        """Apply an error-state correction ``dx`` (length ``size``)."""
+        raise NotImplementedError
+
+    def _check_dx(self, dx):
+        dx = np.asarray(dx, dtype=np.float64).reshape(-1)
+        if dx.shape[0] != self._size:
+            raise ValueError(f"{type(self).__name__}.update: dx must have {self._size} entries, "
+                             f"got {dx.shape[0]}")
+        return dx
+
+    def clone(self):
+        """Deep copy with the same id, value and fej (sub-variables are copied too)."""
+        raise NotImplementedError
+
+    def check_if_subvariable(self, var):
+        """Return ``var`` if it is one of this variable's sub-variables, else ``None``."""
+        return None
+
+    def __repr__(self):
+        return f"{type(self).__name__}(id={self._id}, size={self._size}, value={self._value})"

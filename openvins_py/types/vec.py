@@ -1,0 +1,22 @@
+"""Additive vector variable."""
+import numpy as np
+
+from .base import Type
+
+
+class Vec(Type):
+    """Euclidean vector of dimension ``dim``; the error is additive."""
+
+    def __init__(self, dim):
+        super().__init__(dim, dim)
+
+    def update(self, dx):
+        dx = self._check_dx(dx)
+        self.set_value(self._value + dx)
+
+    def clone(self):
+        out = Vec(self._size)
+        out.set_value(self._value)
+        out.set_fej(self._fej)
+        out.set_local_id(self._id)
+        return out
