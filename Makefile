@@ -25,3 +25,6 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+trajectories: $(STAMP)
+	$(PY) scripts/make_trajectories.py

@@ -195,7 +195,9 @@ def exp_so3(w):
         B = 0.5 - theta * theta / 24.0
     else:
         A = np.sin(theta) / theta
-        B = (1.0 - np.cos(theta)) / (theta * theta)
+        # 2 sin^2(t/2) / t^2 == (1 - cos t) / t^2 without the cancellation at small t.
+        h = np.sin(0.5 * theta) / theta
+        B = 2.0 * h * h
     return np.eye(3) + A * W + B * (W @ W)
 
 
@@ -239,12 +241,14 @@ def Jl_so3(w):
     """Left Jacobian of SO(3): ``exp(w + dw) ~ exp(Jl(w) dw) exp(w)``."""
     theta = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     W = skew_x(w)
-    if theta < 1e-5:
-        A = 0.5 - theta * theta / 24.0
-        B = 1.0 / 6.0 - theta * theta / 120.0
+    t2 = theta * theta
+    h = np.sin(0.5 * theta) / theta if theta > 0.0 else 0.5
+    A = 2.0 * h * h  # (1 - cos t) / t^2 without cancellation
+    if theta < 1e-2:
+        # (t - sin t) / t^3 by its series: the closed form cancels catastrophically here.
+        B = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0 - t2 * t2 * t2 / 362880.0
     else:
-        A = (1.0 - np.cos(theta)) / (theta * theta)
-        B = (theta - np.sin(theta)) / (theta * theta * theta)
+        B = (theta - np.sin(theta)) / (t2 * theta)
     return np.eye(3) + A * W + B * (W @ W)
 
 

@@ -132,3 +132,18 @@ def test_se3_exp_log_round_trip(rng):
         np.testing.assert_allclose(qo.log_se3(T), v, atol=1e-9)
     v = np.array([1e-10, 0, 0, 1.0, 2.0, 3.0])
     np.testing.assert_allclose(qo.exp_se3(v)[:3, 3], v[3:], atol=1e-9)
+
+
+@pytest.mark.parametrize("angle", [1e-9, 1e-7, 1e-6, 1e-4, 1e-3, 5e-3, 1e-2, 2e-2])
+def test_small_angle_first_order_coefficients_keep_relative_precision(angle):
+    # The [w]x coefficient of Jl is (1 - cos t)/t^2; the naive formula loses ~1e-16/t^2.
+    w = np.array([angle, 0.0, 0.0])
+    t = np.longdouble(angle)
+    A_ref = float(1 / np.longdouble(2) - t**2 / 24 + t**4 / 720 - t**6 / 40320)
+    A_jl = qo.Jl_so3(w)[2, 1] / angle
+    assert abs(A_jl - A_ref) / A_ref < 1e-13
+    # exp_so3's [w]x^2 coefficient seen through an off-diagonal entry of a generic axis.
+    w = angle * np.array([0.6, 0.8, 0.0])
+    R = qo.exp_so3(w)
+    W2 = qo.skew_x(w) @ qo.skew_x(w)
+    assert abs(R[0, 1] - (-0.0) - A_ref * W2[0, 1]) <= 1e-13 * abs(A_ref * W2[0, 1]) + 1e-300
