@@ -24,11 +24,17 @@ of each stationary stretch; reported: detection latency after the motion starts,
 """
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# Small dense LAPACK calls (QR, Cholesky of ~100x100) are 10-100x slower with OpenBLAS
+# threads on a shared machine: run BLAS single-threaded unless the caller says otherwise.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -63,6 +69,8 @@ def _load(args):
         opts.sim.max_cameras = 1
     if args.static:
         opts.sim.sim_distance_threshold = 0.0  # keep the stationary start
+    if args.max_features is not None:
+        opts.init.init_max_features = int(args.max_features)
     return opts, traj
 
 
@@ -110,7 +118,12 @@ class SimData:
         m = (self.imu[:, 0] >= t0 - 0.1) & (self.imu[:, 0] <= t_end + 1e-9)
         return np.ascontiguousarray(self.imu[m]), feats, ks
 
-    def true_rotation_deg(self, ks):
+    def true_rotation_deg(self, k_end, window_time, num_pose):
+        """Largest true rotation from the first of the ``num_pose`` evenly spaced frames of
+        the window (the frames the initializer picks) to the others [deg]."""
+        t_end = self.frame_t_imu[k_end]
+        targets = t_end - window_time + window_time / (num_pose - 1) * np.arange(num_pose)
+        ks = [int(np.argmin(np.abs(self.frame_t_imu - tg))) for tg in targets]
         R0 = quat_2_rot(self.truth(self.frame_t_imu[ks[0]])[0:4])
         best = 0.0
         for k in ks[1:]:
@@ -130,15 +143,13 @@ def run_dynamic(args, opts, traj):
     iopt = opts.init
     iopt.cameras = data.cams
     W = float(iopt.init_window_time)
-    init = DynamicInitializer(iopt)
+    init = DynamicInitializer(iopt, prior_sigma_bg=args.prior_bg, prior_sigma_ba=args.prior_ba)
     # candidate windows: one per frame with a full window of data before it
     first = np.searchsorted(data.frame_t_imu, data.frame_t_imu[0] + W + 0.15)
     cand = np.arange(first, len(data.frames), max(1, int(round(0.5 * sim.options.sim_freq_cam))))
     eligible = []
     for k in cand:
-        ks = np.nonzero((data.frame_t_imu >= data.frame_t_imu[k] - W - 1e-6)
-                        & (data.frame_t_imu <= data.frame_t_imu[k] + 1e-9))[0]
-        rot = data.true_rotation_deg(ks)
+        rot = data.true_rotation_deg(k, W, int(iopt.init_dyn_num_pose))
         if rot >= iopt.init_dyn_min_deg:
             eligible.append((k, rot))
     if not eligible:
@@ -183,6 +194,8 @@ def run_dynamic(args, opts, traj):
     summary = {
         "trajectory": traj.name, "config": str(Path(args.config).resolve()),
         "seed": int(opts.sim.sim_seed_measurements), "cameras": len(data.cams),
+        "init_max_features": int(iopt.init_max_features),
+        "prior_sigma_bg": args.prior_bg, "prior_sigma_ba": args.prior_ba,
         "windows": len(rows), "succeeded": len(ok),
         "linear": {f"{k}_median": _median(ok, "linear", k) for k in KEYS},
         "mle": {f"{k}_median": _median(ok, "mle", k) for k in KEYS},
@@ -270,6 +283,11 @@ def main(argv=None):
     ap.add_argument("--json", help="write the summary and per-window results here")
     ap.add_argument("--mono", action="store_true", help="use only cam0")
     ap.add_argument("--static", action="store_true", help="evaluate the static initializer")
+    ap.add_argument("--max-features", type=int, help="override init_max_features")
+    ap.add_argument("--prior-bg", type=float, default=0.05,
+                    help="MLE prior std of the gyro bias [rad/s] (default 0.05)")
+    ap.add_argument("--prior-ba", type=float, default=0.10,
+                    help="MLE prior std of the accel bias [m/s^2] (default 0.10)")
     args = ap.parse_args(argv)
     opts, traj = _load(args)
     summary = run_static(args, opts, traj) if args.static else run_dynamic(args, opts, traj)

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from ..core.options import ConfigError, load_config, resolve_path, save_config, sync_shared_options
-from ..core.runner import run_stream, simulation_stream
+from ..core.runner import ns_time, run_stream, simulation_stream
 from ..sim.simulator import SimulationError, Simulator
 from .common import add_common_args, parse_overrides, setup_logging, write_json
 
@@ -42,7 +42,7 @@ def build_simulation(config, traj=None, seed=None, duration=None, overrides=None
 
 
 def run_estimator_on_simulation(est_opts, sim, out_dir):
-    t_imu0 = float(sim.imu_times[0])
+    t_imu0 = float(ns_time(sim.imu_times[0]))
     stream = simulation_stream(sim, est_opts.calib_camimu_dt)
     return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
                       out_dir, init_state=sim.get_state(t_imu0))

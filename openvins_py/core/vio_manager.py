@@ -13,25 +13,40 @@ from ..state.propagator import Propagator
 from ..state.state import State
 from ..state.state_helper import StateHelper
 from ..update.updater_msckf import UpdaterMSCKF
+from ..update.updater_slam import UpdaterSLAM
+from ..utils.threads import limit_blas_threads
+from ..update.updater_zupt import UpdaterZeroVelocity
 
 log = logging.getLogger("openvins_py")
 
 TIMING_COMPONENTS = ("tracking", "propagation", "msckf_update", "slam_update", "slam_delayed",
-                     "marginalization")
+                     "marginalization", "zupt")
 
-# Initial IMU standard deviations when the run is started from the true state (the error is
-# zero; these only keep the unobservable directions from being perfectly known).
-GT_INIT_STD = {"ori": 1e-3, "pos": 1e-3, "vel": 1e-2, "bg": 1e-4, "ba": 1e-3}
+# Initial IMU standard deviations when the run is started from the true state, as OpenVINS's
+# simulation start: the error is zero, the prior is the one a real initializer would give.
+GT_INIT_STD = {"ori": 0.017, "pos": 0.05, "vel": 0.01, "bg": 0.02, "ba": 0.02}
+
+# Clones the window must hold before zero-velocity updates are tried.
+ZUPT_MIN_CLONES = 3
 
 
 class VioManager:
     def __init__(self, options):
         self.options = options
+        limit_blas_threads()
         self.state = State(options.state, options.cameras, options.calib_camimu_dt)
         self.propagator = Propagator(options.imu_noises, options.gravity_mag,
                                      options.state.integration, options.state.do_fej)
         self.featdb = FeatureDatabase()
         self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit)
+        self.updater_slam = UpdaterSLAM(options.slam, options.featinit, options.aruco,
+                                        options.tracker.use_aruco)
+        self.startup_time = None  # first clone time: SLAM features wait dt_slam_delay after it
+        # ZUPT shares the propagator's IMU buffer; last_zupt: the last image was a ZUPT
+        self.updater_zupt = (UpdaterZeroVelocity(options.zupt, options.imu_noises,
+                                                 options.gravity_mag, self.propagator)
+                             if options.zupt.try_zupt else None)
+        self.last_zupt = False
         self.is_initialized = False
         self.last_timing = {}
         self.frames_processed = 0
@@ -91,12 +106,20 @@ class VioManager:
     def _propagate_and_update(self, t, timing):
         st = self.state
         opts = self.options
-        if t <= st.timestamp:
-            if t == st.timestamp and not st.clones_IMU:
+        self.last_zupt = False
+        if t <= st.timestamp + 1e-6:
+            if abs(t - st.timestamp) <= 1e-6 and not st.clones_IMU:
                 log.debug("first image at the initial state time %.6f: nothing to propagate", t)
                 return
             log.warning("image at %.6f is not newer than the state (%.6f); skipped", t, st.timestamp)
             return
+        if self.updater_zupt is not None and len(st.clones_IMU) >= ZUPT_MIN_CLONES:
+            # At rest: propagated without a clone and updated; no feature update this image.
+            t0 = time.perf_counter()
+            self.last_zupt = self.updater_zupt.try_update(st, t, self.featdb)
+            timing["zupt"] = time.perf_counter() - t0
+            if self.last_zupt:
+                return
         t0 = time.perf_counter()
         self.propagator.propagate_and_clone(st, t)
         timing["propagation"] = time.perf_counter() - t0
@@ -104,28 +127,87 @@ class VioManager:
         if len(st.clones_IMU) < min(st.options.max_clone_size, 5):
             return
 
+        # SLAM landmarks not tracked into this image (or failing updates) leave the state.
         t0 = time.perf_counter()
-        feats_lost = self.featdb.features_not_containing_newer(st.timestamp, False, True)
+        if self.startup_time is None:
+            self.startup_time = st.margtimestep()
+        slam = st.features_SLAM
+        feats_slam_update = self._slam_tracks()
+        self.updater_slam.marginalize_lost(st)
+        feats_slam_update = [f for f in feats_slam_update if f.featid in slam]
+        t_slam = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        feats_lost = [f for f in self.featdb.features_not_containing_newer(st.timestamp, False, True)
+                      if f.featid not in slam]
         feats_marg = []
         if len(st.clones_IMU) > st.options.max_clone_size:
             feats_marg = self.featdb.features_containing(st.margtimestep(), False, True)
         lost_ids = {f.featid for f in feats_lost}
-        feats = feats_lost + [f for f in feats_marg if f.featid not in lost_ids]
+        feats_marg = [f for f in feats_marg if f.featid not in lost_ids and f.featid not in slam]
+        feats_marg, feats_slam_new = self._select_new_slam(feats_marg)
+        feats = feats_lost + feats_marg
         # Longest tracks carry the most information: use those first.
         feats.sort(key=lambda f: f.num_measurements(), reverse=True)
         use = feats[:st.options.max_msckf_in_update]
         self.updater_msckf.update(st, use)
         for f in feats:
             f.to_delete = True
-        self.featdb.cleanup()
         timing["msckf_update"] = time.perf_counter() - t0
+
+        # SLAM: update the landmarks in batches, then initialize the new ones.
+        t0 = time.perf_counter()
+        batch = max(1, st.options.max_slam_in_update)
+        for i in range(0, len(feats_slam_update), batch):
+            self.updater_slam.update(st, feats_slam_update[i:i + batch])
+        timing["slam_update"] = t_slam + time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.updater_slam.delayed_init(st, feats_slam_new)
+        timing["slam_delayed"] = time.perf_counter() - t0
+        self.featdb.cleanup()
 
         t0 = time.perf_counter()
         if len(st.clones_IMU) > st.options.max_clone_size:
+            self.updater_slam.change_anchors(st)
             self.featdb.cleanup_measurements(st.margtimestep())
             StateHelper.marginalize_old_clone(st)
         timing["marginalization"] = time.perf_counter() - t0
         self.frames_processed += 1
+
+    # ------------------------------------------------------------------ SLAM selection
+    def _slam_tracks(self):
+        """Feature-database entries of the SLAM landmarks tracked into the newest image; flags
+        ``should_marg`` on the lost landmarks and on those that failed updates twice."""
+        st = self.state
+        tracked = []
+        for fid, lm in st.features_SLAM.items():
+            f = self.featdb.get_feature(fid)
+            if f is not None and any(len(ts) and ts[-1] >= st.timestamp
+                                     for ts in f.timestamps.values()):
+                tracked.append(f)
+            else:
+                lm.should_marg = True
+            if lm.update_fail_count > 1:
+                lm.should_marg = True
+        return tracked
+
+    def _select_new_slam(self, feats_marg):
+        """Split ``feats_marg`` into (MSCKF features, new SLAM features): tracks spanning the
+        whole window become SLAM landmarks while there is room, after ``dt_slam_delay``."""
+        st = self.state
+        max_slam = st.options.max_slam_features
+        room = max_slam - len(st.features_SLAM)
+        if (max_slam <= 0 or room <= 0 or self.startup_time is None
+                or st.timestamp - self.startup_time < self.options.dt_slam_delay):
+            return feats_marg, []
+        n_max = st.options.max_clone_size
+        maxtracks = [f for f in feats_marg if any(len(ts) > n_max for ts in f.timestamps.values())]
+        if not maxtracks:
+            return feats_marg, []
+        maxtracks.sort(key=lambda f: f.featid)
+        new = maxtracks[-room:]
+        new_ids = {f.featid for f in new}
+        return [f for f in feats_marg if f.featid not in new_ids], new
 
     # ------------------------------------------------------------------ outputs
     def imu_time(self):

@@ -301,3 +301,103 @@ def count_visible(R_GtoI, p_IinG, R_ItoC, p_IinC, points, model_code, calib, wid
     mask = project_map(R_GtoI, p_IinG, R_ItoC, p_IinC, points, model_code, calib, width, height,
                        min_depth, max_depth, max_norm_radius, uv_tmp)
     return int(mask.sum())
+
+
+@njit(cache=True)
+def bspline_knot_poses(ctrl_T):
+    """Spline pose at the control times ``t_1 .. t_{N-2}``: ``(N,4,4) -> (N-2,4,4)``.
+
+    At ``u = 0`` the basis is ``(1, 5/6, 1/6, 0)``, so ``S(t_i) = C_{i-1} exp(5/6 Omega_{i-1})
+    exp(1/6 Omega_i)`` (the last knot ``t_{N-2}``, reached with ``u = 1`` of the last segment,
+    gives the same expression).
+    """
+    n = ctrl_T.shape[0]
+    twists = bspline_segment_twists(ctrl_T)
+    out = np.empty((n - 2, 4, 4))
+    tmp = np.empty((4, 4))
+    for i in range(1, n - 1):
+        A0 = _exp_se3_precise((5.0 / 6.0) * twists[i - 1])
+        A1 = _exp_se3_precise((1.0 / 6.0) * twists[i])
+        _triple(ctrl_T[i - 1], A0, A1, tmp, out[i - 1])
+    return out
+
+
+@njit(cache=True)
+def bspline_fit_interpolating(sample_T, max_iter, tol_rot, tol_pos):
+    """Control poses whose spline passes through ``sample_T[1:-1]`` at the control times.
+
+    ``sample_T (N,4,4)`` are the uniformly resampled trajectory poses. The end control poses
+    stay ``C_0 = T_0``, ``C_{N-1} = T_{N-1}`` (the spline is not evaluated before ``t_1`` or
+    after ``t_{N-2}``); the interior ones solve ``S(t_i) = T_i``, ``i = 1..N-2``.
+
+    Quasi-Newton on SE(3): residual ``r_i = [log(R_S^T R_T), p_T - p_S]`` and a step from the
+    Euclidean spline's knot equation ``(d_{i-1} + 4 d_i + d_{i+1}) / 6 = r_i`` (tridiagonal,
+    Thomas algorithm), applied as ``R_C <- R_C exp(d_rot)``, ``p_C <- p_C + d_pos``. The step is
+    exact for a linear spline, so the error contracts by a factor of order the per-period
+    rotation each iteration.
+
+    Returns ``(ctrl_T, iterations, max_rot_residual [rad], max_pos_residual [m])``; the caller
+    checks the residuals against the tolerances (``iterations == max_iter`` if not reached, the
+    residuals are then those of the last iterate, possibly non-finite if it diverged).
+    """
+    n = sample_T.shape[0]
+    ctrl = sample_T.copy()
+    m = n - 2
+    # Thomas factors of tridiag(1, 4, 1) (constant matrix: computed once).
+    cp = np.empty(m)
+    denom = np.empty(m)
+    denom[0] = 4.0
+    cp[0] = 1.0 / 4.0
+    for j in range(1, m):
+        denom[j] = 4.0 - cp[j - 1]
+        cp[j] = 1.0 / denom[j]
+    res = np.empty((m, 6))
+    step = np.empty((m, 6))
+    dR = np.empty((3, 3))
+    err_rot = np.inf
+    err_pos = np.inf
+    it = 0
+    while True:
+        S = bspline_knot_poses(ctrl)
+        err_rot = 0.0
+        err_pos = 0.0
+        for j in range(m):
+            T = sample_T[j + 1]
+            for r in range(3):
+                for c in range(3):
+                    dR[r, c] = S[j, 0, r] * T[0, c] + S[j, 1, r] * T[1, c] + S[j, 2, r] * T[2, c]
+            e = log_so3(dR)
+            for c in range(3):
+                res[j, c] = e[c]
+                res[j, 3 + c] = T[c, 3] - S[j, c, 3]
+            er = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            ep = math.sqrt(res[j, 3] ** 2 + res[j, 4] ** 2 + res[j, 5] ** 2)
+            # "not <=" so that NaN counts as failure.
+            if not er <= err_rot:
+                err_rot = er
+            if not ep <= err_pos:
+                err_pos = ep
+        if (err_rot <= tol_rot and err_pos <= tol_pos) or it >= max_iter:
+            break
+        if not (err_rot < 1e3 and err_pos < 1e12):
+            break  # diverged
+        it += 1
+        # Solve tridiag(1,4,1) step = 6 res.
+        for c in range(6):
+            step[0, c] = 6.0 * res[0, c] / denom[0]
+        for j in range(1, m):
+            for c in range(6):
+                step[j, c] = (6.0 * res[j, c] - step[j - 1, c]) / denom[j]
+        for j in range(m - 2, -1, -1):
+            for c in range(6):
+                step[j, c] -= cp[j] * step[j + 1, c]
+        for j in range(m):
+            E = exp_so3(step[j, 0:3].copy())
+            for r in range(3):
+                c0 = ctrl[j + 1, r, 0]
+                c1 = ctrl[j + 1, r, 1]
+                c2 = ctrl[j + 1, r, 2]
+                for c in range(3):
+                    ctrl[j + 1, r, c] = c0 * E[0, c] + c1 * E[1, c] + c2 * E[2, c]
+                ctrl[j + 1, r, 3] += step[j, 3 + r]
+    return ctrl, it, err_rot, err_pos

@@ -1,0 +1,126 @@
+"""Grid-based FAST extraction: features spread over a ``grid_x`` x ``grid_y`` grid.
+
+FAST runs once on the whole image (with non-maximum suppression); corners are then taken in
+order of response with a per-cell budget (existing features count against it), at least
+``min_px_dist`` pixels from every existing or accepted feature, and refined to sub-pixel
+accuracy with ``cv2.cornerSubPix``. Masks follow OpenVINS: pixels > 127 are excluded.
+"""
+import math
+
+import cv2
+import numpy as np
+
+from . import kernels as _k
+
+__all__ = ["detect_grid_features", "select_spaced", "refine_subpixel", "mask_lookup"]
+
+_SUBPIX_WIN = (5, 5)
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 20, 0.001)
+
+
+def mask_lookup(mask, uv):
+    """Bool (N,): True where ``uv`` lies on an excluded mask pixel (> 127) or off the image."""
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    h, w = mask.shape[:2]
+    x = np.rint(uv[:, 0])
+    y = np.rint(uv[:, 1])
+    inside = (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1) & np.isfinite(x) & np.isfinite(y)
+    out = np.ones(uv.shape[0], dtype=bool)
+    xi = x[inside].astype(np.intp)
+    yi = y[inside].astype(np.intp)
+    out[inside] = mask[yi, xi] > 127
+    return out
+
+
+def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_features, grid_x,
+                  grid_y, min_px_dist, dedupe_px=None):
+    """Choose which existing features to keep and which candidates to add.
+
+    Returns ``(keep_existing (N,) bool, accept (M,) bool)`` with at most
+    ``num_features - keep_existing.sum()`` accepted candidates, visited by decreasing
+    ``cand_response``. ``dedupe_px`` (default ``min_px_dist / 2``) is the distance under which
+    a converged existing track is dropped (the one listed later loses: pass existing features
+    oldest first).
+    """
+    existing_uv = np.ascontiguousarray(np.asarray(existing_uv, dtype=np.float64).reshape(-1, 2))
+    cand_uv = np.ascontiguousarray(np.asarray(cand_uv, dtype=np.float64).reshape(-1, 2))
+    if dedupe_px is None:
+        dedupe_px = 0.5 * min_px_dist
+    cells = grid_x * grid_y
+    budget = int(math.ceil(num_features / cells))
+    order = np.argsort(-np.asarray(cand_response, dtype=np.float64), kind="stable").astype(np.int64)
+    # The quota of new features depends on how many existing ones survive: first dedupe alone.
+    keep, _ = _k.select_spaced_features(existing_uv, cand_uv[:0], order[:0], float(width),
+                                        float(height), int(grid_x), int(grid_y), budget, 0,
+                                        float(min_px_dist), float(dedupe_px))
+    max_new = int(num_features) - int(keep.sum())
+    if max_new <= 0 or cand_uv.shape[0] == 0:
+        return keep, np.zeros(cand_uv.shape[0], dtype=bool)
+    return _k.select_spaced_features(existing_uv, cand_uv, order, float(width), float(height),
+                                     int(grid_x), int(grid_y), budget, max_new,
+                                     float(min_px_dist), float(dedupe_px))
+
+
+def refine_subpixel(img, uv):
+    """Sub-pixel corner refinement (5x5 window); points that jump more than the window are
+    left where they were."""
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    if uv.shape[0] == 0:
+        return uv.copy()
+    pts = np.ascontiguousarray(uv.astype(np.float32).reshape(-1, 1, 2))
+    refined = cv2.cornerSubPix(img, pts, _SUBPIX_WIN, (-1, -1), _SUBPIX_CRITERIA)
+    refined = refined.reshape(-1, 2).astype(np.float64)
+    h, w = img.shape[:2]
+    bad = (np.abs(refined - uv).max(axis=1) > _SUBPIX_WIN[0]) | ~np.isfinite(refined).all(axis=1)
+    refined[bad] = uv[bad]
+    refined[:, 0] = np.clip(refined[:, 0], 0.0, w - 1.0)
+    refined[:, 1] = np.clip(refined[:, 1], 0.0, h - 1.0)
+    return refined
+
+
+def _fast_corners(img, fast_threshold, mask):
+    detector = cv2.FastFeatureDetector_create(int(fast_threshold), True)
+    cv_mask = None if mask is None else np.where(mask > 127, 0, 255).astype(np.uint8)
+    kps = detector.detect(img, cv_mask)
+    if not kps:
+        return np.zeros((0, 2)), np.zeros(0)
+    uv = np.array([kp.pt for kp in kps], dtype=np.float64)
+    resp = np.array([kp.response for kp in kps], dtype=np.float64)
+    return uv, resp
+
+
+def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_px_dist,
+                         existing_uv=None, mask=None, subpixel=True, dedupe_px=None, border=0):
+    """Top up ``existing_uv`` to ``num_features`` spread-out FAST corners on ``img`` (uint8).
+
+    Returns ``(new_uv (M,2) float64, keep_existing (N,) bool)``: existing features off the
+    image, on the mask or converged onto an older one are flagged False; FAST runs only when
+    new features are needed. Corners closer than ``border`` px to the image edge are ignored.
+    """
+    if img.ndim != 2 or img.dtype != np.uint8:
+        raise ValueError(f"detect_grid_features: need a 2-D uint8 image, got {img.dtype} {img.shape}")
+    h, w = img.shape
+    if mask is not None and mask.shape[:2] != (h, w):
+        raise ValueError(f"detect_grid_features: mask shape {mask.shape[:2]} != image shape {(h, w)}")
+    existing_uv = np.zeros((0, 2)) if existing_uv is None else np.asarray(existing_uv, np.float64).reshape(-1, 2)
+    on_mask = np.zeros(existing_uv.shape[0], dtype=bool) if mask is None else mask_lookup(mask, existing_uv)
+    # Masked existing points are pushed off-image so the kernel drops them.
+    ex = existing_uv.copy()
+    ex[on_mask] = -1.0
+    keep, _ = select_spaced(ex, np.zeros((0, 2)), np.zeros(0), w, h, num_features, grid_x,
+                            grid_y, min_px_dist, dedupe_px)
+    if keep.sum() >= num_features:
+        return np.zeros((0, 2)), keep
+    cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
+    if border > 0 and cand_uv.shape[0]:
+        inside = ((cand_uv[:, 0] >= border) & (cand_uv[:, 1] >= border)
+                  & (cand_uv[:, 0] <= w - 1 - border) & (cand_uv[:, 1] <= h - 1 - border))
+        cand_uv, cand_resp = cand_uv[inside], cand_resp[inside]
+    keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
+                                 min_px_dist, dedupe_px)
+    new_uv = cand_uv[accept]
+    if subpixel:
+        new_uv = refine_subpixel(img, new_uv)
+        if mask is not None:   # refinement can slide a corner onto the mask
+            new_uv = new_uv[~mask_lookup(mask, new_uv)]
+    return new_uv, keep

@@ -1,0 +1,128 @@
+"""Descriptor tracker (OpenVINS ``TrackDescriptor`` behaviour).
+
+Every frame gets a fresh grid-FAST detection described by ORB (unoriented BRIEF at the FAST
+corners). Frames are associated by a robust match: 2-NN Hamming matching both ways, the
+``knn_ratio`` ratio test, the symmetry (mutual best) test, then epipolar RANSAC on normalized
+coordinates. A matched feature inherits the id of its match in the previous frame; the rest get
+new ids. Stereo: left and right detections are matched the same way; a right feature matched to
+a left one takes the left id, other right features inherit by temporal matching in the right.
+"""
+import cv2
+import numpy as np
+
+from . import kernels as _k
+from .grid import detect_grid_features
+from .track_base import CameraTrackState, TrackBase
+
+__all__ = ["TrackDescriptor", "knn_ratio_mutual_matches"]
+
+
+def knn_ratio_mutual_matches(desc0, desc1, knn_ratio):
+    """Mutual best matches passing the ratio test in both directions.
+
+    ``desc0`` (N,32) / ``desc1`` (M,32) uint8 ORB descriptors. Returns ``(i0, i1)`` index
+    arrays of the matched pairs.
+    """
+    if desc0.shape[0] == 0 or desc1.shape[0] == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    w0 = np.ascontiguousarray(desc0).view(np.uint64)
+    w1 = np.ascontiguousarray(desc1).view(np.uint64)
+    idx01, d01 = _k.hamming_knn2(w0, w1)
+    idx10, d10 = _k.hamming_knn2(w1, w0)
+    # Ratio test (a missing second neighbour has a distance above any real one).
+    pass01 = d01[:, 0] < knn_ratio * d01[:, 1]
+    pass10 = d10[:, 0] < knn_ratio * d10[:, 1]
+    i0 = np.flatnonzero(pass01)
+    i1 = idx01[i0, 0]
+    mutual = pass10[i1] & (idx10[i1, 0] == i0)
+    return i0[mutual], i1[mutual]
+
+
+class TrackDescriptor(TrackBase):
+    """ORB-descriptor tracker; parameters as :class:`TrackBase`."""
+
+    def __init__(self, cameras, options=None, database=None, ransac_px=1.0):
+        super().__init__(cameras, options, database, ransac_px)
+        self._orb = cv2.ORB_create()
+
+    # ------------------------------------------------------------------ primitives
+    def _detect_describe(self, img, cam_id):
+        """Fresh grid detection + ORB: ``(uv, uv_norm, descriptors (K,32) uint8)``."""
+        o = self.options
+        # Corners within ORB's border would be dropped by compute(): skip them up front so
+        # they do not take the grid budget.
+        uv, _ = detect_grid_features(img, o.num_pts, o.grid_x, o.grid_y, o.fast_threshold,
+                                     o.min_px_dist, None, self.masks.get(cam_id),
+                                     border=self._orb.getEdgeThreshold())
+        if uv.shape[0] == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 32), np.uint8)
+        kps = [cv2.KeyPoint(float(u), float(v), 31.0, -1.0, 0.0, 0, i)
+               for i, (u, v) in enumerate(uv.tolist())]
+        kps, desc = self._orb.compute(img, kps)
+        if desc is None or not kps:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 32), np.uint8)
+        # ORB drops corners too close to the border; class_id maps back to our rows.
+        rows = np.array([kp.class_id for kp in kps], dtype=np.intp)
+        uv = uv[rows]
+        uvn, valid = self._undistort(cam_id, uv)
+        return uv[valid], uvn[valid], np.ascontiguousarray(desc[valid])
+
+    def _robust_match(self, uvn0, desc0, uvn1, desc1, cam_id0, cam_id1):
+        i0, i1 = knn_ratio_mutual_matches(desc0, desc1, self.options.knn_ratio)
+        if i0.size == 0:
+            return i0, i1
+        inl = self._ransac_inliers(uvn0[i0], uvn1[i1], cam_id0, cam_id1)
+        return i0[inl], i1[inl]
+
+    def _inherit_ids(self, cam_id, uvn, desc):
+        """Ids of the new detections: inherited from the last frame of ``cam_id`` where
+        matched, -1 elsewhere."""
+        ids = np.full(uvn.shape[0], -1, dtype=np.int64)
+        st = self._state.get(cam_id)
+        if st is not None and st.ids.shape[0] and uvn.shape[0]:
+            j_prev, j_cur = self._robust_match(st.uv_norm, st.extra, uvn, desc, cam_id, cam_id)
+            ids[j_cur] = st.ids[j_prev]
+        return ids
+
+    def _fill_new(self, ids):
+        missing = ids < 0
+        ids[missing] = self._new_ids(int(missing.sum()))
+        return ids
+
+    # ------------------------------------------------------------------ public
+    def feed_monocular(self, timestamp, img, cam_id):
+        """Detect, describe and match camera ``cam_id``'s image against its last frame."""
+        cam_id = int(cam_id)
+        t = self._check_time(timestamp, cam_id)
+        img = self._preprocess(img, cam_id)
+        uv, uvn, desc = self._detect_describe(img, cam_id)
+        ids = self._fill_new(self._inherit_ids(cam_id, uvn, desc))
+        self._state[cam_id] = CameraTrackState(t, img, None, uv, uvn, ids, desc)
+        self._publish(t, {cam_id: (ids, uv, uvn)})
+
+    def feed_stereo(self, timestamp, img0, img1, cam_id0, cam_id1):
+        """Track a synchronized pair (``cam_id0`` left, ``cam_id1`` right)."""
+        c0, c1 = int(cam_id0), int(cam_id1)
+        if c0 == c1:
+            raise ValueError(f"TrackDescriptor.feed_stereo: the two camera ids must differ, got {c0}")
+        t = self._check_time(timestamp, c0)
+        self._check_time(timestamp, c1)
+        im0, im1 = self._preprocess(img0, c0), self._preprocess(img1, c1)
+        uv0, uvn0, desc0 = self._detect_describe(im0, c0)
+        uv1, uvn1, desc1 = self._detect_describe(im1, c1)
+        s0, s1 = self._robust_match(uvn0, desc0, uvn1, desc1, c0, c1)
+
+        ids0 = self._fill_new(self._inherit_ids(c0, uvn0, desc0))
+        ids1 = self._inherit_ids(c1, uvn1, desc1)
+        # A right feature stereo-matched to a left one is that feature.
+        ids1[s1] = ids0[s0]
+        # Temporal ids of unpaired right features must not repeat a stereo-propagated id.
+        unpaired = np.ones(ids1.shape[0], dtype=bool)
+        unpaired[s1] = False
+        clash = unpaired & np.isin(ids1, ids0[s0])
+        ids1[clash] = -1
+        ids1 = self._fill_new(ids1)
+
+        self._state[c0] = CameraTrackState(t, im0, None, uv0, uvn0, ids0, desc0)
+        self._state[c1] = CameraTrackState(t, im1, None, uv1, uvn1, ids1, desc1)
+        self._publish(t, {c0: (ids0, uv0, uvn0), c1: (ids1, uv1, uvn1)})

@@ -1,0 +1,159 @@
+"""KLT tracker (OpenVINS ``TrackKLT`` behaviour).
+
+Per frame and camera: pyramidal Lucas-Kanade from the last frame, epipolar
+RANSAC on normalized coordinates, then FAST grid re-detection in the empty parts of the image
+to keep ``num_pts`` features. Stereo: both cameras are tracked in time, the stereo pairs that
+survived are re-checked against one epipolar geometry, new left features are tracked into the
+right image by KLT (verified by RANSAC together with the existing pairs and sharing the left
+id), and the right image is topped up with right-only features.
+"""
+import cv2
+import numpy as np
+
+from .grid import detect_grid_features
+from .track_base import CameraTrackState, TrackBase
+
+__all__ = ["TrackKLT"]
+
+
+class TrackKLT(TrackBase):
+    """Pyramidal-LK tracker. ``win_size`` is the LK window, ``pyr_levels`` the pyramid levels
+    above the base image (3 -> 4 levels), ``stereo_fb_px`` the forward-backward gate of
+    left-right matches; other parameters as :class:`TrackBase`."""
+
+    def __init__(self, cameras, options=None, database=None, ransac_px=1.0, win_size=15,
+                 pyr_levels=3, stereo_fb_px=1.0):
+        super().__init__(cameras, options, database, ransac_px)
+        # Forward-backward gate of stereo matches [px]; 0 or None disables it (saves one LK call).
+        self.stereo_fb_px = float(stereo_fb_px) if stereo_fb_px else 0.0
+        if int(win_size) < 3 or int(pyr_levels) < 0:
+            raise ValueError(f"TrackKLT: win_size >= 3 and pyr_levels >= 0 required, got {win_size}, {pyr_levels}")
+        self.win_size = (int(win_size), int(win_size))
+        self.pyr_levels = int(pyr_levels)
+        self._criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 0.01)
+
+    # ------------------------------------------------------------------ primitives
+    def _pyramid(self, img):
+        # OpenCV's Python bindings (5.x) reject a prebuilt pyramid in calcOpticalFlowPyrLK
+        # (its images are plain InputArrays), so the image itself is kept and LK builds the
+        # levels internally; a native pyramid would save ~1 ms per LK call.
+        return img
+
+    def _klt(self, pyr0, pyr1, uv0, guess):
+        """Track ``uv0`` from pyramid 0 into pyramid 1 starting at ``guess``: ``(uv1, ok)``."""
+        if uv0.shape[0] == 0:
+            return np.zeros((0, 2)), np.zeros(0, dtype=bool)
+        p0 = np.ascontiguousarray(uv0.astype(np.float32).reshape(-1, 1, 2))
+        p1 = np.ascontiguousarray(guess.astype(np.float32).reshape(-1, 1, 2))
+        p1, status, _err = cv2.calcOpticalFlowPyrLK(
+            pyr0, pyr1, p0, p1, winSize=self.win_size, maxLevel=self.pyr_levels,
+            criteria=self._criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        return p1.reshape(-1, 2).astype(np.float64), status.reshape(-1).astype(bool)
+
+    def _track_temporal(self, cam_id, pyr):
+        """Track the last points of ``cam_id`` into ``pyr``: ``(ids, uv, uv_norm)`` survivors."""
+        st = self._state.get(cam_id)
+        if st is None or st.uv.shape[0] == 0:
+            return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
+        uv1, ok = self._klt(st.pyramid, pyr, st.uv, st.uv)
+        ok &= self._in_image(cam_id, uv1)
+        uvn1, valid = self._undistort(cam_id, uv1)
+        ok &= valid
+        idx = np.flatnonzero(ok)
+        inl = self._ransac_inliers(st.uv_norm[idx], uvn1[idx], cam_id, cam_id)
+        idx = idx[inl]
+        return st.ids[idx], uv1[idx], uvn1[idx]
+
+    def _top_up(self, img, cam_id, ids, uv, uvn):
+        """Drop converged/masked tracks, add new FAST corners: ``(ids, uv, uvn, n_new)``."""
+        o = self.options
+        new_uv, keep = detect_grid_features(img, o.num_pts, o.grid_x, o.grid_y, o.fast_threshold,
+                                            o.min_px_dist, uv, self.masks.get(cam_id))
+        new_uvn, valid = self._undistort(cam_id, new_uv)
+        new_uv, new_uvn = new_uv[valid], new_uvn[valid]
+        if keep.sum() > o.num_pts:
+            # Only stereo matches appended to a full right camera get here: drop the last.
+            keep[np.flatnonzero(keep)[o.num_pts:]] = False
+        ids = np.concatenate([ids[keep], self._new_ids(new_uv.shape[0])])
+        uv = np.concatenate([uv[keep], new_uv])
+        uvn = np.concatenate([uvn[keep], new_uvn])
+        return ids, uv, uvn, new_uv.shape[0]
+
+    def _stereo_match(self, pyr0, pyr1, c0, c1, ids, uv0, uvn0, pair_uvn0, pair_uvn1, disparity):
+        """Left points -> right image: KLT from ``uv0 + disparity``, forward-backward check
+        (``stereo_fb_px``), epipolar RANSAC together with the verified pairs. Returns the
+        right-image ``(ids, uv, uv_norm)`` of the matches."""
+        empty = (np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)))
+        if ids.shape[0] == 0:
+            return empty
+        r_uv, ok = self._klt(pyr0, pyr1, uv0, uv0 + disparity)
+        ok &= self._in_image(c1, r_uv)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return empty
+        if self.stereo_fb_px > 0.0:
+            back, ok_b = self._klt(pyr1, pyr0, r_uv[idx], uv0[idx])
+            ok_b &= np.linalg.norm(back - uv0[idx], axis=1) < self.stereo_fb_px
+            idx = idx[ok_b]
+        r_uvn, valid = self._undistort(c1, r_uv[idx])
+        idx, r_uvn = idx[valid], r_uvn[valid]
+        if idx.size == 0:
+            return empty
+        n_pairs = pair_uvn0.shape[0]
+        inl = self._ransac_inliers(np.concatenate([pair_uvn0, uvn0[idx]]),
+                                   np.concatenate([pair_uvn1, r_uvn]), c0, c1)[n_pairs:]
+        return ids[idx[inl]], r_uv[idx[inl]], r_uvn[inl]
+
+    # ------------------------------------------------------------------ public
+    def feed_monocular(self, timestamp, img, cam_id):
+        """Track camera ``cam_id`` into ``img`` (uint8 grayscale) taken at ``timestamp`` [s]."""
+        cam_id = int(cam_id)
+        t = self._check_time(timestamp, cam_id)
+        img = self._preprocess(img, cam_id)
+        pyr = self._pyramid(img)
+        ids, uv, uvn = self._track_temporal(cam_id, pyr)
+        ids, uv, uvn, _ = self._top_up(img, cam_id, ids, uv, uvn)
+        self._state[cam_id] = CameraTrackState(t, img, pyr, uv, uvn, ids)
+        self._publish(t, {cam_id: (ids, uv, uvn)})
+
+    def feed_stereo(self, timestamp, img0, img1, cam_id0, cam_id1):
+        """Track a synchronized pair (``cam_id0`` left, ``cam_id1`` right)."""
+        c0, c1 = int(cam_id0), int(cam_id1)
+        if c0 == c1:
+            raise ValueError(f"TrackKLT.feed_stereo: the two camera ids must differ, got {c0}")
+        t = self._check_time(timestamp, c0)
+        self._check_time(timestamp, c1)
+        im0, im1 = self._preprocess(img0, c0), self._preprocess(img1, c1)
+        pyr0, pyr1 = self._pyramid(im0), self._pyramid(im1)
+        ids0, uv0, uvn0 = self._track_temporal(c0, pyr0)
+        ids1, uv1, uvn1 = self._track_temporal(c1, pyr1)
+
+        # Existing stereo pairs must still agree with one epipolar geometry (looser threshold:
+        # they passed once, and re-running RANSAC on the same pairs every frame would erode the
+        # borderline ones).
+        _, i0, i1 = np.intersect1d(ids0, ids1, assume_unique=True, return_indices=True)
+        if i0.size:
+            bad = ~self._ransac_inliers(uvn0[i0], uvn1[i1], c0, c1, scale=2.0)
+            keep1 = np.ones(ids1.shape[0], dtype=bool)
+            keep1[i1[bad]] = False
+            i0, i1 = i0[~bad], i1[~bad]
+            ids1, uv1, uvn1 = ids1[keep1], uv1[keep1], uvn1[keep1]
+            i1 = np.searchsorted(np.flatnonzero(keep1), i1)
+        pair_uvn0, pair_uvn1 = uvn0[i0], uvn1[i1]
+        disparity = np.median(uv1[i1] - uv0[i0], axis=0) if i0.size else np.zeros(2)
+
+        # New left features; then every left feature without a right partner (new ones and
+        # earlier failures) is tracked into the right image and keeps its id there.
+        ids0, uv0, uvn0, _ = self._top_up(im0, c0, ids0, uv0, uvn0)
+        cand = np.flatnonzero(~np.isin(ids0, ids1))
+        r_ids, r_uv, r_uvn = self._stereo_match(pyr0, pyr1, c0, c1, ids0[cand], uv0[cand],
+                                                uvn0[cand], pair_uvn0, pair_uvn1, disparity)
+        # Stereo-linked right points first, so the top-up drops right-only duplicates of them.
+        linked = np.isin(ids1, ids0)
+        ids1, uv1, uvn1 = (np.concatenate([a[linked], r, a[~linked]])
+                           for a, r in ((ids1, r_ids), (uv1, r_uv), (uvn1, r_uvn)))
+        ids1, uv1, uvn1, _ = self._top_up(im1, c1, ids1, uv1, uvn1)
+
+        self._state[c0] = CameraTrackState(t, im0, pyr0, uv0, uvn0, ids0)
+        self._state[c1] = CameraTrackState(t, im1, pyr1, uv1, uvn1, ids1)
+        self._publish(t, {c0: (ids0, uv0, uvn0), c1: (ids1, uv1, uvn1)})

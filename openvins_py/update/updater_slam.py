@@ -1,0 +1,435 @@
+"""SLAM updater: delayed initialization of landmarks, their EKF updates and anchor changes.
+
+Seed pages "Delayed Feature Initialization", "Point Feature Representations" and "MSCKF
+Nullspace Projection". A SLAM landmark is a :class:`~openvins_py.types.Landmark` in the state
+(value = the representation parameters ``lambda``; anchored representations live in the
+anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
+
+- :meth:`UpdaterSLAM.delayed_init`: triangulate tracks, linearize ``r = H_x x~ + H_f f~ + n``
+  in the SLAM representation and hand it to :meth:`StateHelper.initialize` (Givens split,
+  chi2 on the rows free of the feature, invertible initialization, update with the rest).
+- :meth:`UpdaterSLAM.update`: landmarks already in the state are ordinary state variables:
+  their ``H_f`` columns join ``H_x`` and the update is a plain EKF update (per-feature chi2).
+- ANCHORED_INVERSE_DEPTH_SINGLE keeps only ``rho`` in the state; the bearing ``b`` is fixed at
+  initialization and treated as unknown (marginalized): its two Jacobian columns are projected
+  out (left nullspace) both at initialization and in every update, so a measurement set needs
+  at least two uv observations. Projecting the bearing out before the Givens split is the same
+  linear-Gaussian result as initializing the full 3D point and marginalizing the bearing.
+- :meth:`UpdaterSLAM.change_anchors`: before the oldest clone leaves the window, landmarks
+  anchored in it move to the newest clone (same camera) with a covariance-correct change
+  ``lambda_new = g(lambda_old, anchor_old, anchor_new, extrinsics)``.
+"""
+import numpy as np
+
+from ..feat.feature_initializer import FeatureInitializer
+from ..state.state_helper import StateHelper
+from ..types import Landmark
+from . import kernels as uk
+from .chi2 import chi2_threshold
+from .jacobians import feature_jacobian_kernel
+from .representations import (
+    ANCHORED_INVERSE_DEPTH_SINGLE,
+    ANCHORED_MSCKF_INVERSE_DEPTH,
+    REP_NAMES,
+    global_from_lambda,
+    is_anchored,
+    lambda_from_global,
+    rep_code,
+    representation_jacobians,
+)
+from .updater_helper import UpdateWindow
+
+# Smallest anchor-camera depth [m] accepted when re-anchoring a depth-parametrized landmark.
+MIN_ANCHOR_DEPTH = 0.05
+
+
+def _single_to_msckf_lambda(bearing, rho):
+    """MSCKF inverse depth ``[alpha, beta, rho_z]`` of the point ``bearing / rho``."""
+    p = np.asarray(bearing, dtype=np.float64) / rho
+    return np.array([p[0] / p[2], p[1] / p[2], 1.0 / p[2]])
+
+
+def _project_bearing(r, H_x, H_f_msckf, bearing):
+    """Single-depth system from an MSCKF-inverse-depth linearization at the same point.
+
+    ``rho = 1/|p|`` along the fixed unit ``bearing`` and ``rho_z = 1/p_z = rho / b_z``, so the
+    depth column is ``H_f[:, 2] / b_z``; the bearing columns ``H_f[:, :2]`` are projected out.
+    Returns ``(r, H_x, H_rho)`` with ``2M - 2`` rows.
+    """
+    H_xf = np.empty((H_x.shape[0], H_x.shape[1] + 1))
+    H_xf[:, :-1] = H_x
+    H_xf[:, -1] = H_f_msckf[:, 2] / bearing[2]
+    H_b = np.ascontiguousarray(H_f_msckf[:, :2])
+    r = np.array(r, dtype=np.float64)
+    H_xf, r = uk.nullspace_project_inplace(H_b, H_xf, r)
+    return np.ascontiguousarray(r), np.ascontiguousarray(H_xf[:, :-1]), \
+        np.ascontiguousarray(H_xf[:, -1:])
+
+
+def anchor_change_jacobian(rep, lam_old, bearing_old, R_GtoI_old, p_IinG_old, R_ItoC_old,
+                           p_IinC_old, R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new):
+    """New parameters of a landmark re-anchored from one camera pose to another, and Jacobians.
+
+    ``lambda_new = g(lambda_old, anchor_old, anchor_new, ext_old, ext_new)`` keeps ``p_FinG``
+    fixed. With ``p_FinG = f(lambda, anchor, ext)`` (representations.py) the implicit-function
+    Jacobians are ``dg = F_new^-1 (F_old dlambda_old + A_old dx_old + E_old de_old
+    - A_new dx_new - E_new de_new)`` (for the single depth ``F_new^-1`` is the least-squares
+    inverse of its 3x1 column). Clone and extrinsic errors are ``[dtheta, dp]`` (left errors).
+
+    Returns ``(lam_new, bearing_new, J_lam (n,n), J_anchor_old (n,6), J_anchor_new (n,6),
+    J_ext_old (n,6), J_ext_new (n,6))`` with ``n`` the representation size; ``bearing_new`` is
+    the unit bearing of the point in the new anchor camera (used by the single depth only).
+    """
+    rep = rep_code(rep)
+    if not is_anchored(rep):
+        raise ValueError(f"anchor_change_jacobian: {REP_NAMES[rep]} is not anchored")
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+    lam_old = f64(np.atleast_1d(lam_old))
+    bearing_old = f64(np.zeros(3) if bearing_old is None else bearing_old)
+    R_GtoI_old, p_IinG_old, R_ItoC_old, p_IinC_old = map(f64, (R_GtoI_old, p_IinG_old,
+                                                               R_ItoC_old, p_IinC_old))
+    R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new = map(f64, (R_GtoI_new, p_IinG_new,
+                                                               R_ItoC_new, p_IinC_new))
+    p_FinG, F_old, A_old, E_old = representation_jacobians(
+        rep, lam_old, R_GtoI_old, p_IinG_old, R_ItoC_old, p_IinC_old, bearing_old)
+    p_FinCnew = R_ItoC_new @ (R_GtoI_new @ (p_FinG - p_IinG_new)) + p_IinC_new
+    bearing_new = p_FinCnew / np.linalg.norm(p_FinCnew)
+    lam_new = lambda_from_global(rep, p_FinG, R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new,
+                                 bearing_new)
+    _, F_new, A_new, E_new = representation_jacobians(
+        rep, lam_new, R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new, bearing_new)
+    if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+        F_inv = F_new.T / float(F_new[:, 0] @ F_new[:, 0])
+    else:
+        F_inv = np.linalg.inv(F_new)
+    return (lam_new, bearing_new, F_inv @ F_old, F_inv @ A_old, -F_inv @ A_new,
+            F_inv @ E_old, -F_inv @ E_new)
+
+
+class UpdaterSLAM:
+    """Delayed initialization, EKF update and anchor changes of SLAM landmarks.
+
+    ``UpdaterSLAM(options_slam, featinit_options, options_aruco=None, use_aruco=False)``:
+    ``options_slam`` / ``options_aruco`` are :class:`~openvins_py.update.options.UpdaterOptions`
+    (``up_slam_*`` / ``up_aruco_*``). Feature ids below ``4 * max_aruco_features`` are ArUco
+    tags only when ``use_aruco`` (natural features may use any id otherwise).
+    """
+
+    def __init__(self, options_slam, featinit_options, options_aruco=None, use_aruco=False):
+        self.options = options_slam
+        self.options_aruco = options_aruco if options_aruco is not None else options_slam
+        self.use_aruco = bool(use_aruco)
+        self.initializer = FeatureInitializer(featinit_options)
+        self.last_stats = {}
+
+    # ------------------------------------------------------------------ helpers
+    def _is_aruco(self, state, featid):
+        return self.use_aruco and featid < 4 * state.options.max_aruco_features
+
+    def _opts(self, state, featid):
+        return self.options_aruco if self._is_aruco(state, featid) else self.options
+
+    @staticmethod
+    def _clean(state, features):
+        clone_times = np.array(list(state.clones_IMU.keys()), dtype=np.float64)
+        for f in features:
+            f.clean_old_measurements(clone_times)
+
+    # ------------------------------------------------------------------ delayed init
+    def _init_system(self, window, feat, rep):
+        """``(landmark, r, H_x, H_f)`` of a triangulated feature in representation ``rep``."""
+        obs = window.observations(feat)
+        if obs is None or obs[0].size < 2:
+            return None
+        obs_clone, obs_cam, uv = obs
+        lm = Landmark(REP_NAMES[rep], feat.featid)
+        lm.unique_camera_id = int(feat.anchor_cam_id)
+        anchor_clone = anchor_cam = 0
+        bearing = np.zeros(3)
+        if is_anchored(rep):
+            anchor_clone = window.clone_index(feat.anchor_clone_timestamp)
+            anchor_cam = window.cam_index[feat.anchor_cam_id]
+            lm.anchor_cam_id = int(feat.anchor_cam_id)
+            lm.anchor_clone_timestamp = float(feat.anchor_clone_timestamp)
+            # The relative position is what the triangulation estimated best.
+            p_FinA = np.asarray(feat.p_FinA, dtype=np.float64)
+            p_FinG = global_from_lambda(ANCHORED_MSCKF_INVERSE_DEPTH,
+                                        np.array([p_FinA[0] / p_FinA[2], p_FinA[1] / p_FinA[2],
+                                                  1.0 / p_FinA[2]]),
+                                        window.R_GtoI[anchor_clone], window.p_IinG[anchor_clone],
+                                        window.R_ItoC[anchor_cam], window.p_IinC[anchor_cam],
+                                        bearing)
+        else:
+            p_FinG = np.asarray(feat.p_FinG, dtype=np.float64)
+        args = (window.R_GtoI[anchor_clone], window.p_IinG[anchor_clone],
+                window.R_ItoC[anchor_cam], window.p_IinC[anchor_cam])
+        krep = rep
+        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+            p_FinCa = args[2] @ (args[0] @ (p_FinG - args[1])) + args[3]
+            bearing = p_FinCa / np.linalg.norm(p_FinCa)
+            krep = ANCHORED_MSCKF_INVERSE_DEPTH
+        lam = lambda_from_global(krep, p_FinG, *args, bearing)
+        r, H_f, H_x, ok = feature_jacobian_kernel(
+            krep, lam, bearing, anchor_clone, anchor_cam,
+            window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin,
+            window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv,
+            window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
+            window.calib_ext, window.calib_intr, False)
+        if not ok:
+            return None
+        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+            r, H_x, H_f = _project_bearing(r, H_x, H_f, bearing)
+            lm.set_from_xyz(p_FinCa, reset_bearing=True)
+            lm.set_from_xyz(p_FinCa, isfej=True)
+        else:
+            lm.set_value(lam)
+            lm.set_fej(lam)
+        return lm, r, H_x, H_f
+
+    def delayed_init(self, state, features):
+        """Initialize new SLAM landmarks from ``features`` (tracks spanning the window).
+
+        Every given feature is marked ``to_delete`` (its measurements are used or bad).
+        Returns the list of landmarks added to ``state.features_SLAM``.
+        """
+        stats = {"given": len(features), "triangulated": 0, "initialized": 0, "rejected": 0}
+        self.last_stats = stats
+        if not features or not state.clones_IMU:
+            return []
+        self._clean(state, features)
+        for f in features:
+            f.to_delete = True
+        feats = [f for f in features if f.num_measurements() >= 2
+                 and f.featid not in state.features_SLAM]
+        if not feats:
+            return []
+        window = UpdateWindow(state)
+        ok = window.triangulate(self.initializer, feats)
+        rep_slam = rep_code(state.options.feat_rep_slam)
+        rep_aruco = rep_code(state.options.feat_rep_aruco)
+        added = []
+        for feat, good in zip(feats, ok):
+            if not good:
+                continue
+            stats["triangulated"] += 1
+            rep = rep_aruco if self._is_aruco(state, feat.featid) else rep_slam
+            system = self._init_system(window, feat, rep)
+            if system is None:
+                stats["rejected"] += 1
+                continue
+            lm, r, H_x, H_f = system
+            opts = self._opts(state, feat.featid)
+            R = opts.sigma_pix_sq * np.eye(r.size)
+            if StateHelper.initialize(state, lm, window.H_order, H_x, H_f, R, r,
+                                      opts.chi2_multipler):
+                state.features_SLAM[feat.featid] = lm
+                added.append(lm)
+                # The state moved: relinearize the next features at the new estimate.
+                window = UpdateWindow(state)
+            else:
+                stats["rejected"] += 1
+        stats["initialized"] = len(added)
+        return added
+
+    # ------------------------------------------------------------------ update
+    def landmark_system(self, window, lm, feat):
+        """``(r, H_xf)`` of a landmark's new measurements; columns ``[window | landmark]``.
+
+        For the single depth the bearing is projected out (``2M - 2`` rows). None when there
+        are too few observations or a point is behind a camera.
+        """
+        obs = window.observations(feat)
+        rep = rep_code(lm.feat_representation)
+        need = 2 if rep == ANCHORED_INVERSE_DEPTH_SINGLE else 1
+        if obs is None or obs[0].size < need:
+            return None
+        obs_clone, obs_cam, uv = obs
+        anchor_clone = anchor_cam = 0
+        if is_anchored(rep):
+            anchor_clone = window.clone_index(lm.anchor_clone_timestamp)
+            anchor_cam = window.cam_index[lm.anchor_cam_id]
+        lam = np.array(lm.value, dtype=np.float64)
+        bearing = np.zeros(3)
+        krep = rep
+        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+            bearing = np.array(lm.bearing_single, dtype=np.float64)
+            lam = _single_to_msckf_lambda(bearing, lam[0])
+            krep = ANCHORED_MSCKF_INVERSE_DEPTH
+        r, H_f, H_x, ok = feature_jacobian_kernel(
+            krep, lam, np.zeros(3), anchor_clone, anchor_cam,
+            window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin,
+            window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv,
+            window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
+            window.calib_ext, window.calib_intr, False)
+        if not ok:
+            return None
+        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+            r, H_x, H_rho = _project_bearing(r, H_x, H_f, bearing)
+            return r, np.ascontiguousarray(np.hstack([H_x, H_rho]))
+        return r, np.ascontiguousarray(np.hstack([H_x, H_f]))
+
+    def update(self, state, features):
+        """One EKF update with the new measurements of tracked SLAM landmarks.
+
+        ``features`` are the feature-database entries of landmarks in ``state.features_SLAM``.
+        A landmark failing the chi2 gate gets ``update_fail_count += 1``. Used or rejected
+        features are marked ``to_delete`` (their measurements are spent); a single-depth
+        landmark with one observation keeps it for the next frame.
+        """
+        stats = {"given": len(features), "used": 0, "chi2_rejected": 0, "skipped": 0}
+        self.last_stats = stats
+        if not features or not state.clones_IMU:
+            return
+        self._clean(state, features)
+        cand = []
+        for f in features:
+            lm = state.features_SLAM.get(f.featid)
+            if lm is None:
+                continue
+            n = f.num_measurements()
+            need = 2 if lm.feat_representation == REP_NAMES[ANCHORED_INVERSE_DEPTH_SINGLE] else 1
+            if n < 1:
+                f.to_delete = True
+            elif n < need:
+                stats["skipped"] += 1
+            else:
+                cand.append((f, lm))
+        if not cand:
+            return
+        window = UpdateWindow(state)
+        nw = window.num_cols
+        P_win = StateHelper.get_marginal_covariance(state, window.H_order)
+        idx_w = np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])
+        blocks = []
+        for f, lm in cand:
+            f.to_delete = True
+            sysm = self.landmark_system(window, lm, f)
+            opts = self._opts(state, f.featid)
+            if sysm is None or sysm[0].size == 0:
+                lm.update_fail_count += 1
+                stats["chi2_rejected"] += 1
+                continue
+            r, H_xf = sysm
+            # Marginal covariance of [window | landmark] without a full extraction per feature.
+            P = np.empty((nw + lm.size, nw + lm.size))
+            P[:nw, :nw] = P_win
+            P[:nw, nw:] = state.Cov[idx_w, lm.id:lm.id + lm.size]
+            P[nw:, :nw] = P[:nw, nw:].T
+            P[nw:, nw:] = state.Cov[lm.id:lm.id + lm.size, lm.id:lm.id + lm.size]
+            chi2 = uk.chi2_distance(r, H_xf, P, opts.sigma_pix_sq)
+            if not chi2 < opts.chi2_multipler * chi2_threshold(int(r.size)):
+                if not self._is_aruco(state, f.featid):
+                    lm.update_fail_count += 1
+                stats["chi2_rejected"] += 1
+                continue
+            blocks.append((lm, r, H_xf, opts.sigma_pix_sq))
+        if not blocks:
+            return
+        order = list(window.H_order) + [b[0] for b in blocks]
+        m = sum(b[1].size for b in blocks)
+        H = np.zeros((m, nw + sum(b[0].size for b in blocks)))
+        res = np.empty(m)
+        R_diag = np.empty(m)
+        row, col = 0, nw
+        for lm, r, H_xf, s2 in blocks:
+            k = r.size
+            H[row:row + k, :nw] = H_xf[:, :nw]
+            H[row:row + k, col:col + lm.size] = H_xf[:, nw:]
+            res[row:row + k] = r
+            R_diag[row:row + k] = s2
+            row += k
+            col += lm.size
+        stats["used"] = len(blocks)
+        if H.shape[0] > H.shape[1] and np.all(R_diag == R_diag[0]):
+            H, res = uk.measurement_compress_inplace(H, res)
+            R_diag = R_diag[:res.size]
+        StateHelper.EKFUpdate(state, order, H, res, np.diag(R_diag))
+
+    # ------------------------------------------------------------------ anchors
+    def change_anchors(self, state):
+        """Re-anchor landmarks whose anchor is the clone about to be marginalized.
+
+        Call right before :meth:`StateHelper.marginalize_old_clone`. The new anchor is the
+        newest clone (``state.timestamp``) seen through the same camera. A depth-parametrized
+        landmark that would be behind the new anchor camera is marginalized instead.
+        """
+        if len(state.clones_IMU) <= state.options.max_clone_size:
+            return
+        t_marg = state.margtimestep()
+        drop = []
+        for fid, lm in state.features_SLAM.items():
+            if not is_anchored(rep_code(lm.feat_representation)):
+                continue
+            if lm.anchor_clone_timestamp < t_marg:
+                raise RuntimeError(f"SLAM landmark {fid}: anchor clone {lm.anchor_clone_timestamp} "
+                                   f"is older than the oldest clone {t_marg}")
+            if lm.anchor_clone_timestamp == t_marg:
+                if not self.perform_anchor_change(state, lm, state.timestamp, lm.anchor_cam_id):
+                    drop.append(fid)
+        for fid in drop:
+            StateHelper.marginalize(state, state.features_SLAM.pop(fid))
+
+    def perform_anchor_change(self, state, lm, new_anchor_timestamp, new_cam_id):
+        """Move ``lm`` to the anchor (clone at ``new_anchor_timestamp``, camera ``new_cam_id``).
+
+        The landmark's covariance rows/cols become ``Phi P Phi^T`` (``Phi`` from
+        :func:`anchor_change_jacobian`, columns [landmark, old anchor, new anchor,
+        extrinsics if calibrated]). Returns False (nothing changed) when a depth
+        representation would put the point behind the new anchor camera.
+        """
+        rep = rep_code(lm.feat_representation)
+        old_clone = state.clones_IMU[lm.anchor_clone_timestamp]
+        new_clone = state.clones_IMU[new_anchor_timestamp]
+        old_ext = state.calib_IMUtoCAM[lm.anchor_cam_id]
+        new_ext = state.calib_IMUtoCAM[new_cam_id]
+        bearing = None if lm.bearing_single is None else np.array(lm.bearing_single)
+
+        def change(getfej):
+            rot = (lambda c: c.Rot_fej()) if getfej else (lambda c: c.Rot())
+            pos = (lambda c: c.pos_fej()) if getfej else (lambda c: c.pos())
+            lam = lm.fej if getfej else lm.value
+            return anchor_change_jacobian(rep, lam, bearing, rot(old_clone), pos(old_clone),
+                                          old_ext.Rot(), old_ext.pos(), rot(new_clone),
+                                          pos(new_clone), new_ext.Rot(), new_ext.pos())
+        lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = change(False)
+        p_new = None
+        if rep in (ANCHORED_MSCKF_INVERSE_DEPTH, ANCHORED_INVERSE_DEPTH_SINGLE):
+            p_new = global_from_lambda(rep, np.atleast_1d(lam_new), np.eye(3), np.zeros(3),
+                                       np.eye(3), np.zeros(3), bearing_new)
+            if not (p_new[2] > MIN_ANCHOR_DEPTH and np.all(np.isfinite(lam_new))):
+                return False
+        order_old, blocks = [lm], [J_lam]
+
+        def add(var, J):
+            for i, v in enumerate(order_old):
+                if v is var:
+                    blocks[i] = blocks[i] + J
+                    return
+            order_old.append(var)
+            blocks.append(J)
+        add(old_clone, J_ao)
+        add(new_clone, J_an)
+        if state.options.do_calib_camera_pose:
+            add(old_ext, J_eo)
+            add(new_ext, J_en)
+        Phi = np.hstack(blocks)
+        StateHelper.EKFPropagation(state, [lm], order_old, Phi, np.zeros((lm.size, lm.size)))
+        lam_fej, bearing_fej = change(True)[:2]
+        lm.anchor_clone_timestamp = float(new_anchor_timestamp)
+        lm.anchor_cam_id = int(new_cam_id)
+        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+            lm.set_from_xyz(p_new, reset_bearing=True)
+            lm.set_from_xyz(bearing_fej / lam_fej[0], isfej=True)
+        else:
+            lm.set_value(lam_new)
+            lm.set_fej(lam_fej)
+        return True
+
+    # ------------------------------------------------------------------ marginalization
+    def marginalize_lost(self, state):
+        """Marginalize the landmarks flagged ``should_marg`` (ArUco tags are kept)."""
+        if self.use_aruco:
+            StateHelper.marginalize_slam(state)
+            return
+        for fid in [fid for fid, lm in state.features_SLAM.items() if lm.should_marg]:
+            StateHelper.marginalize(state, state.features_SLAM.pop(fid))

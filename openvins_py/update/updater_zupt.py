@@ -1,0 +1,242 @@
+"""Zero-velocity update (seed: "Zero Velocity Update").
+
+Before each new image, the IMU readings since the last state time are tested against the
+synthetic measurement "true acceleration = 0 and true angular rate = 0" with a chi2 test,
+plus a check on the estimated speed and (optionally) on the image disparity. When the platform
+is found at rest, the state is propagated to the image time without a clone and updated with
+
+- the synthetic measurement itself (rows ``[w, a]`` per IMU interval, whitened, noise
+  ``zupt_noise_multiplier * I``), which observes roll/pitch and both biases, and
+- a zero-velocity constraint ``v_IinG = 0`` with std ``velocity_sigma`` (beyond OpenVINS,
+  whose synthetic measurement only says "constant velocity"; it is applied only behind the
+  speed check ``|v_IinG| < zupt_max_velocity``).
+
+The caller then skips the clone and the feature update for that image; the image's feature
+measurements are removed from the feature database (they have no clone to refer to).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..state.propagator import Propagator, select_imu_readings
+from ..state.state_helper import StateHelper
+from ..utils.sensor_calib import ImuNoises
+from . import kernels
+from .chi2 import chi2_threshold
+from .options import ZuptOptions
+
+# Velocity constraint std [m/s] while detected stationary (see module docstring).
+DEFAULT_VELOCITY_SIGMA = 1e-3
+
+
+@dataclass
+class ZuptDecision:
+    """What :meth:`UpdaterZeroVelocity.try_update` found for one image (for logs/benchmarks).
+
+    ``imu_passed``: chi2 test of the synthetic measurement passed (False when the IMU test is
+    off, i.e. ``zupt_chi2_multipler == 0``); ``velocity_passed``: ``|v_IinG| <
+    zupt_max_velocity``; ``disparity_passed``: mean disparity below ``zupt_max_disparity`` with
+    enough features (False when the disparity test is off). ``stationary`` =
+    ``(imu_passed or disparity_passed) and velocity_passed`` (and not disabled by
+    ``zupt_only_at_beginning``).
+    """
+    timestamp: float = float("nan")
+    stationary: bool = False
+    imu_passed: bool = False
+    velocity_passed: bool = False
+    disparity_passed: bool = False
+    chi2: float = float("nan")
+    chi2_limit: float = float("nan")
+    speed: float = float("nan")
+    disparity: float = float("nan")
+    num_disparity_features: int = 0
+    skipped: str = ""  # reason the test was not run ("" when it ran)
+
+
+def mean_last_disparity(featdb, timestamp):
+    """Mean pixel distance between each feature's measurement at ``timestamp`` and its previous
+    measurement in the database, over all cameras. Returns ``(mean, count)`` (``nan, 0`` when
+    no feature has both).
+
+    Frames accepted as stationary are removed from the database, so "previous" is the last
+    frame that was kept (cloned): slow motion accumulates until it fails the test.
+    """
+    total = 0.0
+    count = 0
+    for feat in featdb.get_internal_data().values():
+        for cam_id, ts in feat.timestamps.items():
+            n = len(ts)
+            if n < 2 or ts[n - 1] != timestamp:
+                continue
+            uv = feat.uvs[cam_id]
+            du = uv[n - 1, 0] - uv[n - 2, 0]
+            dv = uv[n - 1, 1] - uv[n - 2, 1]
+            total += (du * du + dv * dv) ** 0.5
+            count += 1
+    return (total / count if count else float("nan")), count
+
+
+class UpdaterZeroVelocity:
+    """Detects rest from the IMU (and optionally the images) and applies the ZUPT.
+
+    ``UpdaterZeroVelocity(zupt_options, imu_noises, gravity_mag, propagator=None,
+    velocity_sigma=DEFAULT_VELOCITY_SIGMA)``.
+
+    IMU readings: with ``propagator`` given, its buffer is used and its ``propagate`` moves the
+    state forward (:meth:`feed_imu` then does nothing: the readings reach the buffer through the
+    propagator). Without it an own :class:`Propagator` (RK4, FEJ) is made and fed by
+    :meth:`feed_imu`. ``velocity_sigma=None`` leaves out the zero-velocity constraint (plain
+    seed/OpenVINS measurement).
+    """
+
+    MIN_DISPARITY_FEATURES = 20  # as OpenVINS: fewer tracked features cannot show rest
+
+    def __init__(self, zupt_options=None, imu_noises=None, gravity_mag=9.81, propagator=None,
+                 velocity_sigma=DEFAULT_VELOCITY_SIGMA):
+        self.options = zupt_options if zupt_options is not None else ZuptOptions()
+        self.noises = imu_noises if imu_noises is not None else ImuNoises()
+        o = self.options
+        for key in ("zupt_chi2_multipler", "zupt_max_disparity"):
+            if not (np.isfinite(getattr(o, key)) and getattr(o, key) >= 0):
+                raise ValueError(f"UpdaterZeroVelocity: ZuptOptions.{key} must be >= 0, got "
+                                 f"{getattr(o, key)!r}")
+        for key in ("zupt_max_velocity", "zupt_noise_multiplier"):
+            if not (np.isfinite(getattr(o, key)) and getattr(o, key) > 0):
+                raise ValueError(f"UpdaterZeroVelocity: ZuptOptions.{key} must be > 0, got "
+                                 f"{getattr(o, key)!r}")
+        if o.zupt_chi2_multipler == 0 and o.zupt_max_disparity == 0:
+            raise ValueError("UpdaterZeroVelocity: zupt_chi2_multipler and zupt_max_disparity "
+                             "are both 0, so no detector is enabled")
+        if velocity_sigma is not None and not (np.isfinite(velocity_sigma) and velocity_sigma > 0):
+            raise ValueError(f"UpdaterZeroVelocity: velocity_sigma must be > 0 or None, got "
+                             f"{velocity_sigma!r}")
+        self.velocity_sigma = velocity_sigma
+        self.gravity = np.array([0.0, 0.0, float(gravity_mag)])
+        self.own_buffer = propagator is None
+        self.propagator = propagator if propagator is not None else Propagator(
+            self.noises, gravity_mag, "rk4", True)
+        self.has_moved = False      # for zupt_only_at_beginning
+        self.last_decision = ZuptDecision()
+        self.num_tried = 0
+        self.num_accepted = 0
+
+    # ------------------------------------------------------------------ input
+    def feed_imu(self, t, w, a, oldest_time=-1.0):
+        """Buffer one IMU reading (only when the updater owns its buffer)."""
+        if self.own_buffer:
+            self.propagator.feed_imu(t, w, a, oldest_time)
+
+    # ------------------------------------------------------------------ measurement
+    def _imu_window(self, state, timestamp):
+        """IMU readings over [state time, image time] on the IMU clock (as the propagator)."""
+        prop = self.propagator
+        t_off_old = (prop.last_prop_time_offset if prop.last_prop_time_offset is not None
+                     else float(state.calib_dt_CAMtoIMU.value[0]))
+        t0 = state.timestamp + t_off_old
+        t1 = timestamp + float(state.calib_dt_CAMtoIMU.value[0])
+        if not t1 > t0:
+            return None
+        data = prop.imu_data
+        if data.t.shape[0] == 0:
+            return None
+        return select_imu_readings(data, t0, t1, warn=False)
+
+    def _measurement(self, state, data):
+        """Whitened synthetic ``[w, a]`` rows: ``(res (m,), H (m, 9))``, columns
+        ``[dtheta, b_g, b_a]``."""
+        imu = state.imu
+        return kernels.zupt_jacobian_kernel(
+            np.ascontiguousarray(imu.Rot()), np.ascontiguousarray(imu.Rot_fej()),
+            np.ascontiguousarray(imu.vel()), np.ascontiguousarray(imu.bias_g()),
+            np.ascontiguousarray(imu.bias_a()), self.gravity, data.t, data.wm, data.am,
+            self.noises.sigma_w, self.noises.sigma_a, False, False)
+
+    def chi2_distance(self, state, data):
+        """``res^T (H P H^T + c I)^-1 res`` of the synthetic measurement (``c`` = noise
+        multiplier), with the bias random walk over the window added to ``P`` (the biases
+        drift while the readings are taken). Returns ``(chi2, dof)``.
+
+        Computed exactly from the Givens-compressed system: with ``H = Q1 R1``,
+        ``chi2 = r1^T (R1 P R1^T + c I)^-1 r1 + (|res|^2 - |r1|^2) / c``.
+        """
+        imu = state.imu
+        res, H = self._measurement(state, data)
+        m = res.shape[0]
+        c = float(self.options.zupt_noise_multiplier)
+        P = StateHelper.get_marginal_covariance(state, [imu.q(), imu.bg(), imu.ba()])
+        dt_sum = float(data.t[-1] - data.t[0])
+        P[3:6, 3:6] += dt_sum * self.noises.sigma_wb ** 2 * np.eye(3)
+        P[6:9, 6:9] += dt_sum * self.noises.sigma_ab ** 2 * np.eye(3)
+        res_sq = float(res @ res)
+        Hc, rc = kernels.measurement_compress_inplace(H, res)
+        k = rc.shape[0]
+        S = Hc @ P @ Hc.T + c * np.eye(k)
+        chi2 = float(rc @ np.linalg.solve(S, rc)) + max(res_sq - float(rc @ rc), 0.0) / c
+        return chi2, m
+
+    # ------------------------------------------------------------------ main entry
+    def try_update(self, state, timestamp, featdb=None):
+        """Test for rest over [state time, ``timestamp``] (camera clock); if at rest, propagate
+        the state to ``timestamp`` without a clone, apply the ZUPT, drop the image's
+        measurements from ``featdb`` and return True. Otherwise leave everything untouched and
+        return False. The outcome is kept in :attr:`last_decision`."""
+        o = self.options
+        timestamp = float(timestamp)
+        dec = ZuptDecision(timestamp=timestamp)
+        self.last_decision = dec
+        if o.zupt_only_at_beginning and self.has_moved:
+            dec.skipped = "moved since start (zupt_only_at_beginning)"
+            return False
+        if not timestamp > state.timestamp:
+            dec.skipped = "image not newer than the state"
+            return False
+        data = self._imu_window(state, timestamp)
+        if data is None or data.t.shape[0] < 2:
+            dec.skipped = "no IMU readings in the window"
+            return False
+        self.num_tried += 1
+
+        if o.zupt_chi2_multipler > 0:
+            dec.chi2, dof = self.chi2_distance(state, data)
+            dec.chi2_limit = o.zupt_chi2_multipler * chi2_threshold(dof)
+            dec.imu_passed = dec.chi2 < dec.chi2_limit
+        if o.zupt_max_disparity > 0 and featdb is not None:
+            dec.disparity, dec.num_disparity_features = mean_last_disparity(featdb, timestamp)
+            dec.disparity_passed = (dec.num_disparity_features > self.MIN_DISPARITY_FEATURES
+                                    and dec.disparity < o.zupt_max_disparity)
+        dec.speed = float(np.linalg.norm(state.imu.vel()))
+        dec.velocity_passed = dec.speed < o.zupt_max_velocity
+        dec.stationary = (dec.imu_passed or dec.disparity_passed) and dec.velocity_passed
+        if not dec.stationary:
+            self.has_moved = True
+            return False
+
+        self.propagator.propagate(state, timestamp)
+        self._update_at_rest(state, data)
+        if featdb is not None:
+            featdb.cleanup_measurements_exact(timestamp)
+        self.num_accepted += 1
+        return True
+
+    def _update_at_rest(self, state, data):
+        """EKF update with the synthetic measurement (re-linearized at the propagated state)
+        and, if enabled, ``v_IinG = 0``; all rows whitened to noise ``c I`` and compressed."""
+        imu = state.imu
+        res_aw, H_aw = self._measurement(state, data)
+        c = float(self.options.zupt_noise_multiplier)
+        m_aw = res_aw.shape[0]
+        with_v = self.velocity_sigma is not None
+        m = m_aw + (3 if with_v else 0)
+        H = np.zeros((m, 12))
+        res = np.zeros(m)
+        H[:m_aw, :9] = H_aw
+        res[:m_aw] = res_aw
+        if with_v:
+            # v = 0 with std velocity_sigma, scaled so its noise is c I like the other rows
+            w_v = np.sqrt(c) / self.velocity_sigma
+            H[m_aw:, 9:12] = w_v * np.eye(3)
+            res[m_aw:] = -w_v * imu.vel()
+        Hc, rc = kernels.measurement_compress_inplace(H, res)
+        Hc, rc = np.array(Hc), np.array(rc)
+        StateHelper.EKFUpdate(state, [imu.q(), imu.bg(), imu.ba(), imu.v()], Hc, rc,
+                              c * np.eye(rc.shape[0]))
