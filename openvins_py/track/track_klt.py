@@ -1,11 +1,13 @@
 """KLT tracker (OpenVINS ``TrackKLT`` behaviour).
 
-Per frame and camera: pyramidal Lucas-Kanade from the last frame, epipolar
-RANSAC on normalized coordinates, then FAST grid re-detection in the empty parts of the image
-to keep ``num_pts`` features. Stereo: both cameras are tracked in time, the stereo pairs that
-survived are re-checked against one epipolar geometry, new left features are tracked into the
-right image by KLT (verified by RANSAC together with the existing pairs and sharing the left
-id), and the right image is topped up with right-only features.
+Per frame and camera: pyramidal Lucas-Kanade from the last frame, epipolar RANSAC on
+normalized coordinates, then FAST grid re-detection in the empty parts of the current image to
+keep ``num_pts`` features (new features are reported in the frame they are found in). Stereo:
+both cameras are tracked in time; the surviving stereo pairs are re-checked against one
+epipolar geometry; every left feature without a right partner (new ones and earlier failures)
+is tracked into the right image by KLT, gated forward-backward and by RANSAC together with the
+verified pairs, and shares the left id; the right image is then topped up with right-only
+features (new ids). Fewer than 10 correspondences cannot be verified and are rejected.
 """
 import cv2
 import numpy as np

@@ -1,0 +1,114 @@
+"""The MSCKF filter end to end on short simulated stretches (shipped configs and trajectories)."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+from openvins_py.core.runner import merge_stream, ns_time, run_stream
+from openvins_py.eval.loaders import load_state, load_state_std, load_timing, load_tum
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "sim_default" / "estimator_config.yaml"
+TRAJ = REPO / "data" / "trajectories" / "handheld_walk.txt"
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=3, duration=30.0)
+    summary = run_estimator_on_simulation(est, sim, str(out))
+    return summary, out, sim
+
+
+def test_short_run_is_accurate_and_consistent(short_run):
+    summary, out, sim = short_run
+    assert summary.error == ""
+    assert summary.frames >= 290
+    # 30 s of walking: centimetre-level drift, sub-degree orientation error.
+    assert summary.ate_pos < 0.06, summary.line()
+    assert summary.ate_ori < 0.5, summary.line()
+    # Consistent filter: NEES of a 3-dof block near 3, certainly not far off.
+    assert 0.2 < summary.nees_pos < 6.0, summary.line()
+    assert 0.2 < summary.nees_ori < 6.0, summary.line()
+
+
+def test_outputs_have_documented_layout(short_run):
+    summary, out, sim = short_run
+    est = load_tum(out / "estimate.txt")
+    gt = load_tum(out / "groundtruth.txt")
+    assert len(est) == len(gt) == summary.frames
+    np.testing.assert_array_equal(est.timestamps, gt.timestamps)
+    st = load_state(out / "state_estimate.txt")
+    sg = load_state(out / "state_groundtruth.txt")
+    sd = load_state_std(out / "state_std.txt")
+    assert len(st) == len(sg) == len(sd) == summary.frames
+    raw = np.loadtxt(out / "state_estimate.txt")
+    assert raw.shape[1] == 1 + 4 + 3 + 3 + 3 + 3 + 1 + 1 + 15 * 1
+    raw_std = np.loadtxt(out / "state_std.txt")
+    assert raw_std.shape[1] == 1 + 15 + 1 + 1 + 14 * 1
+    assert np.all(raw_std[:, 1:16] > 0)
+    # Calibration is not estimated here: its std is reported as zero.
+    assert np.all(raw_std[:, 16] == 0) and np.all(raw_std[:, 18:] == 0)
+    timing = load_timing(out / "timing.csv")
+    assert timing.names[-1] == "total"
+    np.testing.assert_allclose(timing.values[:, -1], timing.values[:, :-1].sum(axis=1), atol=1e-8)
+    # The ground truth written is the simulator's at those times.
+    k = len(gt) // 2
+    np.testing.assert_allclose(gt.positions[k], sim.get_state(gt.timestamps[k])[5:8], atol=1e-6)
+
+
+def test_filter_beats_dead_reckoning(short_run, tmp_path):
+    """With camera updates disabled (no features), the same IMU drifts far more."""
+    summary, out, sim = short_run
+    est, sim2 = build_simulation(str(CONFIG), str(TRAJ), seed=3, duration=30.0)
+    est.state.max_msckf_in_update = 0  # below the config's range on purpose: no feature update
+    dead = run_estimator_on_simulation(est, sim2, str(tmp_path))
+    assert dead.ate_pos > 3 * summary.ate_pos
+
+
+def test_failure_part_way_leaves_flushed_outputs(tmp_path):
+    est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=1, duration=12.0)
+    t, w, a = sim.generate_imu()
+    t = ns_time(t)
+    w = w.copy()
+    w[int(0.6 * len(t))] = np.nan  # a corrupt gyro reading 60 % into the run
+
+    def frames():
+        for k in range(sim.num_frames):
+            tc, _, per_cam = sim.camera_frame(k)
+            yield float(ns_time(tc)), [0], [np.column_stack([ids.astype(float), uv]) for ids, uv in per_cam]
+
+    summary = run_stream(est, merge_stream(t, w, a, frames(), est.calib_camimu_dt), sim.get_state,
+                         (sim.true_calib_dt, sim.true_cameras), str(tmp_path),
+                         init_state=sim.get_state(float(t[0])))
+    assert "non-finite IMU reading" in summary.error
+    est_rows = np.loadtxt(tmp_path / "estimate.txt")
+    assert 40 < est_rows.shape[0] < sim.num_frames
+    assert np.all(np.isfinite(est_rows))
+    assert np.loadtxt(tmp_path / "state_std.txt").shape[0] == est_rows.shape[0]
+
+
+def test_run_recording_reproduces_run_simulation(tmp_path):
+    rec = tmp_path / "rec"
+    cmd = [sys.executable, str(REPO / "scripts" / "run_simulation.py"), str(CONFIG), "--seed", "5",
+           "--duration", "12", "--out", str(tmp_path / "sim"), "--export", str(rec)]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    cmd = [sys.executable, str(REPO / "scripts" / "run_recording.py"),
+           str(rec / "config" / "estimator_config.yaml"), str(rec), "--out", str(tmp_path / "rec_run")]
+    res = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    assert "ATE pos" in res.stdout
+    a = np.loadtxt(tmp_path / "sim" / "estimate.txt")
+    b = np.loadtxt(tmp_path / "rec_run" / "estimate.txt")
+    assert a.shape == b.shape and a.shape[0] > 50
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
+
+
+def test_cli_reports_config_errors(tmp_path):
+    cmd = [sys.executable, str(REPO / "scripts" / "run_simulation.py"), str(CONFIG),
+           "--set", "max_clones=eleven", "--out", str(tmp_path)]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 2
+    assert "max_clones" in res.stderr

@@ -1,0 +1,162 @@
+"""Grid FAST extraction and the spaced-selection kernel against brute-force references."""
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from openvins_py.track import kernels as K
+from openvins_py.track.grid import detect_grid_features, refine_subpixel, select_spaced
+
+
+def _reference_select(existing, cand, order, w, h, gx, gy, budget, max_new, min_dist, dedupe):
+    """Plain-Python greedy selection with O(N^2) distance checks (same rules as the kernel)."""
+    kept = []
+    counts = np.zeros(gx * gy, int)
+
+    def cell(u, v):
+        return min(max(int(v * gy / h), 0), gy - 1) * gx + min(max(int(u * gx / w), 0), gx - 1)
+
+    def inside(u, v):
+        return 0 <= u <= w - 1 and 0 <= v <= h - 1
+
+    def close(u, v, d):
+        return d > 0 and any((u - a) ** 2 + (v - b) ** 2 < d * d for a, b in kept)
+
+    keep = np.zeros(len(existing), bool)
+    for i, (u, v) in enumerate(existing):
+        if inside(u, v) and not close(u, v, dedupe):
+            kept.append((u, v))
+            keep[i] = True
+            counts[cell(u, v)] += 1
+    accept = np.zeros(len(cand), bool)
+    n_new = 0
+    for use_budget in (True, False):
+        for j in order:
+            if n_new >= max_new:
+                break
+            u, v = cand[j]
+            if accept[j] or not inside(u, v):
+                continue
+            if use_budget and counts[cell(u, v)] >= budget:
+                continue
+            if close(u, v, min_dist):
+                continue
+            kept.append((u, v))
+            accept[j] = True
+            counts[cell(u, v)] += 1
+            n_new += 1
+    return keep, accept
+
+
+@pytest.mark.parametrize("seed, min_dist", [(0, 10.0), (1, 7.5), (2, 0.0), (3, 25.0)])
+def test_select_kernel_matches_bruteforce(seed, min_dist):
+    rng = np.random.default_rng(seed)
+    w, h = 320.0, 240.0
+    existing = rng.uniform([-5, -5], [w + 5, h + 5], size=(60, 2))
+    existing[5] = existing[4] + 1.0  # a converged pair: the later one goes
+    # clustered candidates stress the cell budget
+    cand = np.concatenate([rng.uniform([0, 0], [w, h], size=(300, 2)),
+                           rng.normal([50, 50], 8.0, size=(200, 2))])
+    order = rng.permutation(cand.shape[0]).astype(np.int64)
+    args = (w, h, 4, 3, 6, 120, min_dist, 0.5 * min_dist)
+    keep, accept = K.select_spaced_features(existing, cand, order, *args)
+    keep_ref, accept_ref = _reference_select(existing, cand, order, *args)
+    np.testing.assert_array_equal(keep, keep_ref)
+    np.testing.assert_array_equal(accept, accept_ref)
+    if min_dist > 0:
+        pts = np.concatenate([existing[keep], cand[accept]])
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(len(pts)) * 1e9
+        # new points keep min_dist from everything; existing ones only dedupe_dist
+        n_old = keep.sum()
+        assert d[n_old:].min() >= min_dist
+        assert not keep[5]
+
+
+def test_select_spaced_budget_spreads_features():
+    # Strong corners all in one corner of the image, weak ones everywhere else: the cell
+    # budget must still give every cell its share.
+    rng = np.random.default_rng(4)
+    w, h = 500, 400
+    strong = rng.uniform([0, 0], [100, 80], size=(400, 2))
+    weak = rng.uniform([0, 0], [w, h], size=(2000, 2))
+    cand = np.concatenate([strong, weak])
+    resp = np.concatenate([np.full(400, 100.0), np.full(2000, 10.0)])
+    keep, accept = select_spaced(np.zeros((0, 2)), cand, resp, w, h, 100, 5, 5, 5)
+    sel = cand[accept]
+    assert sel.shape[0] == 100
+    cells = (np.minimum(sel[:, 1] * 5 // h, 4) * 5 + np.minimum(sel[:, 0] * 5 // w, 4)).astype(int)
+    counts = np.bincount(cells, minlength=25)
+    assert counts.max() == 4 and counts.min() == 4   # ceil(100 / 25)
+
+
+def test_select_spaced_second_pass_fills_textureless_cells():
+    # Only the left half has corners: the budget pass gives 13 cells x 4; the second pass fills
+    # the rest of the quota from the textured half.
+    rng = np.random.default_rng(5)
+    cand = rng.uniform([0, 0], [250, 400], size=(3000, 2))
+    keep, accept = select_spaced(np.zeros((0, 2)), cand, rng.random(3000), 500, 400, 100, 5, 5, 5)
+    assert accept.sum() == 100
+
+
+def _corner_image(h=240, w=320, seed=0):
+    """Black image with white squares at known positions (sub-pixel corners)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((h, w), np.uint8)
+    corners = []
+    for y in range(20, h - 40, 40):
+        for x in range(20, w - 40, 40):
+            x0, y0 = x + rng.integers(0, 10), y + rng.integers(0, 10)
+            img[y0:y0 + 20, x0:x0 + 20] = 220
+            corners.append((x0, y0))
+    img = cv2.GaussianBlur(img, (5, 5), 1.0)
+    return img, np.array(corners, float)
+
+
+def test_detect_grid_features_properties():
+    img, _ = _corner_image()
+    uv, keep = detect_grid_features(img, 60, 4, 3, 20, 10)
+    assert keep.shape == (0,)
+    assert 30 <= uv.shape[0] <= 60
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=2) + np.eye(len(uv)) * 1e9
+    assert d.min() >= 10 - 1.0   # sub-pixel refinement may move a corner by < 1 px
+    # existing points count against the quota and are not duplicated
+    uv2, keep2 = detect_grid_features(img, 60, 4, 3, 20, 10, existing_uv=uv[:20])
+    assert keep2.all() and uv2.shape[0] + 20 <= 60
+    d2 = np.linalg.norm(uv2[:, None] - uv[None, :20], axis=2)
+    assert d2.min() >= 9.0
+    # a full set needs no detection
+    uv3, keep3 = detect_grid_features(img, 20, 4, 3, 20, 10, existing_uv=uv[:20])
+    assert uv3.shape[0] == 0 and keep3.all()
+
+
+def test_detect_grid_features_mask():
+    img, _ = _corner_image()
+    mask = np.zeros_like(img)
+    mask[:, :160] = 255          # > 127: excluded (OpenVINS convention)
+    existing = np.array([[50.0, 50.0], [200.0, 100.0]])
+    uv, keep = detect_grid_features(img, 80, 4, 3, 20, 10, existing_uv=existing, mask=mask)
+    assert uv.shape[0] > 5
+    assert np.all(uv[:, 0] >= 160 - 3)
+    np.testing.assert_array_equal(keep, [False, True])
+
+
+def test_refine_subpixel_recovers_true_corner():
+    # Anti-aliased square with its corner at a known sub-pixel location, rendered 8x super-sampled.
+    s = 8
+    big = np.zeros((80 * s, 80 * s), np.float64)
+    cx, cy = 30.37, 41.62
+    big[int(round(cy * s)):, int(round(cx * s)):] = 200.0
+    img = cv2.resize(big, (80, 80), interpolation=cv2.INTER_AREA).astype(np.uint8)
+    # pixel centres are integers: the edge sits at (c*s)/s - 0.5 in pixel coordinates
+    truth = np.array([[round(cx * s) / s - 0.5, round(cy * s) / s - 0.5]])
+    start = np.round(truth) + [[1.0, -1.0]]
+    refined = refine_subpixel(img, start)
+    assert np.abs(refined - truth).max() < 0.25 < np.abs(start - truth).max()
+
+
+def test_detect_rejects_bad_image():
+    with pytest.raises(ValueError, match="uint8"):
+        detect_grid_features(np.zeros((10, 10)), 10, 2, 2, 20, 5)
+    with pytest.raises(ValueError, match="mask shape"):
+        detect_grid_features(np.zeros((10, 10), np.uint8), 10, 2, 2, 20, 5, mask=np.zeros((5, 5), np.uint8))

@@ -1,0 +1,246 @@
+"""TrackKLT on synthetic shifts (known motion) and on the real EuRoC snippet (static platform)."""
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from openvins_py.cam import make_camera
+from openvins_py.feat import FeatureDatabase
+from openvins_py.track import TrackerOptions, TrackKLT, make_tracker
+
+EUROC = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "euroc_micro"
+N_FRAMES = 30
+NUM_PTS = 200
+
+
+# ------------------------------------------------------------------------------ synthetic
+def _texture(h=240, w=320, seed=0):
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (h, w)), (0, 0), 2.0)
+    img = (img - img.min()) / (img.max() - img.min()) * 255
+    return img
+
+
+def _shift(img, dx, dy):
+    M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])
+    return cv2.warpAffine(img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_CUBIC,
+                          borderMode=cv2.BORDER_REFLECT).clip(0, 255).astype(np.uint8)
+
+
+def _pinhole(w=320, h=240):
+    return make_camera("radtan", [300.0, 300.0, w / 2, h / 2], [0, 0, 0, 0], [w, h])
+
+
+@pytest.mark.parametrize("method", ["NONE", "HISTOGRAM", "CLAHE"])
+def test_klt_follows_known_subpixel_shift(method):
+    base = _texture()
+    opts = TrackerOptions(num_pts=80, grid_x=4, grid_y=3, fast_threshold=10, min_px_dist=10,
+                          histogram_method=method)
+    db = FeatureDatabase()
+    tr = TrackKLT({0: _pinhole()}, opts, database=db)
+    shifts = [(0.0, 0.0), (1.3, -0.7), (4.1, 2.2), (9.6, 5.3)]
+    tr.feed_monocular(0.0, _shift(base, *shifts[0]), 0)
+    ids0, uv0 = tr.get_last_obs()[0]
+    assert ids0.shape[0] >= 60
+    for k, (dx, dy) in enumerate(shifts[1:], start=1):
+        tr.feed_monocular(0.1 * k, _shift(base, dx, dy), 0)
+    ids, uv = tr.get_last_obs()[0]
+    common, i0, i1 = np.intersect1d(ids0, ids, return_indices=True)
+    assert common.size >= 0.8 * ids0.size
+    err = uv[i1] - uv0[i0] - np.array(shifts[-1])
+    inner = np.all((uv0[i0] > 20) & (uv0[i0] < [300, 220]), axis=1)  # away from the reflected border
+    # CLAHE tiles are fixed in the image, so the equalized texture changes a little as it moves
+    tol = 0.1 if method == "CLAHE" else 0.05
+    assert np.median(np.linalg.norm(err[inner], axis=1)) < tol
+    assert np.percentile(np.linalg.norm(err[inner], axis=1), 90) < 4 * tol
+    # database received every frame of the surviving tracks
+    feat = db.get_feature(int(common[0]))
+    assert len(feat.timestamps[0]) == len(shifts)
+
+
+def test_klt_mono_rejects_bad_input():
+    tr = TrackKLT({0: _pinhole()}, TrackerOptions(num_pts=50))
+    img = _shift(_texture(), 0, 0)
+    with pytest.raises(ValueError, match="320x240"):
+        tr.feed_monocular(0.0, img[:200], 0)
+    with pytest.raises(ValueError, match="uint8"):
+        tr.feed_monocular(0.0, img.astype(np.float32), 0)
+    with pytest.raises(KeyError, match="unknown camera"):
+        tr.feed_monocular(0.0, img, 3)
+    tr.feed_monocular(1.0, img, 0)
+    with pytest.raises(ValueError, match="not after"):
+        tr.feed_monocular(1.0, img, 0)
+    with pytest.raises(ValueError, match="histogram_method"):
+        TrackKLT({0: _pinhole()}, TrackerOptions(histogram_method="EQ"))
+    with pytest.raises(ValueError, match="ArUco"):
+        TrackKLT({0: _pinhole()}, TrackerOptions(use_aruco=True))
+
+
+def test_klt_mask_keeps_features_off_masked_region(tmp_path):
+    mask = np.zeros((240, 320), np.uint8)
+    mask[:, 200:] = 255
+    path = tmp_path / "mask0.png"
+    cv2.imwrite(str(path), mask)
+    opts = TrackerOptions(num_pts=60, fast_threshold=10, use_mask=True, masks={0: str(path)})
+    tr = TrackKLT({0: _pinhole()}, opts)
+    base = _texture(seed=3)
+    for k in range(3):
+        tr.feed_monocular(0.1 * k, _shift(base, 15.0 * k, 0.0), 0)  # features drift into the mask
+        _, uv = tr.get_last_obs()[0]
+        assert uv.shape[0] > 20 and np.all(uv[:, 0] < 199.5)
+    opts.masks = {0: str(tmp_path / "absent.png")}
+    with pytest.raises(FileNotFoundError, match="absent.png"):
+        TrackKLT({0: _pinhole()}, opts)
+
+
+def test_make_tracker_picks_class():
+    from openvins_py.track import TrackDescriptor
+    assert isinstance(make_tracker({0: _pinhole()}, TrackerOptions(use_klt=True)), TrackKLT)
+    assert isinstance(make_tracker({0: _pinhole()}, TrackerOptions(use_klt=False)), TrackDescriptor)
+
+
+# ------------------------------------------------------------------------------ real data
+@pytest.fixture(scope="module")
+def euroc():
+    if not (EUROC / "mav0").is_dir():
+        pytest.skip(f"EuRoC snippet not found at {EUROC}")
+    from openvins_py.datasets.euroc import EurocDataset
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")     # cam1/data.csv lists 4 images past the snippet
+        ds = EurocDataset(EUROC)
+    t, i0, i1 = ds.stereo_pairs(0, 1)
+    frames = [(t[k] * 1e-9, ds.load_image(0, i0[k]), ds.load_image(1, i1[k])) for k in range(N_FRAMES)]
+    cams = {c: ds.make_camera(c) for c in (0, 1)}
+    return ds, cams, frames
+
+
+def _global_shifts(frames, cam):
+    """Whole-image shift of every frame w.r.t. the first (phase correlation): the reference
+    for the small real motion of the 'static' platform (it reaches ~1 px)."""
+    first = frames[0][1 + cam].astype(np.float64)
+    win = cv2.createHanningWindow(first.shape[::-1], cv2.CV_64F)
+    return np.array([cv2.phaseCorrelate(first, f[1 + cam].astype(np.float64), win)[0] for f in frames])
+
+
+def _run(cls, cams, frames, stereo):
+    tr = cls(cams, TrackerOptions(num_pts=NUM_PTS))
+    per_frame = []
+    for t, im0, im1 in frames:
+        if stereo:
+            tr.feed_stereo(t, im0, im1, 0, 1)
+        else:
+            tr.feed_monocular(t, im0, 0)
+        per_frame.append(tr.get_last_obs_full())
+    return tr, per_frame
+
+
+@pytest.fixture(scope="module")
+def klt_mono(euroc):
+    return _run(TrackKLT, euroc[1], euroc[2], stereo=False)
+
+
+@pytest.fixture(scope="module")
+def klt_stereo(euroc):
+    return _run(TrackKLT, euroc[1], euroc[2], stereo=True)
+
+
+def _tracks(per_frame, cam):
+    tracks = {}
+    for k, obs in enumerate(per_frame):
+        for fid, p in zip(obs[cam][0].tolist(), obs[cam][1]):
+            tracks.setdefault(fid, []).append((k, p))
+    return tracks
+
+
+def _check_ids(per_frame):
+    seen = np.zeros(0, np.int64)
+    for obs in per_frame:
+        for cam, (ids, uv, uvn) in obs.items():
+            assert np.unique(ids).size == ids.size, "ids repeat within one camera frame"
+            assert ids.dtype == np.int64 and uv.shape == (ids.size, 2) and uvn.shape == (ids.size, 2)
+            assert np.isfinite(uv).all() and np.isfinite(uvn).all()
+        ids = np.unique(np.concatenate([o[0] for o in obs.values()]))
+        new = ids[~np.isin(ids, seen)]
+        if seen.size and new.size:
+            assert new.min() > seen.max()   # ids only grow: a new feature never reuses an id
+        seen = np.union1d(seen, ids)
+
+
+@pytest.mark.parametrize("which", ["klt_mono", "klt_stereo"])
+def test_klt_real_counts_lengths_ids(which, request, euroc):
+    tr, per_frame = request.getfixturevalue(which)
+    _check_ids(per_frame)
+    for obs in per_frame:
+        for cam, (ids, _, _) in obs.items():
+            assert 0.8 * NUM_PTS <= ids.size <= NUM_PTS
+    tracks = _tracks(per_frame, 0)
+    lengths = np.array([len(v) for v in tracks.values()])
+    assert np.median(lengths) >= N_FRAMES - 2
+    # most of the first frame's features survive all frames
+    first = per_frame[0][0][0]
+    assert np.mean([len(tracks[f]) == N_FRAMES for f in first.tolist()]) > 0.8
+
+
+@pytest.mark.parametrize("which", ["klt_mono", "klt_stereo"])
+def test_klt_real_static_positions(which, request, euroc):
+    _, per_frame = request.getfixturevalue(which)
+    frames = euroc[2]
+    shift = _global_shifts(frames, 0)
+    assert np.abs(shift).max() < 1.5   # the platform is (nearly) at rest
+    full = [np.array([p for _, p in v]) for v in _tracks(per_frame, 0).values() if len(v) == N_FRAMES]
+    A = np.array(full) - np.array(full)[:, :1]           # displacement from the first frame
+    raw = np.linalg.norm(A, axis=2).max(axis=1)
+    res = np.linalg.norm(A - shift[None], axis=2).max(axis=1)
+    assert np.mean(raw < 1.5) > 0.9
+    assert np.mean(res < 1.0) > 0.95 and np.median(res) < 0.5
+
+
+def _epipolar_px(ds, cams, obs):
+    """Distance [px] of right points to the calibrated epipolar lines of their left partners."""
+    T = np.linalg.inv(ds.cameras[1].T_BS) @ ds.cameras[0].T_BS   # cam0 -> cam1
+    t = T[:3, 3]
+    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ T[:3, :3]
+    _, i0, i1 = np.intersect1d(obs[0][0], obs[1][0], return_indices=True)
+    x0 = np.c_[obs[0][2][i0], np.ones(i0.size)]
+    x1 = np.c_[obs[1][2][i1], np.ones(i1.size)]
+    lines = x0 @ E.T
+    return np.abs((x1 * lines).sum(1)) / np.linalg.norm(lines[:, :2], axis=1) * cams[1].fx
+
+
+def test_klt_real_stereo_matches(klt_stereo, euroc):
+    ds, cams, _ = euroc
+    _, per_frame = klt_stereo
+    errs = []
+    for obs in per_frame:
+        common = np.intersect1d(obs[0][0], obs[1][0])
+        assert common.size >= 0.55 * obs[0][0].size
+        errs.append(_epipolar_px(ds, cams, obs))
+    errs = np.concatenate(errs)
+    assert np.mean(errs < 2.0) > 0.95   # against the calibrated extrinsics (independent)
+    assert np.median(errs) < 0.5
+
+
+def test_klt_real_deterministic(euroc, klt_stereo):
+    _, per_frame = _run(TrackKLT, euroc[1], euroc[2][:5], stereo=True)
+    for a, b in zip(per_frame, klt_stereo[1][:5]):
+        for cam in (0, 1):
+            np.testing.assert_array_equal(a[cam][0], b[cam][0])
+            np.testing.assert_array_equal(a[cam][1], b[cam][1])
+
+
+def test_feed_dict_mono_cameras_share_id_counter():
+    cams = {0: _pinhole(), 2: _pinhole()}
+    tr = TrackKLT(cams, TrackerOptions(num_pts=40, fast_threshold=10))
+    a, b = _shift(_texture(seed=5), 0, 0), _shift(_texture(seed=6), 0, 0)
+    tr.feed_monocular(0.0, a, 0)
+    tr.feed_monocular(0.0, b, 2)
+    ids0 = tr.get_last_obs()
+    assert set(ids0) == {2}            # last call only
+    assert tr.camera_state(0).ids.max() < ids0[2][0].min()   # one counter, ids never shared
+    tr.feed(0.1, {0: a})
+    assert set(tr.get_last_obs()) == {0}
+    tr.feed(0.2, {0: a, 2: b})         # two cameras: stereo (0 left, 2 right)
+    obs = tr.get_last_obs()
+    assert set(obs) == {0, 2}
