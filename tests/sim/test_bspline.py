@@ -1,12 +1,15 @@
-"""SE(3) B-spline and TUM trajectory reader: exactness, derivatives, range and bad input."""
+"""SE(3) B-spline and TUM trajectory reader: interpolation of the trajectory, exactness,
+derivatives, range and bad input."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.linalg import expm, logm
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
-from openvins_py.sim import BsplineSE3, SplineRangeError, Trajectory, TrajectoryError, load_tum
+from openvins_py.sim import (BsplineSE3, SplineRangeError, Trajectory, TrajectoryError, load_tum,
+                             write_tum)
+from openvins_py.sim.bspline import SplineFitError
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED_TRAJ = REPO.parent / "shared" / "data" / "trajectories"
@@ -23,12 +26,26 @@ def _hat(xi):
     return H
 
 
-def _relative_spline(path):
-    """Spline of a trajectory file with times shifted to start at 0 (finite differences need
-    fine time resolution, which absolute Unix times in float64 do not have)."""
+def _relative_spline(path, interpolate=True):
+    """Spline of a trajectory file with times shifted to start at 0 (finite differences and
+    1e-9 pose checks need fine time resolution, which absolute Unix times in float64 lack)."""
     tr = load_tum(path)
     tr.times = tr.times - tr.times[0]
-    return BsplineSE3.from_trajectory(tr), tr
+    return BsplineSE3.from_trajectory(tr, interpolate=interpolate), tr
+
+
+def _resampled_reference(tr, times):
+    """File poses at ``times``: SciPy Slerp for rotation, linear position (independent of the
+    resampling kernel)."""
+    R = Slerp(tr.times, Rotation.from_quat(tr.q_GtoI))(times).as_matrix()
+    p = np.column_stack([np.interp(times, tr.times, tr.p_IinG[:, c]) for c in range(3)])
+    return R, p
+
+
+def _pose_errors(R_a, p_a, R_b, p_b):
+    """Per-pose rotation angle (rad) and position distance (m)."""
+    ang = Rotation.from_matrix(np.einsum("nji,njk->nik", R_a, R_b)).magnitude()
+    return ang, np.linalg.norm(p_a - p_b, axis=1)
 
 
 def _pose_matrix(R, p):
@@ -41,7 +58,8 @@ def _pose_matrix(R, p):
 # ------------------------------------------------------------------ exactness at control times
 def test_constant_twist_trajectory_is_reproduced_exactly():
     # A constant-twist motion T_k = T0 exp(k xi) is the one case where the approximating cubic
-    # B-spline passes through its control poses; it must then equal the geodesic everywhere.
+    # B-spline passes through its control poses: the interpolating fit has nothing to correct,
+    # and the spline must equal the geodesic everywhere.
     dt = 0.05
     xi = np.array([0.02, -0.015, 0.03, 0.04, 0.01, -0.02])
     T0 = _pose_matrix(Rotation.from_rotvec([0.3, -0.2, 1.0]).as_matrix(), [1.0, -2.0, 0.5])
@@ -53,6 +71,8 @@ def test_constant_twist_trajectory_is_reproduced_exactly():
                       Rotation.from_matrix(R).as_quat())  # Hamilton R_ItoG == JPL q_GtoI
     sp = BsplineSE3.from_trajectory(traj)
     assert sp.dt == pytest.approx(dt)
+    assert sp.fit_iterations <= 1
+    assert np.abs(sp.ctrl_T - BsplineSE3.from_trajectory(traj, interpolate=False).ctrl_T).max() < 1e-12
     t_eval = np.concatenate([times[1:-2], times[1:-2] + 0.37 * dt])
     k = sp.evaluate(t_eval)
     for m, t in enumerate(t_eval):
@@ -96,28 +116,105 @@ def test_pose_at_control_times_matches_seed_formula(which):
 
 
 @pytest.mark.parametrize("path", [UDEL] + SHIPPED, ids=lambda p: p.stem)
-def test_spline_follows_the_file_closely(path):
-    # The spline approximates the poses; deviation is ~dt^2/6 * acceleration (mm level).
+def test_spline_interpolates_resampled_poses_at_control_times(path):
     if not path.is_file():
         pytest.skip(f"{path} absent")
     sp, tr = _relative_spline(path)
-    ct = sp.control_times[1:-2]
-    nearest = np.clip(np.searchsorted(tr.times, ct - 1e-6), 0, len(tr) - 1)
-    assert np.abs(tr.times[nearest] - ct).max() < 1e-5
-    k = sp.evaluate(ct)
-    dev = np.linalg.norm(k["p_IinG"] - tr.p_IinG[nearest], axis=1)
-    assert dev.max() < 0.02
-    R_file = Rotation.from_quat(tr.q_GtoI[nearest]).as_matrix()
-    ang = Rotation.from_matrix(np.einsum("nji,njk->nik", R_file, k["R_ItoG"])).magnitude()
-    assert ang.max() < 0.02
+    assert sp.interpolated and 1 <= sp.fit_iterations <= 10
+    ct = sp.control_times
+    R_ref, p_ref = _resampled_reference(tr, ct)
+    # The resampling kernel agrees with the SciPy reference (sample_T are the fit targets).
+    assert np.abs(sp.sample_T[:, :3, :3] - R_ref).max() < 1e-12
+    assert np.abs(sp.sample_T[:, :3, 3] - p_ref).max() < 1e-12
+    # Every control time of the valid interval [t_1, t_{N-2}], both ends included.
+    k = sp.evaluate(ct[1:-1])
+    ang, dist = _pose_errors(k["R_ItoG"], k["p_IinG"], R_ref[1:-1], p_ref[1:-1])
+    assert ang.max() < 1e-9 and dist.max() < 1e-9
+    # Non-trivial: the control poses moved away from the samples (the plain spline misses them).
+    k0 = BsplineSE3.from_trajectory(tr, interpolate=False).evaluate(ct[1:-1])
+    ang0, dist0 = _pose_errors(k0["R_ItoG"], k0["p_IinG"], R_ref[1:-1], p_ref[1:-1])
+    assert max(ang0.max(), dist0.max()) > 1e-4
+    # End control poses are the samples themselves.
+    assert np.array_equal(sp.ctrl_T[[0, -1]], sp.sample_T[[0, -1]])
+
+
+@pytest.mark.parametrize("path", [UDEL] + SHIPPED, ids=lambda p: p.stem)
+def test_plain_spline_uses_resampled_poses_as_control_points(path):
+    # interpolate=False: OpenVINS behaviour, the spline approximates the poses with a deviation
+    # of ~dt^2/6 * acceleration (mm level), and stays close to the interpolating spline.
+    if not path.is_file():
+        pytest.skip(f"{path} absent")
+    sp0, tr = _relative_spline(path, interpolate=False)
+    assert not sp0.interpolated and sp0.fit_iterations == 0
+    ct = sp0.control_times
+    R_ref, p_ref = _resampled_reference(tr, ct)
+    assert sp0.ctrl_T is sp0.sample_T
+    assert np.abs(sp0.ctrl_T[:, :3, :3] - R_ref).max() < 1e-12
+    assert np.abs(sp0.ctrl_T[:, :3, 3] - p_ref).max() < 1e-12
+    k0 = sp0.evaluate(ct[1:-1])
+    ang, dist = _pose_errors(k0["R_ItoG"], k0["p_IinG"], R_ref[1:-1], p_ref[1:-1])
+    assert 1e-5 < dist.max() < 0.02 and ang.max() < 0.02
+    sp = BsplineSE3.from_trajectory(tr)
+    t = np.linspace(sp.start_time, sp.end_time, 2000)
+    assert np.abs(sp.evaluate(t)["p_IinG"] - sp0.evaluate(t)["p_IinG"]).max() < 0.02
+
+
+def test_from_file_interpolates_by_default_and_keeps_absolute_times():
+    path = SHIPPED[0]
+    sp = BsplineSE3.from_file(path)
+    sp0 = BsplineSE3.from_file(path, interpolate=False)
+    assert sp.interpolated and not sp0.interpolated
+    assert sp.t0 == sp0.t0 and sp.dt == sp0.dt and sp.num_control == sp0.num_control
+    assert np.array_equal(sp.sample_T, sp0.ctrl_T)
+    tr = load_tum(path)
+    R_ref, p_ref = _resampled_reference(tr, sp.control_times[1:-1])
+    k = sp.evaluate(sp.control_times[1:-1])
+    ang, dist = _pose_errors(k["R_ItoG"], k["p_IinG"], R_ref, p_ref)
+    assert ang.max() < 1e-9 and dist.max() < 1e-9
+
+
+def test_interpolating_constructor_passes_through_given_poses():
+    rng = np.random.default_rng(11)
+    n = 12
+    rot = Rotation.from_rotvec(np.cumsum(rng.normal(scale=0.1, size=(n, 3)), axis=0)).as_matrix()
+    T = np.array([_pose_matrix(rot[j], rng.normal(scale=0.2, size=3) + [0.05 * j, 0, 0])
+                  for j in range(n)])
+    sp = BsplineSE3.interpolating(T, 3.0, 0.1)
+    k = sp.evaluate(3.0 + 0.1 * np.arange(1, n - 1))
+    ang, dist = _pose_errors(k["R_ItoG"], k["p_IinG"], T[1:-1, :3, :3], T[1:-1, :3, 3])
+    assert ang.max() < 1e-9 and dist.max() < 1e-9
+    # Minimal spline: 4 control poses, two interior knots.
+    sp4 = BsplineSE3.interpolating(T[:4], 0.0, 0.1)
+    k4 = sp4.evaluate([0.1, 0.2])
+    assert np.abs(k4["p_IinG"] - T[1:3, :3, 3]).max() < 1e-9
+
+
+def test_jerky_trajectory_fails_to_fit_with_clear_error(tmp_path):
+    # Random 2 rad rotation and random 1 m jump every sample: no smooth interpolant exists.
+    rng = np.random.default_rng(5)
+    n = 40
+    rv = rng.normal(size=(n, 3))
+    rv *= 2.0 / np.linalg.norm(rv, axis=1)[:, None]
+    R = Rotation.identity()
+    q = []
+    for k in range(n):
+        R = R * Rotation.from_rotvec(rv[k])
+        q.append(R.as_quat())
+    f = tmp_path / "jerky.txt"
+    write_tum(f, 0.05 * np.arange(n), rng.normal(size=(n, 3)), np.array(q))
+    with pytest.raises(SplineFitError, match=r"jerky\.txt.*did not converge in 30 iteration"):
+        BsplineSE3.from_file(f)
+    assert not BsplineSE3.from_file(f, interpolate=False).interpolated
 
 
 # ------------------------------------------------------------------ derivatives
-@pytest.mark.parametrize("path", [UDEL] + SHIPPED, ids=lambda p: p.stem)
-def test_derivatives_match_finite_differences(path):
+@pytest.mark.parametrize("path,interpolate", [(UDEL, True), (SHIPPED[0], True),
+                                               (SHIPPED[1], True), (SHIPPED[0], False)],
+                         ids=["udel_gore", "handheld_walk", "drone_figure8", "handheld_plain"])
+def test_derivatives_match_finite_differences(path, interpolate):
     if not path.is_file():
         pytest.skip(f"{path} absent")
-    sp, _ = _relative_spline(path)
+    sp, _ = _relative_spline(path, interpolate)
     rng = np.random.default_rng(7)
     seg = rng.integers(1, sp.num_control - 3, 40)
     t_mid = sp.t0 + (seg + rng.uniform(0.2, 0.8, seg.size)) * sp.dt  # away from knots
