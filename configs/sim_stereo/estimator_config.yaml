@@ -135,6 +135,7 @@ sim_freq_cam: 10.0  # camera rate [Hz]
 sim_freq_imu: 400.0  # IMU rate [Hz]
 sim_min_feature_gen_dist: 5.0  # min distance of generated features [m]
 sim_max_feature_gen_dist: 7.0  # max distance of generated features [m]
+sim_spline_interpolate: false  # true: spline through the trajectory poses; false: OpenVINS approximating spline
 
 # ----------------------------------------------------------------------
 # Kalibr calibration files (relative to this file)

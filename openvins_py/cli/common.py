@@ -25,6 +25,8 @@ def parse_overrides(items):
 
 
 def setup_logging(verbose=False):
+    from ..utils.threads import limit_blas_threads
+    limit_blas_threads()
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
 

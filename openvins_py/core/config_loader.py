@@ -440,6 +440,8 @@ _KEYS = (
        "min distance of generated features [m]"),
     _k("sim_max_feature_gen_dist", "sim.sim_max_feature_gen_dist", "float", _POS, "sim",
        "max distance of generated features [m]"),
+    _k("sim_spline_interpolate", "sim.sim_spline_interpolate", "bool", None, "sim",
+       "spline through the trajectory poses (false: OpenVINS's approximating spline)"),
 )
 _KEY_BY_NAME = {k.name: k for k in _KEYS}
 _FILE_KEYS = ("relative_config_imu", "relative_config_imucam")

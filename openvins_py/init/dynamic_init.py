@@ -3,7 +3,8 @@
 Steps of :meth:`DynamicInitializer.initialize`:
 1. pick ``init_dyn_num_pose`` frames evenly spaced over the last ``init_window_time`` seconds
    and the features seen in enough of them (at most ``init_max_features``, longest tracks
-   first); require ``init_dyn_min_deg`` of rotation from the first frame;
+   first); require ``init_dyn_min_deg`` of rotation: the largest net rotation from the first
+   frame to another (gyro integration at the prior bias; OpenVINS sums ``|w| dt`` instead);
 2. preintegrate from the first frame at the prior biases (Sections 3.1, 4.1);
 3. stack Eq. (30) over every observation, solve the gravity-magnitude-constrained least
    squares (Section 3.5, :mod:`.qcls`), recover every frame's state in the gravity-aligned
@@ -169,7 +170,6 @@ class DynamicInitializer:
             return self._fail("no feature tracks")
         o_feat, o_cam, o_t, o_uvr, o_uvn = flat
         newest = float(o_t.max())
-        W = float(opt.init_window_time)
         if imu.shape[0] < 2 or imu[-1, 0] < newest - _TIME_TOL:
             return self._fail("waiting for IMU readings up to the newest frame")
         frame_t, why = self._select_frames(o_t, newest)
@@ -241,10 +241,9 @@ class DynamicInitializer:
         pf_I0 = x1[3:].reshape(N, 3)
         # Eq. (45) then the gravity-aligned frame, Eqs. (46)-(51)
         R_GtoI0 = gravity_aligned_rotation(g_inI0)
-        g_inI0_vec = g_inI0
-        p_k = (v_I0[None, :] * dt_0k[:, None] - 0.5 * g_inI0_vec[None, :] * dt_0k[:, None] ** 2
+        p_k = (v_I0[None, :] * dt_0k[:, None] - 0.5 * g_inI0[None, :] * dt_0k[:, None] ** 2
                + alpha_0k)
-        v_k = v_I0[None, :] - g_inI0_vec[None, :] * dt_0k[:, None] + beta_0k
+        v_k = v_I0[None, :] - g_inI0[None, :] * dt_0k[:, None] + beta_0k
         R_lin = np.einsum('kij,jl->kil', dR_0k, R_GtoI0)
         p_lin = p_k @ R_GtoI0  # (R_GtoI0^T p)^T
         v_lin = v_k @ R_GtoI0

@@ -16,6 +16,9 @@ class SimOptions:
     sim_freq_imu: float = 400.0             # sim_freq_imu [Hz]
     sim_min_feature_gen_dist: float = 5.0   # sim_min_feature_gen_dist [m]
     sim_max_feature_gen_dist: float = 10.0  # sim_max_feature_gen_dist [m]
+    # sim_spline_interpolate: false keeps OpenVINS's approximating B-spline (control points =
+    # the resampled poses), so runs compare with OpenVINS's; true passes through the poses.
+    sim_spline_interpolate: bool = False
     # Copied in by the loader from the rest of the config.
     num_pts: int = 150                      # num_pts
     sigma_pix: float = 1.0                  # up_msckf_sigma_px

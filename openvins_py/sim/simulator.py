@@ -195,7 +195,7 @@ class Simulator:
             if not Path(path).is_file():
                 raise SimulationError(f"simulator: trajectory file not found: {path} "
                                       f"(option 'sim_traj_path')")
-            spline = BsplineSE3.from_file(path)
+            spline = BsplineSE3.from_file(path, interpolate=bool(options.sim_spline_interpolate))
         self.spline = spline
         self.gravity = np.array([0.0, 0.0, float(options.gravity_mag)])
 

@@ -1,0 +1,174 @@
+"""Dynamic initializer on analytic visual-inertial scenarios (exact and noisy)."""
+import numpy as np
+import pytest
+
+from openvins_py.init.dynamic_init import DynamicInitializer
+from openvins_py.init.options import InitializerOptions
+from openvins_py.init.synthetic import default_camera, make_scenario, truncate_features
+from openvins_py.utils.quat_ops import log_so3, quat_2_rot
+from openvins_py.utils.sensor_calib import ImuNoises
+
+
+def _options(sc, **kw):
+    base = dict(init_window_time=2.0, init_max_features=40, init_dyn_min_deg=10.0,
+                init_dyn_num_pose=6, init_dyn_mle_max_iter=30, init_dyn_mle_max_time=5.0,
+                cameras=sc.cameras, sigma_pix=1.0, imu_noises=ImuNoises())
+    base.update(kw)
+    return InitializerOptions(**base)
+
+
+def _errors(sc, t, state):
+    R, _, v = sc.truth(t)
+    Re = quat_2_rot(state[0:4])
+    grav = np.degrees(np.arccos(np.clip(Re[:, 2] @ R[:, 2], -1.0, 1.0)))
+    vel = np.linalg.norm(Re @ state[7:10] - R @ v)  # IMU-frame velocity: yaw invariant
+    return grav, vel
+
+
+@pytest.fixture(scope="module")
+def exact():
+    return make_scenario(t_end=2.5, imu_rate=1000.0, cam_rate=10.0, n_landmarks=100, seed=1,
+                         bias_g=(0.0, 0.0, 0.0), bias_a=(0.0, 0.0, 0.0))
+
+
+def test_noise_free_linear_step_is_exact(exact):
+    sc = exact
+    init = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=0))
+    res = init.initialize(sc.imu, sc.features)
+    assert res is not None, init.reason
+    lin = res.linear_result
+    assert res.timestamp == pytest.approx(2.5)
+    assert len(res.clones) == 6 and lin["num_features"] == 40
+    grav, vel = _errors(sc, res.timestamp, lin["imu_state"])
+    assert grav < 1e-3 and vel < 1e-4
+    # every frame and the features, in the recovered gravity-aligned frame
+    t0 = min(lin["clone_states"])
+    R0 = quat_2_rot(lin["clone_states"][t0][0:4])
+    R0_true, p0_true, _ = sc.truth(t0)
+    for t, st in lin["clone_states"].items():
+        assert max(_errors(sc, t, st)) < 1e-3
+        R_true, p_true, _ = sc.truth(t)
+        # position relative to the first frame, in that frame: yaw invariant
+        np.testing.assert_allclose(R0 @ st[4:7], R0_true @ (p_true - p0_true), atol=1e-4)
+    assert np.linalg.norm(lin["clone_states"][t0][4:7]) < 1e-12  # G origin at I0
+    for fid, pf in lin["features"].items():
+        np.testing.assert_allclose(R0 @ pf, R0_true @ (sc.landmarks[fid] - p0_true), atol=1e-3)
+    # QCLS: the gravity magnitude holds exactly
+    assert abs(np.linalg.norm(lin["g_inI0"]) - sc.gravity_mag) < 1e-9
+    np.testing.assert_allclose(lin["g_inI0"], R0_true @ np.array([0, 0, sc.gravity_mag]),
+                               atol=2e-4)
+
+
+def test_noise_free_mle_stays_at_the_truth_and_covariance_is_valid(exact):
+    sc = exact
+    opt = _options(sc)
+    res = DynamicInitializer(opt).initialize(sc.imu, sc.features)
+    assert res is not None
+    grav, vel = _errors(sc, res.timestamp, res.imu_state)
+    assert grav < 2e-3 and vel < 2e-4
+    np.testing.assert_allclose(res.imu_state[10:16], 0.0, atol=2e-3)
+    P = res.covariance
+    assert P.shape == (15, 15) and np.all(np.linalg.eigvalsh(P) > 0)
+    raw = res.covariance_raw
+    np.testing.assert_allclose(P[0:3, 0:3], raw[0:3, 0:3] * opt.init_dyn_inflation_ori)
+    np.testing.assert_allclose(P[6:9, 6:9], raw[6:9, 6:9] * opt.init_dyn_inflation_vel)
+    np.testing.assert_allclose(P[3:6, 3:6], raw[3:6, 3:6])
+    n = 15 + 6 * len(res.clones)
+    assert res.clone_covariance.shape == (n, n)
+    assert res.clone_covariance_order[0] == ("imu", res.timestamp)
+    assert [t for _, t in res.clone_covariance_order[1:]] == sorted(res.clones)
+    # the newest clone block duplicates the IMU pose block (before inflation)
+    np.testing.assert_allclose(res.clone_covariance[n - 6:, n - 6:], raw[0:6, 0:6], rtol=1e-6,
+                               atol=1e-14)
+    # yaw and position of the first clone are fixed by the Section 4.3 prior
+    t0 = min(res.clones)
+    R0 = quat_2_rot(res.clones[t0][0])
+    P0 = res.clone_covariance[15:21, 15:21]
+    yaw_dir = R0 @ np.array([0.0, 0.0, 1.0])  # global z in the IMU frame
+    assert yaw_dir @ P0[0:3, 0:3] @ yaw_dir < 1e-8
+    assert np.all(np.diag(P0[3:6, 3:6]) < 1e-8)
+    assert res.features and all(p.shape == (3,) for p in res.features.values())
+
+
+def test_waiting_reasons(exact):
+    sc = exact
+    opt = _options(sc)
+    init = DynamicInitializer(opt)
+    assert init.initialize(sc.imu, truncate_features(sc.features, 1.2)) is None
+    assert "not enough camera frames" in init.reason
+    assert init.initialize(sc.imu[sc.imu[:, 0] <= 2.0], sc.features) is None
+    assert "waiting for IMU" in init.reason
+    init_rot = DynamicInitializer(_options(sc, init_dyn_min_deg=80.0))
+    assert init_rot.initialize(sc.imu, sc.features) is None
+    assert "not enough rotation" in init_rot.reason
+    few = {fid: sc.features[fid] for fid in list(sc.features)[:3]}
+    assert init.initialize(sc.imu, few) is None and "too few features" in init.reason
+    assert init.initialize(sc.imu, {}) is None and "no feature tracks" in init.reason
+    with pytest.raises(ValueError, match="camera id"):
+        init.initialize(sc.imu, {0: {3: (np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2)))}})
+
+
+def test_time_offset_shifts_the_frames(exact):
+    sc = exact
+    shifted = {fid: {c: (t - 0.01, uvr, uvn) for c, (t, uvr, uvn) in pc.items()}
+               for fid, pc in sc.features.items()}
+    res = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=0)).initialize(
+        sc.imu, shifted, time_offset=0.01)
+    assert res is not None and res.timestamp == pytest.approx(2.5)
+    assert max(_errors(sc, res.timestamp, res.linear_result["imu_state"])) < 1e-3
+
+
+@pytest.mark.parametrize("stereo", [False, True])
+def test_noisy_mle_improves_and_is_consistent(stereo):
+    """Rpng_sim noise values, 1 px, gyro biases away from the prior guess (zero): over a few
+    seeds the MLE beats the linear step (which assumes the prior biases) and the
+    orientation-velocity NEES (6 dof, covariance before inflation) is plausible."""
+    cams = [default_camera(0)]
+    if stereo:
+        cams.append(default_camera(1, baseline=0.11))
+        cams[1].cam_id = 1
+    lin_g, mle_g, lin_v, mle_v, nees = [], [], [], [], []
+    for seed in range(6):
+        rng = np.random.default_rng(50 + seed)
+        sc = make_scenario(t_end=2.5, imu_rate=200.0, n_landmarks=100, seed=seed,
+                           imu_noises=ImuNoises(), sigma_pix=1.0, cameras=cams,
+                           bias_g=rng.normal(0, 0.01, 3), bias_a=rng.normal(0, 0.01, 3))
+        res = DynamicInitializer(_options(sc)).initialize(sc.imu, sc.features)
+        assert res is not None
+        g1, v1 = _errors(sc, res.timestamp, res.linear_result["imu_state"])
+        g2, v2 = _errors(sc, res.timestamp, res.imu_state)
+        lin_g.append(g1)
+        lin_v.append(v1)
+        mle_g.append(g2)
+        mle_v.append(v2)
+        # truth in the estimate's gauge: yaw of the first clone
+        t0 = min(res.clones)
+        R0t = sc.truth(t0)[0]
+        R0e = quat_2_rot(res.clones[t0][0])
+        psi = (np.arctan2(R0t[0, 1], R0t[0, 0]) - np.arctan2(R0e[0, 1], R0e[0, 0]))
+        Rz = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
+        R, _, v = sc.truth(res.timestamp)
+        Re = quat_2_rot(res.imu_state[0:4])
+        dth = -log_so3(np.ascontiguousarray((R @ Rz) @ Re.T))
+        e = np.concatenate([dth, Rz.T @ v - res.imu_state[7:10]])
+        idx = np.r_[0:3, 6:9]
+        nees.append(e @ np.linalg.solve(res.covariance_raw[np.ix_(idx, idx)], e))
+    # The velocity always gains (x5-10); the gravity direction gains against a wrong gyro
+    # bias, but its MLE error is bounded by the weakly observable horizontal accel bias
+    # (about |b_a| / g), so with stereo it is only required to stay small.
+    assert np.median(mle_v) < 0.5 * np.median(lin_v) and np.median(mle_v) < 0.05
+    if not stereo:
+        assert np.median(mle_g) < np.median(lin_g)
+    assert np.median(mle_g) < 0.6
+    assert 1.0 < np.mean(nees) < 15.0
+
+
+def test_mle_budget_and_condition_check(exact):
+    sc = exact
+    res = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=1)).initialize(sc.imu, sc.features)
+    assert res is not None and res.linear_result["mle"]["iterations"] <= 1
+    res = DynamicInitializer(_options(sc, init_dyn_mle_max_time=0.0)).initialize(
+        sc.imu, sc.features)
+    assert res is not None and res.linear_result["mle"]["status"] == "max_time"
+    init = DynamicInitializer(_options(sc, init_dyn_min_rec_cond=0.5))
+    assert init.initialize(sc.imu, sc.features) is None and "bad condition" in init.reason
