@@ -74,20 +74,29 @@ def run_variant(est_opts, sim, variant):
         if upd is not None and upd.last_decision.timestamp == t_cam and not upd.last_decision.skipped:
             d = upd.last_decision
             det = int(d.imu_passed and d.velocity_passed)
-        rows.append((t_cam + sim.true_calib_dt, *vio.state.imu.value[4:7], vio.last_zupt, det))
+        t_true = t_cam + sim.true_calib_dt
+        rows.append((t_true, *vio.state.imu.value[4:7], vio.last_zupt, det,
+                     *sim.get_state(t_true)[5:8]))
     wall = time.perf_counter() - wall0
     R = np.array(rows)
     return {"t": R[:, 0], "p": R[:, 1:4], "zupt": R[:, 4].astype(bool), "det": R[:, 5].astype(int),
-            "wall": wall, "frames": len(R)}
+            "p_true": R[:, 6:9], "wall": wall, "frames": len(R)}
 
 
 def stretch_drift(run, t0, t1):
-    """(end - start, max excursion) of the estimated position over frames in [t0, t1]."""
+    """Over the frames in [t0, t1]: ``(end - start, max excursion from the start, max excursion
+    from the first ZUPT frame ("held"), |error| at start, |error| at end)`` of the estimated
+    position (m)."""
     k = np.nonzero((run["t"] >= t0) & (run["t"] <= t1))[0]
     if k.size < 2:
-        return float("nan"), float("nan")
+        return (float("nan"),) * 5
     p = run["p"][k]
-    return float(np.linalg.norm(p[-1] - p[0])), float(np.max(np.linalg.norm(p - p[0], axis=1)))
+    err = np.linalg.norm(p - run["p_true"][k], axis=1)
+    kz = np.nonzero(run["zupt"][k])[0]
+    held = (float(np.max(np.linalg.norm(p[kz[0]:] - p[kz[0]], axis=1))) if kz.size
+            else float("nan"))
+    return (float(np.linalg.norm(p[-1] - p[0])), float(np.max(np.linalg.norm(p - p[0], axis=1))),
+            held, float(err[0]), float(err[-1]))
 
 
 def main(argv=None):
@@ -113,7 +122,7 @@ def main(argv=None):
           + " (+ try_zupt per variant)")
     print(f"# zupt options: {est_opts.zupt}")
     stretches, t_imu, speed = true_stretches(sim, args.still_speed)
-    t_first = float(np.loadtxt(traj, max_rows=1, comments="#")[0])
+    t_first = float(np.loadtxt(traj, comments="#")[0, 0])
     runs = {}
     for v in args.variants.split(","):
         runs[v] = run_variant(est_opts, sim, v)
@@ -121,18 +130,23 @@ def main(argv=None):
         print(f"# {v}: {r['frames']} frames, {r['wall']:.0f} s ({1e3 * r['wall'] / r['frames']:.1f} "
               f"ms/frame), {int(r['zupt'].sum())} ZUPT frames")
 
-    print("\nstretch  t0-t1 [s from traj start]  len [s] | " + " | ".join(
-        f"{v:>4s} end/max [cm]" for v in runs))
-    worst = {v: 0.0 for v in runs}
+    print("\nper stretch, in cm: end = |p(end) - p(start)|, max = largest |p - p(start)|, held ="
+          " largest move after the first ZUPT frame, err = |p - p_true| at start > end")
+    print("stretch  t0-t1 [s from traj start]  len [s] | " + " | ".join(
+        f"{v:>4s}: end   max  held  err" for v in runs))
+    worst = {v: [0.0, float("nan")] for v in runs}
     for i, (t0, t1) in enumerate(stretches):
         cells = []
         for v, r in runs.items():
-            end, mx = stretch_drift(r, t0, t1)
-            worst[v] = max(worst[v], mx) if np.isfinite(mx) else worst[v]
-            cells.append(f"{100 * end:6.2f} / {100 * mx:5.2f}")
+            end, mx, held, e0, e1 = stretch_drift(r, t0, t1)
+            worst[v][0] = max(worst[v][0], mx)
+            worst[v][1] = np.nanmax([worst[v][1], held]) if np.isfinite(held) else worst[v][1]
+            cells.append(f"{100 * end:5.2f} {100 * mx:5.2f} {100 * held:5.2f} "
+                         f"{100 * e0:4.1f}>{100 * e1:4.1f}")
         print(f"{i + 1:6d}  {t0 - t_first:7.2f}-{t1 - t_first:7.2f}          {t1 - t0:5.2f} | "
               + " | ".join(cells))
-    print("worst max excursion [cm]: " + ", ".join(f"{v} {100 * w:.2f}" for v, w in worst.items()))
+    print("worst max / held [cm]: " + ", ".join(f"{v} {100 * w[0]:.2f} / {100 * w[1]:.2f}"
+                                                 for v, w in worst.items()))
 
     for v, r in runs.items():
         if v == "off":

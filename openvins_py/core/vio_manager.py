@@ -4,14 +4,17 @@ Measurements come in through ``feed_measurement_imu`` and ``feed_measurement_sim
 (tracks from the simulator, a recording or any front-end: raw pixels per camera).
 """
 import logging
+import re
 import time
 
 import numpy as np
 
 from ..feat.feature_database import FeatureDatabase
+from ..init.inertial_initializer import TRACK_MARGIN, InertialInitializer
 from ..state.propagator import Propagator
 from ..state.state import State
 from ..state.state_helper import StateHelper
+from ..types import PoseJPL
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
 from ..utils.threads import limit_blas_threads
@@ -28,6 +31,13 @@ GT_INIT_STD = {"ori": 0.017, "pos": 0.05, "vel": 0.01, "bg": 0.02, "ba": 0.02}
 
 # Clones the window must hold before zero-velocity updates are tried.
 ZUPT_MIN_CLONES = 3
+
+# IMU kept before initialization beyond init_window_time [s]; the "waiting" log interval [s].
+INIT_IMU_MARGIN = 0.5
+INIT_LOG_PERIOD = 1.0
+# A dynamic init also puts its clones (with the joint covariance) into the state.
+INIT_WITH_CLONES = True
+INIT_INFLATE_CLONES = True
 
 
 class VioManager:
@@ -51,6 +61,12 @@ class VioManager:
         self.last_timing = {}
         self.frames_processed = 0
         self.last_imu_time = -np.inf
+        # initializers (used when the run is not started from the true state)
+        self.initializer = InertialInitializer(options.init)
+        self.init_result = None  # the InitResult the filter started from
+        self.init_with_clones = INIT_WITH_CLONES
+        self._init_log = ("", -np.inf)
+        self._init_image_times = []  # camera times of the images seen while waiting
 
     # ------------------------------------------------------------------ initialization
     def initialize_with_gt(self, imu_state):
@@ -71,9 +87,136 @@ class VioManager:
         st.Cov[15:, 0:15] = 0.0
         self.is_initialized = True
 
+    def try_to_initialize(self, t):
+        """One initialization attempt at the image ``t`` (camera clock), with the buffered IMU
+        and the tracks of the last ``init_window_time`` (older tracks are dropped). Logs why
+        it waits (at INFO, once per second or when the reason changes). True when initialized."""
+        st = self.state
+        W = float(self.options.init.init_window_time)
+        oldest = t - W - TRACK_MARGIN
+        self.featdb.cleanup_measurements(oldest)
+        self._init_image_times = [x for x in self._init_image_times if x > oldest] + [float(t)]
+        data = self.propagator.imu_data
+        imu = np.column_stack([data.t, data.wm, data.am])
+        res = self.initializer.initialize(imu, self.featdb, t, float(st.calib_dt_CAMtoIMU.value[0]),
+                                          wait_for_jerk=self.updater_zupt is None)
+        if res is None:
+            reason = self.initializer.reason
+            kind = re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)  # the reason without its numbers
+            if kind != self._init_log[0] or t - self._init_log[1] >= INIT_LOG_PERIOD:
+                log.info("initialization waiting at t=%.3f: %s", t, reason)
+                self._init_log = (kind, t)
+            return False
+        self.initialize_from_result(res)
+        v = np.linalg.norm(res.imu_state[7:10])
+        log.info("initialized (%s) at t=%.3f (state time %.3f), |v| %.3f m/s, %d clone(s), "
+                 "%.0f ms", res.method, t, st.timestamp, v, len(st.clones_IMU),
+                 1e3 * res.timing.get("total", 0.0))
+        return True
+
+    def _image_time(self, t_cam):
+        """``t_cam`` snapped to the exact time of an image seen while waiting (clone keys must
+        equal the tracks' timestamps)."""
+        times = self._init_image_times
+        if times:
+            k = int(np.argmin(np.abs(np.asarray(times) - t_cam)))
+            if abs(times[k] - t_cam) < 1e-6:
+                return times[k]
+        return float(t_cam)
+
+    def initialize_from_result(self, res):
+        """Start the filter from an :class:`~openvins_py.init.InitResult` (IMU-clock times).
+
+        The IMU value and first estimate are the result's; the state time is its camera time.
+        A dynamic result with ``clone_covariance`` (and ``init_with_clones``) also puts its
+        clones into the state, keyed by their camera times, with the joint covariance, so the
+        tracks of the window update the filter right away; the track measurements at other
+        times are dropped. Otherwise the covariance is the 15x15 IMU block and the tracks up
+        to the state time are dropped (as OpenVINS)."""
+        st = self.state
+        if st.clones_IMU or st.features_SLAM:
+            raise ValueError("initialize_from_result: the state already has clones or landmarks")
+        dt = float(st.calib_dt_CAMtoIMU.value[0])
+        st.imu.set_value(res.imu_state)
+        st.imu.set_fej(res.imu_state)
+        st.timestamp = self._image_time(res.timestamp - dt)
+        i0 = st.imu.id
+        st.Cov[i0:i0 + 15, :] = 0.0
+        st.Cov[:, i0:i0 + 15] = 0.0
+        st.Cov[i0:i0 + 15, i0:i0 + 15] = res.covariance
+        clones = [k for k in res.clone_covariance_order if k[0] == "clone"]
+        if self.init_with_clones and res.clone_covariance is not None and clones:
+            n = st.Cov.shape[0]
+            P = np.zeros((n + 6 * len(clones), n + 6 * len(clones)))
+            P[:n, :n] = st.Cov
+            idx = np.concatenate([np.arange(i0, i0 + 15), np.arange(n, n + 6 * len(clones))])
+            P[np.ix_(idx, idx)] = self._inflated_joint_covariance(res, len(clones))
+            st.Cov = 0.5 * (P + P.T)
+            times = []
+            for k, (_, t_imu) in enumerate(clones):
+                q, p = res.clones[t_imu]
+                pose = PoseJPL()
+                pose.set_value(np.concatenate([q, p]))
+                pose.set_fej(np.concatenate([q, p]))
+                pose.set_local_id(n + 6 * k)
+                st.variables.append(pose)
+                t_c = self._image_time(t_imu - dt)
+                st.clones_IMU[t_c] = pose
+                times.append(t_c)
+            for feat in self.featdb.get_internal_data().values():
+                feat.clean_old_measurements(times)
+            self.featdb.cleanup_measurements(-np.inf)  # drops the emptied features
+        else:
+            self.featdb.cleanup_measurements(st.timestamp)
+        StateHelper.check_covariance(st, f"initialization ({res.method})")
+        self.init_result = res
+        self.is_initialized = True
+
+    def _inflated_joint_covariance(self, res, n_clones):
+        """The initializer's joint [IMU, clones] covariance, inflated as ``D P D`` with
+        ``D = sqrt(init_dyn_inflation_*)`` on the IMU blocks and ``sqrt(init_dyn_inflation_ori)``
+        on every clone orientation (positive semi-definite by construction; the clones are as
+        uncertain in orientation as the IMU, else the filter trusts their raw MLE tilt)."""
+        P = np.array(res.clone_covariance, dtype=np.float64)
+        if not INIT_INFLATE_CLONES:
+            return P
+        if res.covariance_raw is not None:
+            P[0:15, 0:15] = res.covariance_raw
+        o = self.options.init
+        d = np.ones(P.shape[0])
+        d[0:3] = o.init_dyn_inflation_ori
+        d[6:9] = o.init_dyn_inflation_vel
+        d[9:12] = o.init_dyn_inflation_bg
+        d[12:15] = o.init_dyn_inflation_ba
+        for k in range(n_clones):
+            d[15 + 6 * k:18 + 6 * k] = o.init_dyn_inflation_ori
+        s_ = np.sqrt(d)
+        return P * s_[:, None] * s_[None, :]
+
+    def init_anchor(self):
+        """``(t_imu, q_GtoI, p_IinG)`` of the state whose yaw and position the initializer
+        fixed (the oldest clone of a dynamic init, the static init state), or None when the
+        filter was started from the true state. Errors against the truth are taken after
+        moving the truth so that this state's yaw and position match (the 4 unobservable
+        dofs)."""
+        res = self.init_result
+        if res is None:
+            return None
+        if res.clone_states:
+            t0 = min(res.clone_states)
+            x = res.clone_states[t0]
+            return float(t0), x[0:4].copy(), x[4:7].copy()
+        return float(res.timestamp), res.imu_state[0:4].copy(), res.imu_state[4:7].copy()
+
     # ------------------------------------------------------------------ measurements
     def feed_measurement_imu(self, t, w, a):
-        self.propagator.feed_imu(t, w, a, self.state.margtimestep() if self.state.clones_IMU else -1)
+        if self.state.clones_IMU:
+            oldest = self.state.margtimestep()
+        elif not self.is_initialized:  # the initializers need the last window only
+            oldest = t - self.options.init.init_window_time - INIT_IMU_MARGIN
+        else:
+            oldest = -1
+        self.propagator.feed_imu(t, w, a, oldest)
         self.last_imu_time = t
 
     def feed_measurement_simulation(self, t, cam_ids, feats):
@@ -96,8 +239,13 @@ class VioManager:
             self.featdb.update_features(t, cam_id, ids[ok], uv[ok], uv_norm[ok])
         timing = {"tracking": time.perf_counter() - t0}
         if not self.is_initialized:
-            self.last_timing = timing
-            return False
+            t0 = time.perf_counter()
+            ok = self.try_to_initialize(t)
+            timing["initialization"] = time.perf_counter() - t0
+            if not ok or self.state.timestamp >= t - 1e-6:
+                # a dynamic init is at this image already: it is the first output
+                self.last_timing = timing
+                return ok
         self._propagate_and_update(t, timing)
         self.last_timing = timing
         return True

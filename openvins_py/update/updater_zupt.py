@@ -27,6 +27,18 @@ from .options import ZuptOptions
 
 # Velocity constraint std [m/s] while detected stationary (see module docstring).
 DEFAULT_VELOCITY_SIGMA = 1e-3
+# Hysteresis: once at rest, the next image stays at rest up to this chi2 percentile (instead
+# of the 95th), so that 1 in 20 images at rest is not taken for motion; the start of real
+# motion gives chi2 values orders of magnitude above either threshold.
+REST_CONTINUE_PERCENTILE = 0.9999
+_rest_thresholds = {}
+
+
+def _rest_threshold(dof):
+    if dof not in _rest_thresholds:
+        from scipy.stats import chi2
+        _rest_thresholds[dof] = float(chi2.ppf(REST_CONTINUE_PERCENTILE, dof))
+    return _rest_thresholds[dof]
 
 
 @dataclass
@@ -92,7 +104,7 @@ class UpdaterZeroVelocity:
     MIN_DISPARITY_FEATURES = 20  # as OpenVINS: fewer tracked features cannot show rest
 
     def __init__(self, zupt_options=None, imu_noises=None, gravity_mag=9.81, propagator=None,
-                 velocity_sigma=DEFAULT_VELOCITY_SIGMA):
+                 velocity_sigma=DEFAULT_VELOCITY_SIGMA, propagation="imu"):
         self.options = zupt_options if zupt_options is not None else ZuptOptions()
         self.noises = imu_noises if imu_noises is not None else ImuNoises()
         o = self.options
@@ -110,12 +122,17 @@ class UpdaterZeroVelocity:
         if velocity_sigma is not None and not (np.isfinite(velocity_sigma) and velocity_sigma > 0):
             raise ValueError(f"UpdaterZeroVelocity: velocity_sigma must be > 0 or None, got "
                              f"{velocity_sigma!r}")
+        if propagation not in ("imu", "static"):
+            raise ValueError(f"UpdaterZeroVelocity: propagation must be 'imu' or 'static', got "
+                             f"{propagation!r}")
         self.velocity_sigma = velocity_sigma
+        self.propagation = propagation
         self.gravity = np.array([0.0, 0.0, float(gravity_mag)])
         self.own_buffer = propagator is None
         self.propagator = propagator if propagator is not None else Propagator(
             self.noises, gravity_mag, "rk4", True)
         self.has_moved = False      # for zupt_only_at_beginning
+        self.was_at_rest = False    # the last tested image was at rest (hysteresis)
         self.last_decision = ZuptDecision()
         self.num_tried = 0
         self.num_accepted = 0
@@ -198,7 +215,8 @@ class UpdaterZeroVelocity:
 
         if o.zupt_chi2_multipler > 0:
             dec.chi2, dof = self.chi2_distance(state, data)
-            dec.chi2_limit = o.zupt_chi2_multipler * chi2_threshold(dof)
+            dec.chi2_limit = o.zupt_chi2_multipler * (
+                _rest_threshold(dof) if self.was_at_rest else chi2_threshold(dof))
             dec.imu_passed = dec.chi2 < dec.chi2_limit
         if o.zupt_max_disparity > 0 and featdb is not None:
             dec.disparity, dec.num_disparity_features = mean_last_disparity(featdb, timestamp)
@@ -207,16 +225,31 @@ class UpdaterZeroVelocity:
         dec.speed = float(np.linalg.norm(state.imu.vel()))
         dec.velocity_passed = dec.speed < o.zupt_max_velocity
         dec.stationary = (dec.imu_passed or dec.disparity_passed) and dec.velocity_passed
+        self.was_at_rest = dec.stationary
         if not dec.stationary:
             self.has_moved = True
             return False
 
-        self.propagator.propagate(state, timestamp)
+        if self.propagation == "imu":
+            self.propagator.propagate(state, timestamp)
+        else:
+            self._propagate_at_rest(state, timestamp, float(data.t[-1] - data.t[0]))
         self._update_at_rest(state, data)
         if featdb is not None:
             featdb.cleanup_measurements_exact(timestamp)
         self.num_accepted += 1
         return True
+
+    def _propagate_at_rest(self, state, timestamp, dt):
+        """Stationary motion model: q, p, v unchanged, biases random walk over ``dt``."""
+        imu = state.imu
+        Q = np.zeros((6, 6))
+        Q[0:3, 0:3] = dt * self.noises.sigma_wb ** 2 * np.eye(3)
+        Q[3:6, 3:6] = dt * self.noises.sigma_ab ** 2 * np.eye(3)
+        StateHelper.EKFPropagation(state, [imu.bg(), imu.ba()], [imu.bg(), imu.ba()],
+                                   np.eye(6), Q)
+        state.timestamp = float(timestamp)
+        self.propagator.last_prop_time_offset = float(state.calib_dt_CAMtoIMU.value[0])
 
     def _update_at_rest(self, state, data):
         """EKF update with the synthetic measurement (re-linearized at the propagated state)

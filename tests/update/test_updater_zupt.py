@@ -1,0 +1,354 @@
+"""Zero-velocity updater: detection on synthetic IMU windows, the update against a dense EKF
+reference, covariance health, disparity / only-at-beginning logic, and a simulated run on a
+stretch of ``udel_gore_zupt.txt`` with a stationary period."""
+import copy
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from openvins_py.feat.feature_database import FeatureDatabase
+from openvins_py.state.state import State
+from openvins_py.state.state_helper import StateHelper
+from openvins_py.update import kernels as kn
+from openvins_py.update.options import ZuptOptions
+from openvins_py.update.updater_zupt import UpdaterZeroVelocity, mean_last_disparity
+from openvins_py.utils.quat_ops import rot_2_quat
+from openvins_py.utils.sensor_calib import ImuNoises
+
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+G = np.array([0.0, 0.0, 9.81])
+NOISES = ImuNoises()
+RATE = 400.0
+FRAME_DT = 0.1
+
+
+def _options(**kw):
+    base = dict(try_zupt=True, zupt_chi2_multipler=1.0, zupt_max_velocity=0.1,
+                zupt_noise_multiplier=1.0, zupt_max_disparity=0.0)
+    base.update(kw)
+    return ZuptOptions(**base)
+
+
+class Scene:
+    """A state at rest (estimate near the truth, realistic covariance) and an IMU generator."""
+
+    def __init__(self, seed=0, v_est=(0.0, 0.0, 0.0)):
+        rng = np.random.default_rng(seed)
+        self.rng = rng
+        self.R_GtoI = Rotation.from_rotvec(rng.normal(0, 0.5, 3)).as_matrix()
+        self.bg = rng.normal(0, 2e-3, 3)
+        self.ba = rng.normal(0, 2e-2, 3)
+        st = State()
+        est_R = Rotation.from_rotvec(rng.normal(0, 2e-3, 3)).as_matrix() @ self.R_GtoI
+        x = np.concatenate([rot_2_quat(est_R), [1.0, 2.0, 0.5], v_est,
+                            self.bg + rng.normal(0, 5e-4, 3), self.ba + rng.normal(0, 5e-3, 3)])
+        st.imu.set_value(x)
+        st.imu.set_fej(x)
+        std = np.concatenate([[3e-3] * 3, [0.05] * 3, [0.01] * 3, [1e-3] * 3, [1e-2] * 3])
+        P = np.diag(std ** 2)
+        P[0, 12] = P[12, 0] = 0.3 * std[0] * std[12]  # some correlation to propagate
+        st.Cov[:15, :15] = P
+        st.timestamp = 0.0
+        self.state = st
+        self.t = 0.0
+
+    def feed(self, updater, duration, accel_G=(0, 0, 0), omega=(0, 0, 0), jitter=0.0):
+        """Readings over ``(t, t + duration]`` (the first call also gives the reading at t=0);
+        ``jitter``: extra white acceleration [m/s^2 per reading] (vibration)."""
+        dt = 1.0 / RATE
+        n = int(round(duration * RATE))
+        start = 0 if self.t == 0.0 else 1
+        for k in range(start, n + 1):
+            t = self.t + k * dt
+            w = np.asarray(omega, float) + self.bg + NOISES.sigma_w / np.sqrt(dt) * self.rng.standard_normal(3)
+            a = (self.R_GtoI @ (np.asarray(accel_G, float) + G) + self.ba
+                 + (NOISES.sigma_a / np.sqrt(dt) + jitter) * self.rng.standard_normal(3))
+            updater.feed_imu(t, w, a)
+        self.t += n * dt
+        return self.t
+
+
+def _updater(**kw):
+    velocity_sigma = kw.pop("velocity_sigma", 1e-3)
+    propagation = kw.pop("propagation", "imu")
+    return UpdaterZeroVelocity(_options(**kw), NOISES, 9.81, velocity_sigma=velocity_sigma,
+                               propagation=propagation)
+
+
+def _snapshot(state):
+    return state.imu.value.copy(), state.Cov.copy(), state.timestamp
+
+
+# ---------------------------------------------------------------------------- detection
+def test_stationary_window_is_detected_and_updated():
+    sc = Scene(1, v_est=(0.01, -0.005, 0.003))
+    upd = _updater()
+    t1 = sc.feed(upd, FRAME_DT)
+    st = sc.state
+    P0 = st.Cov.copy()
+    assert upd.try_update(st, t1)
+    d = upd.last_decision
+    assert d.stationary and d.imu_passed and d.velocity_passed and d.chi2 < d.chi2_limit
+    assert st.timestamp == t1 and not st.clones_IMU
+    assert np.linalg.norm(st.imu.vel()) < 1e-3           # zero-velocity constraint applied
+    var = np.diag(st.Cov)
+    assert var[6:9].max() < (1.5e-3) ** 2
+    assert var[0] < P0[0, 0] and var[1] < P0[1, 1]       # roll/pitch observed
+    assert np.all(var[9:12] < P0.diagonal()[9:12])       # gyro bias observed
+    StateHelper.check_covariance(st, "test", full=True)
+
+
+# A constant acceleration is partly explained by accelerometer bias and tilt (their prior
+# std here: 0.01 m/s^2 and 3 mrad), so the walking-like levels below are used.
+@pytest.mark.parametrize("accel_G, omega", [((2.0, 0.0, 0.0), (0, 0, 0)),
+                                            ((0, 0, 0), (0.0, 0.05, 0.0)),
+                                            ((0.0, 0.0, -0.2), (0.02, 0.0, 0.02))])
+def test_moving_windows_are_rejected_and_state_untouched(accel_G, omega):
+    sc = Scene(2)
+    upd = _updater()
+    t1 = sc.feed(upd, FRAME_DT, accel_G, omega)
+    before = _snapshot(sc.state)
+    assert not upd.try_update(sc.state, t1)
+    d = upd.last_decision
+    assert not d.imu_passed and d.chi2 > 3 * d.chi2_limit
+    after = _snapshot(sc.state)
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+    assert before[2] == after[2]
+
+
+def test_speed_check_rejects_constant_velocity():
+    sc = Scene(3, v_est=(0.15, 0.0, 0.0))  # IMU says rest, estimate says 0.15 m/s
+    upd = _updater()
+    t1 = sc.feed(upd, FRAME_DT)
+    assert not upd.try_update(sc.state, t1)
+    d = upd.last_decision
+    assert d.imu_passed and not d.velocity_passed and d.speed == pytest.approx(0.15)
+
+
+def test_noise_multiplier_scales_the_test():
+    sc = Scene(4)
+    strict, loose = _updater(), _updater(zupt_noise_multiplier=100.0)
+    for upd in (strict, loose):
+        sc.t = 0.0
+        sc.rng = np.random.default_rng(44)
+        sc.feed(upd, FRAME_DT, jitter=0.04)  # doubles the accelerometer noise std
+    assert not strict.try_update(copy.deepcopy(sc.state), FRAME_DT)
+    assert loose.try_update(copy.deepcopy(sc.state), FRAME_DT)
+    # chi2 scales (nearly) as 1 / multiplier when the measurement noise dominates
+    assert strict.last_decision.chi2 / loose.last_decision.chi2 == pytest.approx(100.0, rel=0.1)
+
+
+def test_detection_rate_at_rest_and_in_motion():
+    """95 % test plus hysteresis: nearly every window at rest is accepted, none in motion."""
+    sc = Scene(5)
+    upd = _updater()
+    accepted = 0
+    for _ in range(40):
+        t1 = sc.feed(upd, FRAME_DT)
+        accepted += upd.try_update(sc.state, t1)
+    assert accepted >= 38
+    moving = 0
+    for k in range(20):
+        t1 = sc.feed(upd, FRAME_DT, accel_G=(0.0, np.sin(k) + 0.5, 0.5))
+        moving += upd.try_update(copy.deepcopy(sc.state), t1)
+        sc.state.timestamp = t1  # skip the window (the state is not propagated here)
+        upd.was_at_rest = False
+    assert moving == 0
+
+
+# ---------------------------------------------------------------------------- numerics
+def _window(sc, upd):
+    return upd._imu_window(sc.state, sc.t)
+
+
+def test_chi2_matches_dense_reference():
+    sc = Scene(6)
+    upd = _updater(zupt_noise_multiplier=3.0)
+    sc.feed(upd, FRAME_DT, accel_G=(0.004, 0.0, 0.0))
+    data = _window(sc, upd)
+    chi2, dof = upd.chi2_distance(sc.state, data)
+    imu = sc.state.imu
+    res, H = kn.zupt_jacobian_kernel(imu.Rot(), imu.Rot_fej(), imu.vel(), imu.bias_g(),
+                                     imu.bias_a(), G, data.t, data.wm, data.am,
+                                     NOISES.sigma_w, NOISES.sigma_a, False, False)
+    idx = np.r_[0:3, 9:15]
+    P = sc.state.Cov[np.ix_(idx, idx)].copy()
+    T = data.t[-1] - data.t[0]
+    P[3:6, 3:6] += T * NOISES.sigma_wb ** 2 * np.eye(3)
+    P[6:9, 6:9] += T * NOISES.sigma_ab ** 2 * np.eye(3)
+    S = H @ P @ H.T + 3.0 * np.eye(len(res))
+    ref = res @ np.linalg.solve(S, res)
+    assert dof == len(res) == 6 * (len(data.t) - 1)
+    assert chi2 == pytest.approx(ref, rel=1e-9)
+
+
+@pytest.mark.parametrize("velocity_sigma", [1e-3, None])
+def test_update_matches_dense_ekf(velocity_sigma):
+    sc = Scene(7, v_est=(0.004, 0.002, -0.003))
+    upd = _updater(velocity_sigma=velocity_sigma, zupt_noise_multiplier=2.0)
+    sc.feed(upd, FRAME_DT)
+    data = _window(sc, upd)
+    ref_state = copy.deepcopy(sc.state)
+    upd._update_at_rest(sc.state, data)
+
+    # dense reference: all rows, 15 IMU columns, plain Kalman gain
+    imu = ref_state.imu
+    res, H9 = kn.zupt_jacobian_kernel(imu.Rot(), imu.Rot_fej(), imu.vel(), imu.bias_g(),
+                                      imu.bias_a(), G, data.t, data.wm, data.am,
+                                      NOISES.sigma_w, NOISES.sigma_a, False, False)
+    H = np.zeros((len(res), 15))
+    H[:, 0:3], H[:, 9:15] = H9[:, 0:3], H9[:, 3:9]
+    R = 2.0 * np.eye(len(res))
+    if velocity_sigma is not None:
+        Hv = np.zeros((3, 15))
+        Hv[:, 6:9] = np.eye(3)
+        H = np.vstack([H, Hv])
+        res = np.concatenate([res, -imu.vel()])
+        R = np.block([[R, np.zeros((len(R), 3))],
+                      [np.zeros((3, len(R))), velocity_sigma ** 2 * np.eye(3)]])
+    P = ref_state.Cov
+    K = P[:, :15] @ H.T @ np.linalg.inv(H @ P[:15, :15] @ H.T + R)
+    P_ref = P - K @ H @ P[:15, :]
+    imu.update((K @ res)[:15])
+    np.testing.assert_allclose(sc.state.Cov, P_ref, rtol=1e-6, atol=1e-14)
+    np.testing.assert_allclose(sc.state.imu.value, imu.value, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("propagation", ["imu", "static"])
+def test_repeated_updates_keep_covariance_healthy(propagation):
+    sc = Scene(8, v_est=(0.02, 0.0, -0.01))
+    upd = _updater(propagation=propagation)
+    p0 = sc.state.imu.pos().copy()
+    for _ in range(50):  # 5 s at rest
+        t1 = sc.feed(upd, FRAME_DT)
+        assert upd.try_update(sc.state, t1)
+        StateHelper.check_covariance(sc.state, "repeated ZUPT", full=True)
+    P = sc.state.Cov
+    assert np.min(np.linalg.eigvalsh(0.5 * (P + P.T))) > -1e-15
+    assert np.linalg.norm(sc.state.imu.vel()) < 2e-3
+    assert np.linalg.norm(sc.state.imu.bias_g() - sc.bg) < 2e-4
+    # position moves only through its correlation with the corrected velocity
+    assert np.linalg.norm(sc.state.imu.pos() - p0) < 0.05
+
+
+# ---------------------------------------------------------------------------- images / modes
+def _featdb_with_motion(n_feats, shift_px, t_prev=0.0, t_now=FRAME_DT):
+    db = FeatureDatabase()
+    rng = np.random.default_rng(9)
+    uv = rng.uniform(50, 600, (n_feats, 2))
+    ids = np.arange(n_feats)
+    db.update_features(t_prev, 0, ids, uv, uv * 1e-3)
+    moved = uv + shift_px * np.array([0.6, 0.8])
+    db.update_features(t_now, 0, ids, moved, moved * 1e-3)
+    return db
+
+
+def test_mean_disparity_reference():
+    db = _featdb_with_motion(30, 2.5)
+    disp, n = mean_last_disparity(db, FRAME_DT)
+    assert n == 30 and disp == pytest.approx(2.5)
+    assert mean_last_disparity(db, 0.05) == (pytest.approx(np.nan, nan_ok=True), 0)
+
+
+def test_disparity_only_detection_and_frame_cleanup():
+    upd = _updater(zupt_chi2_multipler=0.0, zupt_max_disparity=1.0)
+    sc = Scene(10)
+    sc.feed(upd, FRAME_DT, accel_G=(0.3, 0, 0))  # IMU test is off: motion in the IMU is ignored
+    db = _featdb_with_motion(30, 0.3)
+    assert upd.try_update(sc.state, FRAME_DT, db)
+    d = upd.last_decision
+    assert d.disparity_passed and not d.imu_passed and np.isnan(d.chi2)
+    # the stationary frame's measurements are gone, the earlier ones stay
+    for feat in db.get_internal_data().values():
+        assert list(feat.timestamps[0]) == [0.0]
+
+    sc2 = Scene(10)
+    upd2 = _updater(zupt_chi2_multipler=0.0, zupt_max_disparity=1.0)
+    sc2.feed(upd2, FRAME_DT)
+    assert not upd2.try_update(sc2.state, FRAME_DT, _featdb_with_motion(30, 3.0))
+    sc3 = Scene(10)
+    upd3 = _updater(zupt_chi2_multipler=0.0, zupt_max_disparity=1.0)
+    sc3.feed(upd3, FRAME_DT)
+    assert not upd3.try_update(sc3.state, FRAME_DT, _featdb_with_motion(10, 0.1))  # too few
+
+
+def test_only_at_beginning_stops_after_first_motion():
+    upd = _updater(zupt_only_at_beginning=True)
+    sc = Scene(11)
+    assert upd.try_update(sc.state, sc.feed(upd, FRAME_DT))
+    t = sc.feed(upd, FRAME_DT, accel_G=(0.5, 0, 0))
+    assert not upd.try_update(copy.deepcopy(sc.state), t)
+    sc.state.timestamp = t
+    t = sc.feed(upd, FRAME_DT)
+    assert not upd.try_update(sc.state, t)
+    assert "zupt_only_at_beginning" in upd.last_decision.skipped
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="no detector"):
+        UpdaterZeroVelocity(_options(zupt_chi2_multipler=0.0, zupt_max_disparity=0.0))
+    with pytest.raises(ValueError, match="zupt_noise_multiplier"):
+        UpdaterZeroVelocity(_options(zupt_noise_multiplier=0.0))
+    with pytest.raises(ValueError, match="velocity_sigma"):
+        UpdaterZeroVelocity(_options(), velocity_sigma=-1.0)
+    with pytest.raises(ValueError, match="propagation"):
+        UpdaterZeroVelocity(_options(), propagation="euler")
+
+
+# ---------------------------------------------------------------------------- simulation
+def _run_crop(tmp_path, try_zupt, t_from=20.0, t_to=45.0):
+    from openvins_py.cli.run_simulation import build_simulation
+    from openvins_py.core.runner import simulation_stream
+    from openvins_py.core.vio_manager import VioManager
+
+    rows = np.loadtxt(DATA / "trajectories" / "udel_gore_zupt.txt")
+    rel = rows[:, 0] - rows[0, 0]
+    crop = tmp_path / "crop.txt"
+    np.savetxt(crop, rows[(rel >= t_from) & (rel <= t_to)], fmt="%.9f",
+               header="timestamp tx ty tz qx qy qz qw")
+    config = Path(__file__).resolve().parents[2] / "configs" / "sim_default" / "estimator_config.yaml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        opts, sim = build_simulation(config, crop, overrides={"try_zupt": try_zupt})
+        vio = VioManager(opts)
+        vio.initialize_with_gt(sim.get_state(float(sim.imu_times[0])))
+        out = []
+        for msg in simulation_stream(sim, opts.calib_camimu_dt):
+            if msg[0] == "imu":
+                vio.feed_measurement_imu(*msg[1:])
+            elif vio.feed_measurement_simulation(*msg[1:]):
+                out.append((msg[1] + sim.true_calib_dt, *vio.state.imu.value[4:7], vio.last_zupt))
+    out = np.array(out)
+    t_imu = sim.imu_times
+    still = np.linalg.norm(sim.get_states(t_imu)[:, 8:11], axis=1) < 1e-3
+    return out, t_imu, still, vio
+
+
+@pytest.mark.skipif(not (DATA / "trajectories" / "udel_gore_zupt.txt").exists(),
+                    reason="workspace data (udel_gore_zupt.txt) not available")
+def test_simulated_stationary_stretch(tmp_path):
+    on, t_imu, still, vio = _run_crop(tmp_path, True)
+    # the crop holds one stationary stretch of about 10 s
+    edges = np.flatnonzero(np.diff(still.astype(int)))
+    assert len(edges) == 2
+    t0, t1 = t_imu[edges[0] + 1], t_imu[edges[1]]
+    assert 9.0 < t1 - t0 < 11.5
+    inside = (on[:, 0] >= t0) & (on[:, 0] <= t1)
+    zupt = on[:, 4].astype(bool)
+    assert zupt[inside].mean() > 0.9
+    assert not zupt[~inside].any()
+    first = np.flatnonzero(inside & zupt)[0]
+    k = np.flatnonzero(inside)
+    # held at rest: after the first ZUPT the estimate moves less than 1 cm
+    held = np.linalg.norm(on[first:k[-1] + 1, 1:4] - on[first, 1:4], axis=1).max()
+    assert held < 0.01
+    # over the whole stretch (with the one-off correction when the stop is first seen)
+    whole = np.linalg.norm(on[k, 1:4] - on[k[0], 1:4], axis=1).max()
+    StateHelper.check_covariance(vio.state, "after the run", full=True)
+    off, *_ = _run_crop(tmp_path, False)
+    k_off = np.flatnonzero((off[:, 0] >= t0) & (off[:, 0] <= t1))
+    drift_off = np.linalg.norm(off[k_off[-1], 1:4] - off[k_off[0], 1:4])
+    assert whole < 0.03 and drift_off > 0.05 > 2 * whole
