@@ -36,19 +36,22 @@ class RunWriter:
     """Writes the files of one run into ``out_dir``.
 
     Files: ``estimate.txt``, ``groundtruth.txt`` (TUM), ``state_estimate.txt``,
-    ``state_groundtruth.txt``, ``state_std.txt`` and ``timing.csv``.
+    ``state_groundtruth.txt``, ``state_std.txt`` and ``timing.csv``; the two ground-truth
+    files only with ``with_groundtruth`` (real data without ground truth has none).
     """
 
-    def __init__(self, out_dir, num_cams, timing_components):
+    def __init__(self, out_dir, num_cams, timing_components, with_groundtruth=True):
         os.makedirs(out_dir, exist_ok=True)
         self.out_dir = out_dir
         self.num_cams = num_cams
         self.timing_components = list(timing_components)
         self._files = {}
         self._open("estimate", "estimate.txt", TUM_HEADER)
-        self._open("groundtruth", "groundtruth.txt", TUM_HEADER)
+        if with_groundtruth:
+            self._open("groundtruth", "groundtruth.txt", TUM_HEADER)
         self._open("state_estimate", "state_estimate.txt", full_state_header(num_cams))
-        self._open("state_groundtruth", "state_groundtruth.txt", full_state_header(num_cams))
+        if with_groundtruth:
+            self._open("state_groundtruth", "state_groundtruth.txt", full_state_header(num_cams))
         self._open("state_std", "state_std.txt", full_std_header(num_cams))
         self._open("timing", "timing.csv", "timestamp," + ",".join(self.timing_components) + ",total\n")
 

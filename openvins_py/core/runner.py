@@ -12,10 +12,25 @@ import numpy as np
 from ..eval.alignment import align
 from ..eval.loaders import Trajectory
 from ..eval.metrics import ate, left_orientation_errors
+from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from .output import RunWriter
 from .vio_manager import TIMING_COMPONENTS, VioManager
 
 log = logging.getLogger("openvins_py")
+
+# Below this RMS spread [m] of the true positions along their second principal axis the
+# rotation of an SE(3) fit is undetermined (a platform at rest, a straight line): the ATE is then
+# aligned on the first pose (``se3single``) instead.
+ATE_MIN_SPREAD_M = 0.1
+
+
+def ate_alignment_mode(gt_positions):
+    """``"se3"``, or ``"se3single"`` when the positions cannot fix an SE(3) rotation."""
+    P = np.asarray(gt_positions, dtype=np.float64)
+    if P.shape[0] < 3:
+        return "se3single"
+    sv = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    return "se3" if sv[1] / np.sqrt(P.shape[0]) >= ATE_MIN_SPREAD_M else "se3single"
 
 
 @dataclass
@@ -50,21 +65,46 @@ def ns_time(t):
 def merge_stream(imu_t, imu_w, imu_a, frames, t_offset_est):
     """Time-ordered measurement stream from IMU arrays and camera frames.
 
-    ``frames`` is a sequence of ``(t_cam, cam_ids, feats)``. A frame is delivered right after
+    ``frames`` is a sequence of ``(t_cam, cam_ids, feats)`` (a 4th item, a dict of extra
+    per-frame timings such as the front-end's ``{"tracking": s}``, is passed on as the message's
+    5th item). A frame is delivered right after
     the first IMU reading at or past its (estimated) IMU time ``t_cam + t_offset_est``, so the
     propagator never extrapolates; simulation and recordings use this same rule, which makes
     their estimates identical.
     """
     j, n = 0, len(imu_t)
-    for t_cam, cam_ids, feats in frames:
+    for frame in frames:
+        t_cam, cam_ids, feats = frame[:3]
         t_need = t_cam + t_offset_est
         while j < n and (j == 0 or imu_t[j - 1] < t_need):
             yield "imu", float(imu_t[j]), imu_w[j], imu_a[j]
             j += 1
-        yield "cam", float(t_cam), cam_ids, feats
+        yield ("cam", float(t_cam), cam_ids, feats, *frame[3:4])
     while j < n:
         yield "imu", float(imu_t[j]), imu_w[j], imu_a[j]
         j += 1
+
+
+def frames_after_imu(stream, offset_fn):
+    """Re-time ``stream`` to the CURRENT time-offset estimate ``offset_fn()`` (as OpenVINS's
+    ROS node): a frame is passed on only once an IMU reading at or past ``t_cam + offset_fn()``
+    has been, else it waits. ``merge_stream`` orders with the initial offset; when online
+    calibration moves the offset later, frames would otherwise need IMU readings not yet fed.
+    With a fixed offset the order is that of ``merge_stream``. Waiting frames are flushed at
+    the end of the stream."""
+    waiting = []
+    last_imu = -np.inf
+    for msg in stream:
+        if msg[0] == "imu":
+            yield msg
+            last_imu = msg[1]
+            while waiting and last_imu >= waiting[0][1] + offset_fn():
+                yield waiting.pop(0)
+        elif not waiting and last_imu >= msg[1] + offset_fn():
+            yield msg
+        else:
+            waiting.append(msg)
+    yield from waiting
 
 
 def simulation_stream(sim, t_offset_est):
@@ -131,68 +171,126 @@ def true_state_row(gt17, calib_dt, cameras):
     return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])
 
 
-def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, skip_nees_s=5.0):
+def gauge_transform(anchor_est, anchor_true):
+    """``(Rz, t)`` with ``p_true = Rz p_est + t``: the yaw rotation and translation that move
+    the estimator's global frame onto the true one so that the anchor pose (``(q_GtoI, p)`` of
+    the estimate and of the truth at the same time) gets the true yaw and position."""
+    R_e = quat_2_rot(np.asarray(anchor_est[0], dtype=np.float64))
+    R_t = quat_2_rot(np.asarray(anchor_true[0], dtype=np.float64))
+    # yaw psi maximizing tr(Rz(psi)^T M), M = R_ItoG_true R_ItoG_est^T: well defined for any
+    # attitude (the yaw of one IMU axis is not when that axis points up)
+    M = R_t.T @ R_e
+    psi = np.arctan2(M[1, 0] - M[0, 1], M[0, 0] + M[1, 1])
+    c, s_ = np.cos(psi), np.sin(psi)
+    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    t = np.asarray(anchor_true[1], dtype=np.float64) - Rz @ np.asarray(anchor_est[1], dtype=np.float64)
+    return Rz, t
+
+
+def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, skip_nees_s=5.0,
+               vio=None):
     """Run the estimator over ``stream`` and write every output file into ``out_dir``.
 
-    ``stream`` yields ``('imu', t, w, a)`` and ``('cam', t_cam, cam_ids, feats)`` in time order;
-    ``gt_fn(t_imu) -> 17-vector`` gives the true state; ``true_calib = (calib_dt, cameras)``.
-    ``init_state`` (17-vector) starts the filter from that state before the first IMU reading.
-    The files are flushed row by row: if the run fails, what was estimated so far stays valid
-    and the error is reported in the summary (and re-raised by the caller if wanted).
+    ``stream`` yields ``('imu', t, w, a)`` and ``('cam', t_cam, cam_ids, feats[, extra])`` in
+    time order; ``extra`` ({component: seconds}, e.g. the front-end's ``tracking``) is added to
+    the frame's timing. ``gt_fn(t_imu) -> 17-vector`` gives the true state (``gt_fn=None``: no
+    ground truth, no ground-truth files; ``gt_fn`` returning None: none at that time);
+    ``true_calib = (calib_dt, cameras)``. ``init_state`` (17-vector) starts the filter from that
+    state before the first IMU reading; without it the filter's initializers start it
+    (``init_dyn_use``: dynamic, else static) and the outputs begin at the first initialized
+    image; the NEES is then taken with the truth moved into the estimator's frame (yaw and
+    position of the initializer's anchor pose, the 4 dofs it fixed: :func:`gauge_transform`).
+    ``vio``: an existing VioManager to drive (default: a new
+    one from ``options``). The files are flushed row by row: if the run fails, what was
+    estimated so far stays valid and the error is reported in the summary (and re-raised by the
+    caller if wanted).
     """
-    vio = VioManager(options)
+    vio = VioManager(options) if vio is None else vio
     true_dt, true_cams = true_calib
     if init_state is not None:
         vio.initialize_with_gt(init_state)
     summary = RunSummary()
     est_rows, gt_rows, nees_pos, nees_ori, frame_times = [], [], [], [], []
+    component_sums = {}
     t_start = None
+    gauge = None  # (Rz, t): true frame = Rz * estimator frame + t
     wall0 = time.perf_counter()
-    with RunWriter(out_dir, len(options.cameras), TIMING_COMPONENTS) as writer:
+    with RunWriter(out_dir, len(options.cameras), TIMING_COMPONENTS,
+                   with_groundtruth=gt_fn is not None) as writer:
         try:
-            for msg in stream:
+            for msg in frames_after_imu(stream, lambda: float(vio.state.calib_dt_CAMtoIMU.value[0])):
                 if msg[0] == "imu":
                     vio.feed_measurement_imu(msg[1], msg[2], msg[3])
                     continue
-                _, t_cam, cam_ids, feats = msg
+                t_cam, cam_ids, feats = msg[1:4]
+                extra = msg[4] if len(msg) > 4 else {}
                 tf0 = time.perf_counter()
                 updated = vio.feed_measurement_simulation(t_cam, cam_ids, feats)
                 dt_frame = time.perf_counter() - tf0
                 if not updated:
                     continue
+                timing = dict(vio.last_timing)
+                for key, sec in extra.items():
+                    timing[key] = timing.get(key, 0.0) + sec
+                    dt_frame += sec
+                for key, sec in timing.items():
+                    component_sums[key] = component_sums.get(key, 0.0) + sec
                 frame_times.append(dt_frame)
                 st = vio.state
                 t_true = t_cam + true_dt
-                gt = gt_fn(t_true)
+                gt = gt_fn(t_true) if gt_fn is not None else None
                 if t_start is None:
                     t_start = t_true
+                    anchor = vio.init_anchor()
+                    if anchor is not None:
+                        summary.extra["init_time"] = t_true
+                        summary.extra["init_method"] = vio.init_result.method
+                        t_a, q_a, p_a = anchor
+                        g_a = (gt_fn(t_a - float(vio.state.calib_dt_CAMtoIMU.value[0]) + true_dt)
+                               if gt_fn is not None else None)
+                        if g_a is not None:
+                            gauge = gauge_transform((q_a, p_a), (g_a[1:5], g_a[5:8]))
                 q_est, p_est = st.imu.value[0:4], st.imu.value[4:7]
                 writer.write_pose("estimate", t_true, q_est, p_est)
-                writer.write_pose("groundtruth", t_true, gt[1:5], gt[5:8])
                 writer.write_full_state("state_estimate", t_true, vio.full_state_row())
-                writer.write_full_state("state_groundtruth", t_true, true_state_row(gt, true_dt, true_cams))
                 std = vio.full_std_row()
                 writer.write_full_state("state_std", t_true, std)
-                writer.write_timing(t_true, vio.last_timing)
+                writer.write_timing(t_true, timing)
+                if gt is None:
+                    continue
+                writer.write_pose("groundtruth", t_true, gt[1:5], gt[5:8])
+                writer.write_full_state("state_groundtruth", t_true, true_state_row(gt, true_dt, true_cams))
                 est_rows.append(np.concatenate([[t_true], p_est, q_est]))
                 gt_rows.append(np.concatenate([[t_true], gt[5:8], gt[1:5]]))
                 if t_true - t_start >= skip_nees_s:
-                    e_th = left_orientation_errors(gt[1:5][None], q_est[None])[0]
-                    e_p = gt[5:8] - p_est
+                    q_gt, p_gt = gt[1:5], gt[5:8]
+                    if gauge is not None:  # the truth in the estimator's frame
+                        Rz, tg = gauge
+                        q_gt = rot_2_quat(np.ascontiguousarray(quat_2_rot(q_gt) @ Rz))
+                        p_gt = Rz.T @ (p_gt - tg)
+                    e_th = left_orientation_errors(q_gt[None], q_est[None])[0]
+                    e_p = p_gt - p_est
                     nees_ori.append(float(np.sum((e_th / std[0:3]) ** 2)))
                     nees_pos.append(float(np.sum((e_p / std[3:6]) ** 2)))
         except Exception as exc:  # keep what was estimated; report and let the caller decide
             summary.error = f"{type(exc).__name__}: {exc}"
             log.error("run stopped at an error: %s", summary.error)
     summary.wall_s = time.perf_counter() - wall0
-    summary.frames = len(est_rows)
+    summary.frames = len(frame_times)
     if frame_times:
         summary.ms_per_frame = 1e3 * float(np.mean(frame_times))
+        summary.extra["ms_components"] = {k: 1e3 * v / len(frame_times)
+                                          for k, v in component_sums.items()}
     if len(est_rows) >= 3:
         E, G = np.array(est_rows), np.array(gt_rows)
         est = Trajectory(E[:, 0], E[:, 1:4], E[:, 4:8])
         gtt = Trajectory(G[:, 0], G[:, 1:4], G[:, 4:8])
-        a = align(est, gtt, "se3")
+        mode = ate_alignment_mode(G[:, 1:4])
+        if mode != "se3":
+            log.info("ATE: the true positions barely spread (platform at rest or a line): "
+                     "aligned on the first pose (%s)", mode)
+        summary.extra["ate_align"] = mode
+        a = align(est, gtt, mode)
         stats = ate(a.apply(est), gtt)
         summary.ate_pos = float(stats["rmse_pos"])
         summary.ate_ori = float(stats["rmse_ori"])

@@ -1,0 +1,83 @@
+"""Run the estimator on a EuRoC sequence in ASL layout (images + IMU, ground truth if present).
+
+    python scripts/run_euroc.py CONFIG EUROC_DIR [--out DIR] [--start S] [--end S]
+                                [--init {groundtruth,auto}] [--set KEY=VALUE ...]
+
+EUROC_DIR is the sequence folder holding ``mav0/`` (or ``mav0/`` itself). The configured tracker
+(``use_klt``: KLT, else ORB) runs on the images at ``track_frequency``; stereo when
+``use_stereo`` and ``max_cameras >= 2``. ``--start`` / ``--end`` are seconds after the first
+image. ``--init groundtruth`` (default) starts the filter from the ground-truth IMU state at the
+first image (biases from the ground-truth columns; the run starts where the ground truth does);
+``--init auto`` lets VioManager initialize itself from the measurements.
+
+Writes the run outputs into ``--out`` (estimate.txt in TUM, state files, timing.csv with a
+'tracking' column; groundtruth.txt and state_groundtruth.txt when the sequence has ground
+truth) and prints ``ATE pos X m ori Y deg | NEES pos A ori B | Z ms/frame`` (ATE after SE(3)
+alignment; without ground truth only the frame count and ms/frame).
+"""
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from ..core.euroc_runner import (INIT_MODES, EurocRunError, open_euroc, prepare_options,
+                                 run_euroc)
+from ..core.options import ConfigError, load_config, save_config
+from ..datasets.euroc import EurocError
+from .common import add_common_args, parse_overrides, setup_logging, write_json
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="run_euroc.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it), e.g. configs/euroc_mav/")
+    ap.add_argument("euroc_dir", help="EuRoC sequence folder (ASL layout: holds mav0/)")
+    ap.add_argument("--out", default="output/run_euroc", help="output folder of the run")
+    ap.add_argument("--start", type=float, help="skip the images before this many seconds after the first")
+    ap.add_argument("--end", type=float, help="stop after this many seconds after the first image")
+    ap.add_argument("--init", choices=INIT_MODES, default="groundtruth",
+                    help="filter start: ground-truth state at the first image, or VioManager's own")
+    add_common_args(ap)
+    args = ap.parse_args(argv)
+    setup_logging(args.verbose)
+    config = Path(args.config)
+    if config.is_dir():
+        config = config / "estimator_config.yaml"
+    try:
+        if args.start is not None and args.end is not None and args.end <= args.start:
+            raise EurocRunError(f"--end ({args.end}) must be after --start ({args.start})")
+        opts = load_config(config, overrides=parse_overrides(args.set))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ds = open_euroc(args.euroc_dir, opts)
+        for w in caught:
+            print(f"run_euroc: warning: {w.message}", file=sys.stderr)
+        save_config(opts, Path(args.out) / "config")
+        opts = prepare_options(opts)
+        summary = run_euroc(opts, ds, args.out, args.start, args.end, args.init)
+    except (ConfigError, EurocError, EurocRunError, FileNotFoundError) as exc:
+        print(f"run_euroc: {exc}", file=sys.stderr)
+        return 2
+    comps = summary.extra.get("ms_components", {})
+    track_ms = comps.get("tracking", float("nan"))
+    if summary.extra.get("has_groundtruth") and summary.frames >= 3:
+        print(summary.line())
+    else:
+        print(f"{summary.frames} frames | {summary.ms_per_frame:.1f} ms/frame")
+    mode = ("stereo" if summary.extra["stereo"] else
+            "mono" if summary.extra["cameras"] == 1 else "mono per camera")
+    print(f"{summary.frames} frames ({summary.extra['tracker']}, {mode}, "
+          f"{summary.extra['cameras']} camera(s)): "
+          f"tracking {track_ms:.1f} + filter {summary.ms_per_frame - track_ms:.1f} ms/frame "
+          f"(image reading {summary.extra['image_read_ms']:.1f} ms/frame not counted) -> {args.out}")
+    if args.json:
+        write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
+    if summary.error:
+        print(f"run_euroc: stopped early: {summary.error} (outputs up to then are in {args.out})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
