@@ -10,7 +10,8 @@ CASE:
   ``max_msckf_in_update 40``; per seed ATE (SE(3)-aligned RMSE), NEES (first 5 s skipped) and
   ms/frame, then the mean with the acceptance bounds (ATE <= 0.083 m / 0.31 deg, NEES in
   [0.75, 6]).
-- ``stereo``: the same with ``max_cameras 2``, ``use_stereo true``, next to mono per seed.
+- ``stereo``: mono, then the same with ``max_cameras 2``, ``use_stereo true``; the check is
+  a lower mean ATE than mono (the NEES bounds are the mono case's).
 - ``reps``: every representation as the SLAM one (MSCKF ``GLOBAL_3D``) and as the MSCKF one
   (SLAM ``GLOBAL_3D``) on the first seed; ATE relative to the all-``GLOBAL_3D`` run (bound 1.5).
 - ``all``: the three cases.
@@ -36,7 +37,7 @@ STEREO = MONO + ["max_cameras=2", "use_stereo=true"]
 REPS = ["GLOBAL_3D", "GLOBAL_FULL_INVERSE_DEPTH", "ANCHORED_3D", "ANCHORED_FULL_INVERSE_DEPTH",
         "ANCHORED_MSCKF_INVERSE_DEPTH", "ANCHORED_INVERSE_DEPTH_SINGLE"]
 BOUNDS = {"ate_pos": 0.083, "ate_ori": 0.31, "nees": (0.75, 6.0)}
-HEADER = (f"{'run':<44}{'seed':>5}{'ATE pos m':>11}{'ATE ori deg':>13}{'NEES pos':>10}"
+HEADER = (f"{'run':<56}{'seed':>5}{'ATE pos m':>11}{'ATE ori deg':>13}{'NEES pos':>10}"
           f"{'NEES ori':>10}{'ms/frame':>10}{'#SLAM':>7}")
 
 
@@ -53,7 +54,7 @@ def run_case(settings, seed, out_dir, duration=None):
 def _row(name, seed, s):
     vio = s.extra.get("vio")
     n_slam = len(vio.state.features_SLAM) if vio is not None else -1
-    line = (f"{name:<44}{seed:>5}{s.ate_pos:11.3f}{s.ate_ori:13.3f}{s.nees_pos:10.2f}"
+    line = (f"{name:<56}{seed:>5}{s.ate_pos:11.3f}{s.ate_ori:13.3f}{s.nees_pos:10.2f}"
             f"{s.nees_ori:10.2f}{s.ms_per_frame:10.1f}{n_slam:>7}")
     if s.error:
         line += f"  STOPPED: {s.error}"
@@ -63,14 +64,16 @@ def _row(name, seed, s):
 
 def _mean_line(name, rows):
     m = np.mean(np.array(rows), axis=0)
-    print(f"{name:<44}{'mean':>5}{m[0]:11.3f}{m[1]:13.3f}{m[2]:10.2f}{m[3]:10.2f}{m[4]:10.1f}")
+    print(f"{name:<56}{'mean':>5}{m[0]:11.3f}{m[1]:13.3f}{m[2]:10.2f}{m[3]:10.2f}{m[4]:10.1f}")
     return m
 
 
-def case_mono(args, root, label="mono", settings=MONO):
+def case_mono(args, root, label="mono", settings=MONO, check=True):
     rows = [_row(label, seed, run_case(settings, seed, root / f"{label}_seed{seed}", args.duration))
             for seed in args.seeds]
     m = _mean_line(label, rows)
+    if not check:
+        return m
     lo, hi = BOUNDS["nees"]
     ok = (m[0] <= BOUNDS["ate_pos"] and m[1] <= BOUNDS["ate_ori"] and lo <= m[2] <= hi
           and lo <= m[3] <= hi)
@@ -81,7 +84,7 @@ def case_mono(args, root, label="mono", settings=MONO):
 
 def case_stereo(args, root):
     mono = case_mono(args, root)
-    stereo = case_mono(args, root, "stereo", STEREO)
+    stereo = case_mono(args, root, "stereo", STEREO, check=False)
     better = stereo[0] < mono[0]
     print(f"stereo mean ATE {stereo[0]:.3f} m vs mono {mono[0]:.3f} m: "
           f"{'PASS' if better else 'FAIL'} (stereo lower)")
@@ -119,7 +122,7 @@ def main(argv=None):
         sys.exit(f"acceptance_slam: needs the workspace data in {SHARED}")
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_slam_"))
     print(HEADER)
-    if args.case in ("mono", "all") and args.case != "all":
+    if args.case == "mono":  # "all" gets mono through the stereo case
         case_mono(args, root)
     if args.case in ("stereo", "all"):
         case_stereo(args, root)

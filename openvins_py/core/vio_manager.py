@@ -35,8 +35,10 @@ ZUPT_MIN_CLONES = 3
 # IMU kept before initialization beyond init_window_time [s]; the "waiting" log interval [s].
 INIT_IMU_MARGIN = 0.5
 INIT_LOG_PERIOD = 1.0
-# A dynamic init also puts its clones (with the joint covariance) into the state.
-INIT_WITH_CLONES = True
+# A dynamic init also puts its clones (with the joint covariance) into the state. Off by
+# default (as OpenVINS, which keeps only the IMU): on udel_gore it gave NEES ori ~6-12 against
+# ~2 with the IMU alone, at the same ATE.
+INIT_WITH_CLONES = False
 INIT_INFLATE_CLONES = True
 
 
@@ -163,6 +165,10 @@ class VioManager:
                 t_c = self._image_time(t_imu - dt)
                 st.clones_IMU[t_c] = pose
                 times.append(t_c)
+            # the initializer's own tracks were used already: using them again would count
+            # their information twice (the others are new to the filter)
+            for fid in res.features:
+                self.featdb.get_feature(fid, remove=True)
             for feat in self.featdb.get_internal_data().values():
                 feat.clean_old_measurements(times)
             self.featdb.cleanup_measurements(-np.inf)  # drops the emptied features
@@ -173,25 +179,18 @@ class VioManager:
         self.is_initialized = True
 
     def _inflated_joint_covariance(self, res, n_clones):
-        """The initializer's joint [IMU, clones] covariance, inflated as ``D P D`` with
-        ``D = sqrt(init_dyn_inflation_*)`` on the IMU blocks and ``sqrt(init_dyn_inflation_ori)``
-        on every clone orientation (positive semi-definite by construction; the clones are as
-        uncertain in orientation as the IMU, else the filter trusts their raw MLE tilt)."""
+        """The initializer's joint [IMU, clones] covariance with the IMU blocks inflated (as
+        ``res.covariance``) and, with ``INIT_INFLATE_CLONES``, every clone orientation block
+        ``P_ii`` raised to ``init_dyn_inflation_ori * P_ii`` by adding ``(k - 1) P_ii``: an
+        addition of independent blocks can only grow the covariance (a ``D P D`` scaling
+        shrinks it in some directions, which made the filter overconfident)."""
         P = np.array(res.clone_covariance, dtype=np.float64)
-        if not INIT_INFLATE_CLONES:
-            return P
-        if res.covariance_raw is not None:
-            P[0:15, 0:15] = res.covariance_raw
-        o = self.options.init
-        d = np.ones(P.shape[0])
-        d[0:3] = o.init_dyn_inflation_ori
-        d[6:9] = o.init_dyn_inflation_vel
-        d[9:12] = o.init_dyn_inflation_bg
-        d[12:15] = o.init_dyn_inflation_ba
-        for k in range(n_clones):
-            d[15 + 6 * k:18 + 6 * k] = o.init_dyn_inflation_ori
-        s_ = np.sqrt(d)
-        return P * s_[:, None] * s_[None, :]
+        if INIT_INFLATE_CLONES:
+            k = float(self.options.init.init_dyn_inflation_ori)
+            for c in range(n_clones):
+                b = slice(15 + 6 * c, 18 + 6 * c)
+                P[b, b] *= k
+        return P
 
     def init_anchor(self):
         """``(t_imu, q_GtoI, p_IinG)`` of the state whose yaw and position the initializer

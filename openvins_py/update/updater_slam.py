@@ -15,6 +15,11 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
   out (left nullspace) both at initialization and in every update, so a measurement set needs
   at least two uv observations. Projecting the bearing out before the Givens split is the same
   linear-Gaussian result as initializing the full 3D point and marginalizing the bearing.
+- Linearization (:meth:`UpdaterSLAM._linearize`): residuals at the estimate, Jacobians at
+  first estimates: clones at their FEJ poses; a global landmark at its first estimate; an
+  anchored landmark (invariant to a global motion) at its estimate, placed by the anchor's
+  FEJ pose. With the landmark's current value instead, a global landmark gains spurious yaw
+  information (orientation NEES ~18 instead of ~1.5 on a 40 s simulation).
 - :meth:`UpdaterSLAM.change_anchors`: before the oldest clone leaves the window, landmarks
   anchored in it move to the newest clone (same camera) with a covariance-correct change
   ``lambda_new = g(lambda_old, anchor_old, anchor_new, extrinsics)``.
@@ -151,32 +156,26 @@ class UpdaterSLAM:
             anchor_cam = window.cam_index[feat.anchor_cam_id]
             lm.anchor_cam_id = int(feat.anchor_cam_id)
             lm.anchor_clone_timestamp = float(feat.anchor_clone_timestamp)
-            # The relative position is what the triangulation estimated best.
-            p_FinA = np.asarray(feat.p_FinA, dtype=np.float64)
-            p_FinG = global_from_lambda(ANCHORED_MSCKF_INVERSE_DEPTH,
-                                        np.array([p_FinA[0] / p_FinA[2], p_FinA[1] / p_FinA[2],
-                                                  1.0 / p_FinA[2]]),
-                                        window.R_GtoI[anchor_clone], window.p_IinG[anchor_clone],
-                                        window.R_ItoC[anchor_cam], window.p_IinC[anchor_cam],
-                                        bearing)
-        else:
-            p_FinG = np.asarray(feat.p_FinG, dtype=np.float64)
         args = (window.R_GtoI[anchor_clone], window.p_IinG[anchor_clone],
                 window.R_ItoC[anchor_cam], window.p_IinC[anchor_cam])
+        if is_anchored(rep):
+            # The relative position is what the triangulation estimated best (the window
+            # may have moved since, with earlier initializations).
+            p_FinA = np.asarray(feat.p_FinA, dtype=np.float64)
+            p_FinG = args[0].T @ (args[2].T @ (p_FinA - args[3])) + args[1]
+        else:
+            p_FinG = np.asarray(feat.p_FinG, dtype=np.float64)
         krep = rep
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
             p_FinCa = args[2] @ (args[0] @ (p_FinG - args[1])) + args[3]
             bearing = p_FinCa / np.linalg.norm(p_FinCa)
             krep = ANCHORED_MSCKF_INVERSE_DEPTH
         lam = lambda_from_global(krep, p_FinG, *args, bearing)
-        r, H_f, H_x, ok = feature_jacobian_kernel(
-            krep, lam, bearing, anchor_clone, anchor_cam,
-            window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin,
-            window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv,
-            window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
-            window.calib_ext, window.calib_intr, False)
-        if not ok:
+        out = self._linearize(window, krep, lam, lam, anchor_clone, anchor_cam, obs_clone,
+                              obs_cam, uv)
+        if out is None:
             return None
+        r, H_f, H_x = out
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
             r, H_x, H_f = _project_bearing(r, H_x, H_f, bearing)
             lm.set_from_xyz(p_FinCa, reset_bearing=True)
@@ -249,24 +248,52 @@ class UpdaterSLAM:
             anchor_clone = window.clone_index(lm.anchor_clone_timestamp)
             anchor_cam = window.cam_index[lm.anchor_cam_id]
         lam = np.array(lm.value, dtype=np.float64)
+        lam_fej = np.array(lm.fej, dtype=np.float64)
         bearing = np.zeros(3)
         krep = rep
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
             bearing = np.array(lm.bearing_single, dtype=np.float64)
             lam = _single_to_msckf_lambda(bearing, lam[0])
+            lam_fej = _single_to_msckf_lambda(bearing, lam_fej[0])
             krep = ANCHORED_MSCKF_INVERSE_DEPTH
-        r, H_f, H_x, ok = feature_jacobian_kernel(
-            krep, lam, np.zeros(3), anchor_clone, anchor_cam,
-            window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin,
-            window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv,
-            window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
-            window.calib_ext, window.calib_intr, False)
-        if not ok:
+        out = self._linearize(window, krep, lam, lam_fej, anchor_clone, anchor_cam,
+                              obs_clone, obs_cam, uv)
+        if out is None:
             return None
+        r, H_f, H_x = out
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
             r, H_x, H_rho = _project_bearing(r, H_x, H_f, bearing)
             return r, np.ascontiguousarray(np.hstack([H_x, H_rho]))
         return r, np.ascontiguousarray(np.hstack([H_x, H_f]))
+
+    @staticmethod
+    def _linearize(window, rep, lam, lam_fej, anchor_clone, anchor_cam, obs_clone, obs_cam, uv):
+        """``(r, H_f, H_x)`` of a landmark: residual at the estimate, Jacobians at the first
+        estimates (FEJ), so that global yaw and translation stay unobservable.
+
+        Clones use their first-estimate poses (as in the MSCKF). A global landmark enters
+        the unobservable directions itself, so its Jacobians use its first estimate
+        ``lam_fej``. An anchored landmark is invariant to a global motion of all poses: its
+        current ``lam`` is used, placed by the anchor's first-estimate pose.
+        """
+        bearing = np.zeros(3)
+        common = (window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv, window.R_ItoC,
+                  window.p_IinC, window.calib8, window.model_codes, window.calib_ext,
+                  window.calib_intr, False)
+        r, H_f, H_x, ok = feature_jacobian_kernel(
+            rep, lam, bearing, anchor_clone, anchor_cam, window.R_GtoI, window.p_IinG,
+            window.R_GtoI_lin, window.p_IinG_lin, *common)
+        if not ok:
+            return None
+        if window.R_GtoI_lin is window.R_GtoI:
+            return r, H_f, H_x
+        lam_lin = lam if is_anchored(rep) else lam_fej
+        _, H_f, H_x, ok = feature_jacobian_kernel(
+            rep, lam_lin, bearing, anchor_clone, anchor_cam, window.R_GtoI_lin,
+            window.p_IinG_lin, window.R_GtoI_lin, window.p_IinG_lin, *common)
+        if not ok:
+            return None
+        return r, H_f, H_x
 
     def update(self, state, features):
         """One EKF update with the new measurements of tracked SLAM landmarks.

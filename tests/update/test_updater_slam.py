@@ -1,0 +1,329 @@
+"""SLAM updater: anchor change vs finite differences, delayed initialization vs a dense EKF
+with a diffuse feature prior, single-depth bearing projection, and short simulated runs."""
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from openvins_py.feat.feature import Feature
+from openvins_py.state import State, StateHelper
+from openvins_py.state.options import StateOptions
+from openvins_py.types import Landmark
+from openvins_py.update import representations as rp
+from openvins_py.update.jacobians import feature_jacobian_kernel
+from openvins_py.update.options import UpdaterOptions
+from openvins_py.update.updater_helper import UpdateWindow
+from openvins_py.update.updater_slam import UpdaterSLAM, anchor_change_jacobian
+from openvins_py.feat.options import FeatureInitializerOptions
+from openvins_py.utils.quat_ops import rot_2_quat
+from openvins_py.utils.sensor_calib import CameraCalib
+
+ANCHORED = [rp.ANCHORED_3D, rp.ANCHORED_FULL_INVERSE_DEPTH, rp.ANCHORED_MSCKF_INVERSE_DEPTH,
+            rp.ANCHORED_INVERSE_DEPTH_SINGLE]
+ALL_REPS = list(range(6))
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _rot(v):
+    return Rotation.from_rotvec(v).as_matrix()
+
+
+def _left(R, dtheta):
+    """Left error convention ``R = (I - [dtheta]x) R_hat`` (exactly: exp(-dtheta) R_hat)."""
+    return _rot(-np.asarray(dtheta)) @ R
+
+
+# ------------------------------------------------------------------------------ anchor change
+def _g(rep, lam, b_old, b_new, Ro, po, Rn, pn, Re_o, pe_o, Re_n, pe_n):
+    p_FinG = rp.global_from_lambda(rep, np.atleast_1d(lam), Ro, po, Re_o, pe_o, b_old)
+    return rp.lambda_from_global(rep, p_FinG, Rn, pn, Re_n, pe_n, b_new)
+
+
+@pytest.mark.parametrize("rep", ANCHORED)
+def test_anchor_change_jacobian_matches_finite_differences(rep):
+    rng = np.random.default_rng(10 + rep)
+    Ro, Rn = _rot(rng.normal(0, 0.2, 3)), _rot(rng.normal(0, 0.2, 3))
+    po, pn = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3) + [0.4, 0.0, 0.0]
+    Re_o, Re_n = _rot(rng.normal(0, 0.1, 3)), _rot(rng.normal(0, 0.1, 3))
+    pe_o, pe_n = rng.normal(0, 0.05, 3), rng.normal(0, 0.05, 3)
+    p_FinG = np.array([0.6, -0.3, 5.0])
+    b_old = rp.bearing_from_global(p_FinG, Ro, po, Re_o, pe_o)
+    lam = rp.lambda_from_global(rep, p_FinG, Ro, po, Re_o, pe_o, b_old)
+    lam_new, b_new, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
+        rep, lam, b_old, Ro, po, Re_o, pe_o, Rn, pn, Re_n, pe_n)
+    # the point does not move
+    np.testing.assert_allclose(rp.global_from_lambda(rep, lam_new, Rn, pn, Re_n, pe_n, b_new),
+                               p_FinG, atol=1e-10)
+    np.testing.assert_allclose(lam_new, _g(rep, lam, b_old, b_new, Ro, po, Rn, pn, Re_o, pe_o,
+                                           Re_n, pe_n), atol=1e-12)
+    args = dict(lam=lam, Ro=Ro, po=po, Rn=Rn, pn=pn, Re_o=Re_o, pe_o=pe_o, Re_n=Re_n, pe_n=pe_n)
+
+    def g(**over):
+        a = dict(args, **over)
+        return _g(rep, a["lam"], b_old, b_new, a["Ro"], a["po"], a["Rn"], a["pn"], a["Re_o"],
+                  a["pe_o"], a["Re_n"], a["pe_n"])
+
+    eps = 1e-6
+
+    def fd(fun, n):
+        return np.array([(fun(e) - fun(-e)) / (2 * eps) for e in np.eye(n) * eps]).T
+
+    num = {
+        "lam": fd(lambda e: g(lam=lam + e), lam.size),
+        "ao": np.hstack([fd(lambda e: g(Ro=_left(Ro, e)), 3), fd(lambda e: g(po=po + e), 3)]),
+        "an": np.hstack([fd(lambda e: g(Rn=_left(Rn, e)), 3), fd(lambda e: g(pn=pn + e), 3)]),
+        "eo": np.hstack([fd(lambda e: g(Re_o=_left(Re_o, e)), 3),
+                         fd(lambda e: g(pe_o=pe_o + e), 3)]),
+        "en": np.hstack([fd(lambda e: g(Re_n=_left(Re_n, e)), 3),
+                         fd(lambda e: g(pe_n=pe_n + e), 3)]),
+    }
+    for key, J in (("lam", J_lam), ("ao", J_ao), ("an", J_an), ("eo", J_eo), ("en", J_en)):
+        scale = max(1.0, np.abs(num[key]).max())
+        np.testing.assert_allclose(J, num[key], atol=1e-6 * scale, err_msg=key)
+    # a wrong sign on the new anchor would be caught
+    assert np.abs(J_an).max() > 1e-3
+
+
+# ------------------------------------------------------------------------------ small state
+def _make_state(rng, n_clones=5, calib_ext=False):
+    opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=calib_ext)
+    cam = CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
+                      distortion=np.array([-0.2, 0.05, 1e-4, -2e-4]))
+    st = State(opts, [cam], 0.0)
+    for k in range(n_clones):
+        R = _rot(rng.normal(0, 0.05, 3))
+        x = np.concatenate([rot_2_quat(R), [0.15 * k, 0.02 * k, 0.0], np.zeros(9)])
+        st.imu.set_value(x)
+        st.imu.set_fej(x)
+        st.timestamp = 0.1 * (k + 1)
+        StateHelper.augment_clone(st, np.zeros(3))
+    n = st.max_covariance_size()
+    A = rng.normal(size=(n, n))
+    st.Cov = 1e-4 * (A @ A.T / n + 0.2 * np.eye(n))
+    return st
+
+
+def _feature(st, rng, featid, p_FinG, sigma_px=0.5):
+    """Measurements of ``p_FinG`` in every clone of camera 0 (+ noise)."""
+    window = UpdateWindow(st)
+    K = len(window.times)
+    obs_clone = np.arange(K, dtype=np.int64)
+    obs_cam = np.zeros(K, dtype=np.int64)
+    r, _, _, ok = feature_jacobian_kernel(
+        rp.GLOBAL_3D, np.asarray(p_FinG, float), np.zeros(3), 0, 0, window.R_GtoI,
+        window.p_IinG, window.R_GtoI, window.p_IinG, window.zeros_K3, window.zeros_K3,
+        obs_clone, obs_cam, np.zeros((K, 2)), window.R_ItoC, window.p_IinC, window.calib8,
+        window.model_codes, False, False, False)
+    assert ok
+    uv = -r.reshape(K, 2) + rng.normal(0, sigma_px, (K, 2))
+    uvn = st.cam_intrinsics_cameras[0].undistort(uv)
+    f = Feature(featid)
+    f.set_measurements(0, window.times, uv, uvn)
+    return f
+
+
+def _updater():
+    return UpdaterSLAM(UpdaterOptions(chi2_multipler=1.0, sigma_pix=1.0),
+                       FeatureInitializerOptions())
+
+
+def _full_idx(variables):
+    return np.concatenate([np.arange(v.id, v.id + v.size) for v in variables])
+
+
+@pytest.mark.parametrize("rep", ALL_REPS)
+def test_delayed_init_matches_dense_ekf_with_diffuse_prior(rep):
+    """Delayed init (Givens split + invertible init + update) equals the EKF update of the
+    state augmented with the feature under a diffuse prior; for the single depth, the 3D
+    point is initialized that way and its bearing then marginalized (seed's description)."""
+    rng = np.random.default_rng(100 + rep)
+    st = _make_state(rng, calib_ext=True)
+    st.options.feat_rep_slam = rp.REP_NAMES[rep]
+    feat = _feature(st, rng, 7, [0.4, -0.2, 4.0])
+    upd = _updater()
+
+    # the linearization the updater uses, taken on an untouched copy
+    ref_state = copy.deepcopy(st)
+    ref_feat = feat.copy()
+    ref_feat.clean_old_measurements(list(ref_state.clones_IMU))
+    window = UpdateWindow(ref_state)
+    assert window.triangulate(upd.initializer, [ref_feat]) == [True]
+    lin_rep = rp.ANCHORED_MSCKF_INVERSE_DEPTH if rep == rp.ANCHORED_INVERSE_DEPTH_SINGLE else rep
+    lm0, r, H_x, H_f = upd._init_system(window, ref_feat, lin_rep)
+    assert H_f.shape[1] == 3
+
+    added = upd.delayed_init(st, [feat])
+    assert len(added) == 1 and feat.to_delete
+    lm = st.features_SLAM[7]
+    assert lm.feat_representation == rp.REP_NAMES[rep]
+
+    # dense reference: information-form update of [x, f] with no prior information on f
+    # (the diffuse limit), unit pixel noise
+    n = ref_state.max_covariance_size()
+    idx = _full_idx(window.H_order)
+    H = np.zeros((r.size, n + 3))
+    H[:, idx] = H_x
+    H[:, n:] = H_f
+    info = H.T @ H
+    info[:n, :n] += np.linalg.inv(ref_state.Cov)
+    P_post = np.linalg.inv(info)
+    P_post = 0.5 * (P_post + P_post.T)
+    dx = P_post @ (H.T @ r)
+    lam_post = np.asarray(lm0.value) + dx[n:]
+    if rep == rp.ANCHORED_INVERSE_DEPTH_SINGLE:
+        # marginalize the bearing [alpha, beta]; rho = rho_z * b_z along the fixed bearing
+        b = lm.bearing_single
+        keep = np.r_[np.arange(n), n + 2]
+        T = np.eye(n + 1)
+        T[n, n] = b[2]
+        P_post = T @ P_post[np.ix_(keep, keep)] @ T.T
+        lam_post = np.array([lam_post[2] * b[2]])
+        dx = np.r_[dx[:n], 0.0]
+    got = st.Cov
+    assert got.shape == P_post.shape
+    scale = np.abs(P_post).max()
+    np.testing.assert_allclose(got, P_post, atol=2e-6 * scale, rtol=0)
+    np.testing.assert_allclose(lm.value, lam_post, rtol=1e-6, atol=1e-9)
+    # the state correction from the remaining rows
+    for va, vb in zip(st.variables[:len(ref_state.variables)], ref_state.variables):
+        if va.size == 6:
+            np.testing.assert_allclose(va.value[4:], vb.value[4:] + dx[va.id + 3:va.id + 6],
+                                       atol=1e-9)
+
+
+def test_single_depth_projection_uses_the_rho_column():
+    """``rho`` column from the MSCKF-inverse-depth linearization equals the single-depth
+    kernel's own Jacobian; the projected system has no bearing dependence left."""
+    rng = np.random.default_rng(4)
+    st = _make_state(rng)
+    window = UpdateWindow(st)
+    p_FinG = np.array([0.3, 0.1, 5.0])
+    K = len(window.times)
+    args = (window.R_GtoI[2], window.p_IinG[2], window.R_ItoC[0], window.p_IinC[0])
+    b = rp.bearing_from_global(p_FinG, *args)
+    common = (window.R_GtoI, window.p_IinG, window.R_GtoI, window.p_IinG, window.zeros_K3,
+              window.zeros_K3, np.arange(K), np.zeros(K, np.int64), np.zeros((K, 2)),
+              window.R_ItoC, window.p_IinC, window.calib8, window.model_codes, False, False, False)
+    lam5 = rp.lambda_from_global(5, p_FinG, *args, b)
+    lam4 = rp.lambda_from_global(4, p_FinG, *args, b)
+    r5, H_f5, H_x5, _ = feature_jacobian_kernel(5, lam5, b, 2, 0, *common)
+    r4, H_f4, H_x4, _ = feature_jacobian_kernel(4, lam4, b, 2, 0, *common)
+    np.testing.assert_allclose(H_f4[:, 2] / b[2], H_f5[:, 0], rtol=1e-10, atol=1e-9)
+    lm = Landmark("ANCHORED_INVERSE_DEPTH_SINGLE", 3)
+    lm.anchor_cam_id, lm.anchor_clone_timestamp = 0, float(window.times[2])
+    lm.set_from_xyz(rp.anchor_point_from_global(p_FinG, *args), reset_bearing=True)
+    f = Feature(3)
+    f.set_measurements(0, window.times, -r5.reshape(K, 2), np.zeros((K, 2)))
+    r, H_xf = _updater().landmark_system(window, lm, f)
+    assert r.shape == (2 * K - 2,) and H_xf.shape == (2 * K - 2, window.num_cols + 1)
+    # rows are orthogonal to the bearing columns: Q2^T H_b = 0, so H_xf = Q2^T [H_x, H_rho]
+    Hb = H_f4[:, :2]
+    full = np.hstack([H_x4, H_f5])
+    # Q2 spans the left nullspace of H_b: H_xf^T H_xf == full^T (I - Hb Hb^+) full
+    proj = np.eye(2 * K) - Hb @ np.linalg.pinv(Hb)
+    np.testing.assert_allclose(H_xf.T @ H_xf, full.T @ proj @ full, atol=1e-6 * np.abs(full).max() ** 2)
+    np.testing.assert_allclose(np.abs(r).max(), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("rep", ANCHORED)
+def test_perform_anchor_change_covariance_and_value(rep):
+    rng = np.random.default_rng(50 + rep)
+    st = _make_state(rng, calib_ext=True)
+    st.options.feat_rep_slam = rp.REP_NAMES[rep]
+    upd = _updater()
+    feat = _feature(st, rng, 11, [-0.3, 0.2, 4.5])
+    assert len(upd.delayed_init(st, [feat])) == 1
+    lm = st.features_SLAM[11]
+    times = sorted(st.clones_IMU)
+    # anchor the landmark in the oldest clone first (a change to the oldest), then back
+    assert upd.perform_anchor_change(st, lm, times[0], 0)
+    old_clone, new_clone = st.clones_IMU[times[0]], st.clones_IMU[times[-1]]
+    ext = st.calib_IMUtoCAM[0]
+
+    def p_FinG(landmark, clone):
+        return rp.global_from_lambda(rep, np.asarray(landmark.value), clone.Rot(), clone.pos(),
+                                     ext.Rot(), ext.pos(),
+                                     np.zeros(3) if landmark.bearing_single is None
+                                     else np.asarray(landmark.bearing_single))
+    p_before = p_FinG(lm, old_clone)
+    P_before = st.Cov.copy()
+    lam_before = np.array(lm.value)
+    bearing_before = None if lm.bearing_single is None else np.array(lm.bearing_single)
+    assert upd.perform_anchor_change(st, lm, times[-1], 0)
+    assert lm.anchor_clone_timestamp == times[-1]
+    np.testing.assert_allclose(p_FinG(lm, new_clone), p_before, atol=1e-9)
+    # dense reference: Phi = I except the landmark rows
+    _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
+        rep, lam_before, bearing_before, old_clone.Rot(), old_clone.pos(), ext.Rot(), ext.pos(),
+        new_clone.Rot(), new_clone.pos(), ext.Rot(), ext.pos())
+    n = P_before.shape[0]
+    Phi = np.eye(n)
+    rows = np.arange(lm.id, lm.id + lm.size)
+    Phi[rows, :] = 0.0
+    Phi[np.ix_(rows, rows)] = J_lam
+    Phi[np.ix_(rows, np.arange(old_clone.id, old_clone.id + 6))] += J_ao
+    Phi[np.ix_(rows, np.arange(new_clone.id, new_clone.id + 6))] += J_an
+    Phi[np.ix_(rows, np.arange(ext.id, ext.id + 6))] += J_eo + J_en
+    np.testing.assert_allclose(st.Cov, Phi @ P_before @ Phi.T, atol=1e-12 * np.abs(P_before).max() * 1e3)
+    # change_anchors moves landmarks anchored in the clone that leaves the window
+    assert upd.perform_anchor_change(st, lm, times[0], 0)
+    st.timestamp = 0.1 * (len(times) + 1)
+    StateHelper.augment_clone(st, np.zeros(3))
+    upd.change_anchors(st)
+    assert lm.anchor_clone_timestamp == st.timestamp
+
+
+# ------------------------------------------------------------------------------ simulated runs
+@pytest.mark.skipif(not (DATA / "trajectories" / "udel_gore.txt").is_file(),
+                    reason="workspace data not available")
+@pytest.mark.parametrize("rep", rp.REP_NAMES.values())
+def test_short_simulation_with_slam_is_accurate(rep, tmp_path):
+    from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+    cfg = REPO / "configs" / "sim_default" / "estimator_config.yaml"
+    est, sim = build_simulation(str(cfg), str(DATA / "trajectories" / "udel_gore.txt"), seed=1,
+                                duration=14.0, overrides={"max_slam": 50,
+                                                          "feat_rep_slam": rep,
+                                                          "dt_slam_delay": 1.0,
+                                                          "num_pts": 150})
+    s = run_estimator_on_simulation(est, sim, str(tmp_path))
+    assert not s.error, s.error
+    vio = s.extra["vio"]
+    assert len(vio.state.features_SLAM) >= 10
+    assert s.ate_pos < 0.05 and s.ate_ori < 0.5, s.line()
+
+
+@pytest.mark.skipif(not (DATA / "trajectories" / "udel_gore.txt").is_file(),
+                    reason="workspace data not available")
+def test_short_stereo_simulation_uses_both_cameras(tmp_path):
+    """Stereo: features seen by both cameras enter MSCKF and SLAM with all observations; the
+    landmarks are anchored in either camera."""
+    from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+    from openvins_py.update import updater_slam as us
+    cfg = REPO / "configs" / "sim_stereo" / "estimator_config.yaml"
+    est, sim = build_simulation(str(cfg), str(DATA / "trajectories" / "udel_gore.txt"), seed=1,
+                                duration=14.0, overrides={
+                                    "max_slam": 50, "dt_slam_delay": 1.0, "num_pts": 150,
+                                    "feat_rep_slam": "ANCHORED_MSCKF_INVERSE_DEPTH",
+                                    "feat_rep_msckf": "ANCHORED_3D"})
+    seen = {"cams_per_update": 0}
+    orig = us.UpdaterSLAM.landmark_system
+
+    def spy(self, window, lm, feat):
+        obs = window.observations(feat)
+        if obs is not None:
+            seen["cams_per_update"] = max(seen["cams_per_update"], len(set(obs[1].tolist())))
+        return orig(self, window, lm, feat)
+    us.UpdaterSLAM.landmark_system = spy
+    try:
+        s = run_estimator_on_simulation(est, sim, str(tmp_path))
+    finally:
+        us.UpdaterSLAM.landmark_system = orig
+    assert not s.error, s.error
+    lms = s.extra["vio"].state.features_SLAM.values()
+    assert len(lms) >= 10
+    assert seen["cams_per_update"] == 2
+    assert {lm.anchor_cam_id for lm in lms} <= {0, 1}
+    assert s.ate_pos < 0.05 and s.ate_ori < 0.5, s.line()
