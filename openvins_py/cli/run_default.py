@@ -13,7 +13,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 def main(argv=None):
     config = REPO / "configs" / "sim_default" / "estimator_config.yaml"
-    args = [str(config), "--out", str(REPO / "output" / "default")]
+    # started from the true state (the default job measures the filter, not an initializer)
+    args = [str(config), "--out", str(REPO / "output" / "default"), "--init", "groundtruth"]
     return run_simulation_main(args + list(argv or []))
 
 

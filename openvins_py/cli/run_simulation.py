@@ -2,12 +2,20 @@
 
     python scripts/run_simulation.py CONFIG [--traj FILE] [--seed N] [--out DIR]
                                      [--duration S] [--export DIR] [--set KEY=VALUE ...]
+                                     [--init {groundtruth,static,dynamic}]
 
 Writes the run outputs into ``--out`` (see README "Outputs") and prints one summary line
 ``ATE pos X m ori Y deg | NEES pos A ori B | Z ms/frame``. ``--seed`` replaces
 ``sim_seed_measurements`` (IMU and pixel noise; the map and the calibration perturbation keep
 their own seeds). ``--export DIR`` also writes the measurement recording; with ``--no-estimate``
 only the recording is written.
+
+``--init`` chooses how the filter starts: ``groundtruth`` (the true state at the first IMU
+reading), ``static`` (the static initializer: the platform at rest, then a jerk; use
+``--set sim_distance_threshold=0`` to keep a stationary start of the trajectory) or ``dynamic``
+(the dynamic initializer while moving, OpenVINS's choice of static/dynamic from the image
+disparity). Default: ``dynamic`` if the config's ``init_dyn_use`` is true, else ``static``.
+The outputs begin at the first initialized image.
 """
 import argparse
 import copy
@@ -41,11 +49,23 @@ def build_simulation(config, traj=None, seed=None, duration=None, overrides=None
     return est_opts, sim
 
 
-def run_estimator_on_simulation(est_opts, sim, out_dir):
-    t_imu0 = float(ns_time(sim.imu_times[0]))
+INIT_MODES = ("groundtruth", "static", "dynamic")
+
+
+def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
+    """Run the estimator on the simulation; ``init`` is one of :data:`INIT_MODES`
+    (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly)."""
+    if init not in INIT_MODES:
+        raise ValueError(f"run_estimator_on_simulation: init must be one of {INIT_MODES}, "
+                         f"got {init!r}")
     stream = simulation_stream(sim, est_opts.calib_camimu_dt)
+    init_state = None
+    if init == "groundtruth":
+        init_state = sim.get_state(float(ns_time(sim.imu_times[0])))
+    else:
+        est_opts.init.init_dyn_use = init == "dynamic"
     return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
-                      out_dir, init_state=sim.get_state(t_imu0))
+                      out_dir, init_state=init_state)
 
 
 def main(argv=None):
@@ -58,6 +78,8 @@ def main(argv=None):
     ap.add_argument("--out", default="output/run_simulation", help="output folder of the run")
     ap.add_argument("--export", help="also write the measurement recording into this folder")
     ap.add_argument("--no-estimate", action="store_true", help="only export the recording")
+    ap.add_argument("--init", choices=INIT_MODES, default=None,
+                    help="how the filter starts (default: dynamic if init_dyn_use, else static)")
     add_common_args(ap)
     args = ap.parse_args(argv)
     setup_logging(args.verbose)
@@ -74,8 +96,14 @@ def main(argv=None):
               f"{sim.num_cameras} camera(s) -> {args.export}")
     if args.no_estimate:
         return 0
+    init = args.init or ("dynamic" if est_opts.init.init_dyn_use else "static")
+    if init != "groundtruth":  # the saved config says which initializer ran
+        est_opts.init.init_dyn_use = init == "dynamic"
     save_config(est_opts, Path(args.out) / "config")
-    summary = run_estimator_on_simulation(est_opts, sim, args.out)
+    summary = run_estimator_on_simulation(est_opts, sim, args.out, init=init)
+    if summary.frames == 0 and init != "groundtruth":
+        print(f"run_simulation: the {init} initializer never initialized (see the "
+              f"'initialization waiting' log lines)", file=sys.stderr)
     print(summary.line())
     if args.json:
         write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})

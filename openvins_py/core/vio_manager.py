@@ -36,8 +36,8 @@ ZUPT_MIN_CLONES = 3
 INIT_IMU_MARGIN = 0.5
 INIT_LOG_PERIOD = 1.0
 # A dynamic init also puts its clones (with the joint covariance) into the state. Off by
-# default (as OpenVINS, which keeps only the IMU): on udel_gore it gave NEES ori ~6-12 against
-# ~2 with the IMU alone, at the same ATE.
+# default (as OpenVINS, which keeps only the IMU): on udel_gore seed 1 it gave the same ATE
+# (0.062 m) but NEES pos/ori 5.3/11.5 against 1.75/2.15 with the IMU alone.
 INIT_WITH_CLONES = False
 INIT_INFLATE_CLONES = True
 

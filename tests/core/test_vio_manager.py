@@ -94,7 +94,8 @@ def test_failure_part_way_leaves_flushed_outputs(tmp_path):
 def test_run_recording_reproduces_run_simulation(tmp_path):
     rec = tmp_path / "rec"
     cmd = [sys.executable, str(REPO / "scripts" / "run_simulation.py"), str(CONFIG), "--seed", "5",
-           "--duration", "12", "--out", str(tmp_path / "sim"), "--export", str(rec)]
+           "--duration", "12", "--out", str(tmp_path / "sim"), "--export", str(rec),
+           "--init", "groundtruth"]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     cmd = [sys.executable, str(REPO / "scripts" / "run_recording.py"),
            str(rec / "config" / "estimator_config.yaml"), str(rec), "--out", str(tmp_path / "rec_run")]
@@ -108,7 +109,7 @@ def test_run_recording_reproduces_run_simulation(tmp_path):
 
 def test_cli_reports_config_errors(tmp_path):
     cmd = [sys.executable, str(REPO / "scripts" / "run_simulation.py"), str(CONFIG),
-           "--set", "max_clones=eleven", "--out", str(tmp_path)]
+           "--set", "max_clones=eleven", "--out", str(tmp_path), "--init", "groundtruth"]
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 2
     assert "max_clones" in res.stderr

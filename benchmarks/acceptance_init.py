@@ -1,0 +1,136 @@
+#!/usr/bin/env python
+"""Acceptance runs of the initializers through the filter (issue "Static and dynamic initialization").
+
+    python benchmarks/acceptance_init.py [--seeds 1 2 3] [--no-static] [--clones] [--out DIR]
+
+Dynamic: ``udel_gore.txt`` with the workspace's ``rpng_sim`` config, mono, MSCKF only
+(``max_slam 0``, ``max_msckf_in_update 40``), calibration off; the simulation starts mid-motion
+(``sim_distance_threshold`` 1.1 m). Per seed the same measurements are run twice: from the true
+state (``--init groundtruth``) and from the dynamic initializer (``--init dynamic``). Printed:
+ATE (SE(3)-aligned RMSE) and NEES (diagonal, 3 dof, first 5 s after the start skipped; for the
+initializer run the truth is moved onto the initializer's gauge: yaw and position of its first
+clone) and when the filter initialized. Pass: ATE(dynamic) <= 1.5 ATE(groundtruth) and both
+NEES in [1, 6].
+
+Static: ``udel_gore_zupt.txt`` (same case, ``--init static``): the filter waits for a
+stationary stretch followed by motion. Printed: the latency of the initialization after the
+true motion start, the roll/pitch error of the initial state, ATE/NEES of the run.
+Pass: latency < 0.5 s, roll/pitch error < 0.5 deg.
+
+Same runs from the command line, e.g. seed 1:
+
+    python scripts/run_simulation.py ../shared/data/openvins_configs/rpng_sim/estimator_config.yaml \\
+        --traj ../shared/data/trajectories/udel_gore.txt --seed 1 --init dynamic \\
+        --set max_cameras=1 --set use_stereo=false --set max_slam=0 --set max_msckf_in_update=40 \\
+        --set calib_cam_extrinsics=false --set calib_cam_intrinsics=false \\
+        --set calib_cam_timeoffset=false --set calib_imu_intrinsics=false \\
+        --set calib_imu_g_sensitivity=false
+
+``--clones`` also puts the dynamic initializer's clones into the state (``VioManager``
+``init_with_clones``; off by default).
+"""
+import argparse
+import logging
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+SHARED = REPO.parent / "shared" / "data"
+CONFIG = SHARED / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
+
+CASE = ["max_cameras=1", "use_stereo=false", "max_slam=0", "max_msckf_in_update=40",
+        "calib_cam_extrinsics=false", "calib_cam_intrinsics=false", "calib_cam_timeoffset=false",
+        "calib_imu_intrinsics=false", "calib_imu_g_sensitivity=false"]
+
+
+def run(traj, seed, init, out_dir, duration=None, clones=False):
+    from openvins_py.cli.common import parse_overrides
+    from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+    import openvins_py.core.vio_manager as vm
+    vm.INIT_WITH_CLONES = bool(clones)
+    est, sim = build_simulation(str(CONFIG), str(traj), seed, duration, parse_overrides(CASE))
+    summary = run_estimator_on_simulation(est, sim, str(out_dir), init=init)
+    return summary, sim
+
+
+def static_figures(summary, sim):
+    """Latency after the true motion start and roll/pitch error of the static init."""
+    from openvins_py.init.metrics import state_errors
+    vio = summary.extra["vio"]
+    res = vio.init_result
+    if res is None:
+        return None
+    t_imu = np.asarray(sim.imu_times)
+    states = sim.get_states(t_imu)
+    moving = (np.linalg.norm(states[:, 8:11], axis=1) > 1e-3) | \
+             (np.linalg.norm(sim.imu_w_true, axis=1) > 1e-3)
+    after = np.nonzero(moving & (t_imu > res.timestamp))[0]
+    t_move = float(t_imu[after[0]]) if after.size else float("nan")
+    t_init = summary.extra["init_time"]  # the image at which the filter started (true IMU clock)
+    err = state_errors(res.imu_state, sim.get_state(res.timestamp)[1:])
+    return {"t_move": t_move - float(t_imu[0]), "latency": t_init - t_move,
+            "tilt_deg": err["grav_deg"]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--duration", type=float, default=None, help="shorter runs (debugging)")
+    ap.add_argument("--no-static", action="store_true", help="skip the static-init run")
+    ap.add_argument("--clones", action="store_true", help="dynamic init adds its clones to the state")
+    ap.add_argument("--out", default=None, help="keep the run folders here")
+    args = ap.parse_args(argv)
+    if not CONFIG.is_file():
+        sys.exit(f"acceptance_init: needs the workspace data in {SHARED}")
+    warnings.simplefilter("ignore")
+    logging.basicConfig(level=logging.WARNING)
+    root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_init_"))
+    traj = SHARED / "trajectories" / "udel_gore.txt"
+    print(f"# dynamic init on {traj.name} (clones in the state: {args.clones}); outputs in {root}")
+    print(f"{'seed':>4} | {'gt ATE m':>8} {'deg':>6} {'NEESp':>6} {'NEESo':>6} | "
+          f"{'dyn ATE m':>9} {'deg':>6} {'NEESp':>6} {'NEESo':>6} {'t_init s':>8} | "
+          f"{'ratio':>5} pass")
+    ok_all = True
+    ratios = []
+    for seed in args.seeds:
+        gt, _ = run(traj, seed, "groundtruth", root / f"gt_{seed}", args.duration)
+        dyn, sim = run(traj, seed, "dynamic", root / f"dyn_{seed}", args.duration, args.clones)
+        t0 = float(sim.imu_times[0])
+        t_init = dyn.extra.get("init_time", float("nan")) - t0
+        ratio = dyn.ate_pos / gt.ate_pos
+        ratios.append(ratio)
+        ok = (ratio <= 1.5 and all(1.0 <= x <= 6.0 for x in
+                                   (gt.nees_pos, gt.nees_ori, dyn.nees_pos, dyn.nees_ori)))
+        ok_all &= ok
+        print(f"{seed:>4} | {gt.ate_pos:8.3f} {gt.ate_ori:6.3f} {gt.nees_pos:6.2f} {gt.nees_ori:6.2f} | "
+              f"{dyn.ate_pos:9.3f} {dyn.ate_ori:6.3f} {dyn.nees_pos:6.2f} {dyn.nees_ori:6.2f} "
+              f"{t_init:8.2f} | {ratio:5.2f} {'yes' if ok else 'NO'}")
+    print(f"# mean ATE ratio dynamic/groundtruth {np.mean(ratios):.2f}")
+    if not args.no_static:
+        traj_z = SHARED / "trajectories" / "udel_gore_zupt.txt"
+        print(f"# static init on {traj_z.name}")
+        print(f"{'seed':>4} | {'motion s':>8} {'latency s':>9} {'tilt deg':>8} | "
+              f"{'ATE m':>6} {'deg':>6} {'NEESp':>6} {'NEESo':>6} | pass")
+        for seed in args.seeds[:1]:
+            st, sim = run(traj_z, seed, "static", root / f"static_{seed}", args.duration)
+            fig = static_figures(st, sim)
+            if fig is None:
+                print(f"{seed:>4} | static init never happened")
+                ok_all = False
+                continue
+            ok = fig["latency"] < 0.5 and fig["tilt_deg"] < 0.5
+            ok_all &= ok
+            print(f"{seed:>4} | {fig['t_move']:8.2f} {fig['latency']:9.3f} {fig['tilt_deg']:8.3f} | "
+                  f"{st.ate_pos:6.3f} {st.ate_ori:6.3f} {st.nees_pos:6.2f} {st.nees_ori:6.2f} | "
+                  f"{'yes' if ok else 'NO'}")
+    print(f"# all pass: {ok_all}")
+    return 0 if ok_all else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""The filter started by its initializers (static and dynamic) instead of the true state."""
+import logging
+
+import numpy as np
+import pytest
+
+from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+from openvins_py.core.runner import gauge_transform, simulation_stream
+from openvins_py.core.vio_manager import VioManager
+from openvins_py.init.inertial_initializer import window_disparity
+from openvins_py.init.metrics import state_errors
+from openvins_py.feat.feature_database import FeatureDatabase
+from openvins_py.utils.quat_ops import exp_so3, rot_2_quat
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "sim_default" / "estimator_config.yaml"
+TRAJ = REPO / "data" / "trajectories" / "handheld_walk.txt"
+SHARED = REPO.parent / "shared" / "data"
+RPNG = SHARED / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
+ZUPT_TRAJ = SHARED / "trajectories" / "udel_gore_zupt.txt"
+
+
+@pytest.fixture(scope="module")
+def dynamic_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dyn")
+    runs = {}
+    for init in ("groundtruth", "dynamic"):
+        est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=2, duration=22.0)
+        runs[init] = run_estimator_on_simulation(est, sim, str(out / init), init=init)
+    return runs, sim, out
+
+
+def test_dynamic_init_starts_the_filter_mid_motion(dynamic_runs):
+    runs, sim, out = dynamic_runs
+    gt, dyn = runs["groundtruth"], runs["dynamic"]
+    assert dyn.error == "" and dyn.extra["init_method"] == "dynamic"
+    t0 = float(sim.imu_times[0])
+    # a full 2 s window of frames is needed, a little more at most
+    assert dyn.extra["init_time"] - t0 < 3.0
+    vio = dyn.extra["vio"]
+    res = vio.init_result
+    truth = sim.get_state(res.timestamp)[1:]
+    err = state_errors(res.imu_state, truth)
+    assert err["grav_deg"] < 2.0 and err["vel_mps"] < 0.2, err
+    # the state starts at the init image, on the camera clock
+    assert vio.state.timestamp > dyn.extra["init_time"] - 0.5 - sim.true_calib_dt
+    # outputs begin at the first initialized image
+    est = np.loadtxt(out / "dynamic" / "estimate.txt")
+    assert est.shape[0] == dyn.frames
+    assert est[0, 0] == pytest.approx(dyn.extra["init_time"])
+    # accurate and consistent, close to the run started from the true state
+    assert dyn.ate_pos < max(0.1, 2.0 * gt.ate_pos), (dyn.line(), gt.line())
+    assert dyn.ate_ori < 1.0, dyn.line()
+    assert 0.1 < dyn.nees_pos < 8.0 and 0.1 < dyn.nees_ori < 8.0, dyn.line()
+
+
+def test_dynamic_init_with_clones_in_the_state(tmp_path, caplog):
+    est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=2, duration=8.0)
+    est.init.init_dyn_use = True
+    vio = VioManager(est)
+    vio.init_with_clones = True
+    with caplog.at_level(logging.INFO, logger="openvins_py"):
+        for msg in simulation_stream(sim, est.calib_camimu_dt):
+            if msg[0] == "imu":
+                vio.feed_measurement_imu(*msg[1:4])
+            elif vio.feed_measurement_simulation(*msg[1:4]):
+                break
+    assert vio.is_initialized
+    res = vio.init_result
+    st = vio.state
+    n_clones = len(res.clones)
+    assert len(st.clones_IMU) == n_clones >= 3
+    assert st.Cov.shape[0] == 15 + 6 * n_clones
+    assert max(st.clones_IMU) == st.timestamp  # the newest clone is the state time
+    # clone keys are the exact image times of the tracks
+    times = set(st.clones_IMU)
+    for f in vio.featdb.get_internal_data().values():
+        assert set(np.asarray(f.timestamps[0]).tolist()) <= times
+        assert f.featid not in res.features  # the initializer's tracks are not reused
+    assert np.all(np.linalg.eigvalsh(0.5 * (st.Cov + st.Cov.T)) > -1e-12)
+    # the oldest clone carries the gauge: position and yaw almost certain
+    oldest = st.clones_IMU[min(times)]
+    assert np.all(np.diag(st.Cov)[oldest.id + 3:oldest.id + 6] < 1e-8)
+    assert any("initialized (dynamic)" in r.getMessage() for r in caplog.records)
+
+
+def _rest_then_walk(tmp_path, rest_s=4.0):
+    """handheld_walk.txt with ``rest_s`` seconds of rest at its first pose prepended."""
+    rows = np.loadtxt(TRAJ, comments="#")
+    dt = float(np.median(np.diff(rows[:, 0])))
+    n = int(round(rest_s / dt))
+    rest = np.repeat(rows[:1], n, axis=0)
+    rest[:, 0] = rows[0, 0] + dt * np.arange(n)
+    # a creep of 2 um/s (no IMU signal) so that the simulation starts at once: it starts when
+    # the distance travelled exceeds sim_distance_threshold (which must be > 0)
+    rest[:, 1] += 1e-7 * (np.arange(n) - n)
+    walk = rows.copy()
+    walk[:, 0] += n * dt
+    path = tmp_path / "rest_then_walk.txt"
+    np.savetxt(path, np.vstack([rest, walk]), fmt="%.9f", header="rest, then handheld_walk")
+    return path
+
+
+def test_static_init_through_the_filter_and_the_waiting_log(tmp_path, caplog):
+    traj = _rest_then_walk(tmp_path)
+    # the walk starts smoothly: a lower jerk threshold than the config's 1 m/s^2
+    est, sim = build_simulation(str(CONFIG), str(traj), seed=4, duration=10.0,
+                                overrides={"sim_distance_threshold": 1e-9,
+                                           "init_imu_thresh": 0.12})
+    with caplog.at_level(logging.INFO, logger="openvins_py"):
+        summary = run_estimator_on_simulation(est, sim, str(tmp_path / "out"), init="static")
+    assert summary.error == "" and summary.extra["init_method"] == "static"
+    waiting = [r.getMessage() for r in caplog.records if "initialization waiting" in r.getMessage()]
+    assert any("waiting for IMU" in m for m in waiting)
+    assert any("no IMU excitation yet" in m for m in waiting)
+    # rate limited: one line per second of waiting, plus one per change of reason
+    t_wait = summary.extra["init_time"] - float(sim.imu_times[0])
+    assert len(waiting) <= t_wait + 3
+    res = summary.extra["vio"].init_result
+    err = state_errors(res.imu_state, sim.get_state(res.timestamp)[1:])
+    assert err["grav_deg"] < 0.5 and err["bg"] < 2e-3
+    assert summary.frames > 20 and summary.ate_ori < 1.0, summary.line()
+
+
+@pytest.mark.skipif(not ZUPT_TRAJ.is_file(), reason="workspace trajectory udel_gore_zupt.txt absent")
+def test_static_init_on_udel_gore_zupt_within_half_a_second_of_the_motion(tmp_path):
+    """The first stationary stretch of udel_gore_zupt ends ~37 s into the simulation."""
+    est, sim = build_simulation(str(RPNG), str(ZUPT_TRAJ), seed=1, duration=42.0,
+                                overrides={"max_cameras": 1, "use_stereo": False, "max_slam": 0,
+                                           "calib_cam_extrinsics": False,
+                                           "calib_cam_intrinsics": False,
+                                           "calib_cam_timeoffset": False,
+                                           "calib_imu_intrinsics": False,
+                                           "calib_imu_g_sensitivity": False})
+    summary = run_estimator_on_simulation(est, sim, str(tmp_path), init="static")
+    assert summary.error == "" and summary.extra["init_method"] == "static"
+    res = summary.extra["vio"].init_result
+    t_imu = np.asarray(sim.imu_times)
+    states = sim.get_states(t_imu)
+    moving = ((np.linalg.norm(states[:, 8:11], axis=1) > 1e-3)
+              | (np.linalg.norm(sim.imu_w_true, axis=1) > 1e-3))
+    t_move = float(t_imu[np.nonzero(moving & (t_imu > res.timestamp))[0][0]])
+    assert res.timestamp < t_move  # the state is from the still window
+    assert 0.0 < summary.extra["init_time"] - t_move < 0.5
+    err = state_errors(res.imu_state, sim.get_state(res.timestamp)[1:])
+    assert err["grav_deg"] < 0.5 and err["bg"] < 2e-3
+    # 5 s of motion after the start: the SE(3) fit of so short a stretch leaves ~1 deg in ori
+    assert summary.frames > 30 and summary.ate_pos < 0.1, summary.line()
+
+
+def test_default_init_follows_init_dyn_use(tmp_path, capsys):
+    from openvins_py.cli.run_simulation import main
+    # a config with init_dyn_use false and a moving start: the static initializer never fires
+    rc = main([str(CONFIG), "--duration", "3", "--out", str(tmp_path / "o")])
+    assert rc == 0
+    assert "static initializer never initialized" in capsys.readouterr().err
+    rows = [ln for ln in (tmp_path / "o" / "estimate.txt").read_text().splitlines()
+            if ln.strip() and not ln.startswith("#")]
+    assert rows == []
+    with pytest.raises(ValueError, match="init must be one of"):
+        est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=1, duration=3.0)
+        run_estimator_on_simulation(est, sim, str(tmp_path / "x"), init="gt")
+
+
+def test_window_disparity_against_a_direct_formula():
+    db = FeatureDatabase()
+    rng = np.random.default_rng(0)
+    times = np.arange(6) * 0.1
+    uv = {fid: rng.uniform(0, 500, (6, 2)) for fid in range(5)}
+    for k, t in enumerate(times):
+        ids = np.arange(5) if k < 4 else np.arange(3)  # two tracks end early
+        db.update_features(t, 0, ids, np.array([uv[i][k] for i in ids]), np.zeros((ids.size, 2)))
+    mean, count = window_disparity(db, 0.05, 0.45)
+    expect = [np.linalg.norm(uv[i][4 if i < 3 else 3] - uv[i][1]) for i in range(5)]
+    assert count == 5 and mean == pytest.approx(np.mean(expect))
+    assert window_disparity(db, 0.55, 1.0) == (pytest.approx(np.nan, nan_ok=True), 0)
+
+
+def test_gauge_transform_recovers_yaw_and_translation_for_any_attitude():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        R_ItoG_est = exp_so3(rng.normal(size=3))
+        psi = rng.uniform(-np.pi, np.pi)
+        Rz = exp_so3(np.array([0.0, 0.0, psi]))
+        R_ItoG_true = Rz @ R_ItoG_est
+        p_est, t = rng.normal(size=3), rng.normal(size=3)
+        Rz2, t2 = gauge_transform((rot_2_quat(R_ItoG_est.T), p_est),
+                                  (rot_2_quat(R_ItoG_true.T), Rz @ p_est + t))
+        np.testing.assert_allclose(Rz2, Rz, atol=1e-9)
+        np.testing.assert_allclose(t2, t, atol=1e-9)
+    # IMU x axis straight up (handheld_walk): still well defined
+    R_up = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # R_ItoG, x_I = z_G
+    Rz = exp_so3(np.array([0.0, 0.0, 0.4]))
+    Rz2, _ = gauge_transform((rot_2_quat(R_up.T), np.zeros(3)),
+                             (rot_2_quat((Rz @ R_up).T), np.zeros(3)))
+    np.testing.assert_allclose(Rz2, Rz, atol=1e-9)
