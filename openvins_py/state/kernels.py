@@ -9,6 +9,8 @@ Integration method codes: 0 discrete (zero-order hold), 1 RK4 (readings linear i
 import numpy as np
 from numba import njit
 
+from ..utils.kernels import mat3T_vec, mat3_vec, mat_mat
+
 from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_multiply, \
     quat_normalize, rotvec_2_quat, skew_x
 
@@ -16,32 +18,6 @@ METHOD_DISCRETE = 0
 METHOD_RK4 = 1
 METHOD_ANALYTICAL = 2
 METHOD_CODES = {"discrete": METHOD_DISCRETE, "rk4": METHOD_RK4, "analytical": METHOD_ANALYTICAL}
-
-
-# ---------------------------------------------------------------- 3x3 helpers
-@njit(cache=True)
-def _mv(A, x):
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
-    return out
-
-
-@njit(cache=True)
-def _mtv(A, x):
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
-    return out
-
-
-@njit(cache=True)
-def _mm(A, B):
-    out = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return out
 
 
 @njit(cache=True)
@@ -75,7 +51,7 @@ def xi2_so3(w, dt):
 @njit(cache=True)
 def imu_mean_discrete(q, p, v, w, a, dt, g):
     """Zero-order hold (seed "Discrete-time IMU Propagation")."""
-    RT_a = _mtv(quat_2_rot(q), a)
+    RT_a = mat3T_vec(quat_2_rot(q), a)
     new_q = quat_multiply(rotvec_2_quat(w * dt), q)
     new_v = v + (RT_a - g) * dt
     new_p = p + v * dt + 0.5 * (RT_a - g) * dt * dt
@@ -88,8 +64,8 @@ def imu_mean_analytical(q, p, v, w, a, dt, g):
     ``v+ = v - g dt + R^T dt Jl(w dt) a``, ``p+ = p + v dt - g dt^2/2 + R^T Xi2 a``."""
     RT = quat_2_rot(q).T.copy()
     new_q = quat_multiply(rotvec_2_quat(w * dt), q)
-    new_v = v - g * dt + _mv(RT, _mv(Jl_so3(w * dt), a)) * dt
-    new_p = p + v * dt - 0.5 * g * dt * dt + _mv(RT, _mv(xi2_so3(w, dt), a))
+    new_v = v - g * dt + mat3_vec(RT, mat3_vec(Jl_so3(w * dt), a)) * dt
+    new_p = p + v * dt - 0.5 * g * dt * dt + mat3_vec(RT, mat3_vec(xi2_so3(w, dt), a))
     return new_q, new_p, new_v
 
 
@@ -102,22 +78,22 @@ def imu_mean_rk4(q, p, v, w1, a1, w2, a2, dt, g):
     dq0 = np.array([0.0, 0.0, 0.0, 1.0])
     k1q = _omega_dq(w1, dq0) * dt
     k1p = v * dt
-    k1v = (_mv(RT0, _mtv(quat_2_rot(dq0), a1)) - g) * dt
+    k1v = (mat3_vec(RT0, mat3T_vec(quat_2_rot(dq0), a1)) - g) * dt
     dq1 = quat_normalize(dq0 + 0.5 * k1q)
     v1 = v + 0.5 * k1v
     k2q = _omega_dq(wm, dq1) * dt
     k2p = v1 * dt
-    k2v = (_mv(RT0, _mtv(quat_2_rot(dq1), am)) - g) * dt
+    k2v = (mat3_vec(RT0, mat3T_vec(quat_2_rot(dq1), am)) - g) * dt
     dq2 = quat_normalize(dq0 + 0.5 * k2q)
     v2 = v + 0.5 * k2v
     k3q = _omega_dq(wm, dq2) * dt
     k3p = v2 * dt
-    k3v = (_mv(RT0, _mtv(quat_2_rot(dq2), am)) - g) * dt
+    k3v = (mat3_vec(RT0, mat3T_vec(quat_2_rot(dq2), am)) - g) * dt
     dq3 = quat_normalize(dq0 + k3q)
     v3 = v + k3v
     k4q = _omega_dq(w2, dq3) * dt
     k4p = v3 * dt
-    k4v = (_mv(RT0, _mtv(quat_2_rot(dq3), a2)) - g) * dt
+    k4v = (mat3_vec(RT0, mat3T_vec(quat_2_rot(dq3), a2)) - g) * dt
     dq = quat_normalize(dq0 + (k1q + 2.0 * k2q + 2.0 * k3q + k4q) / 6.0)
     new_q = quat_multiply(dq, q)
     new_p = p + (k1p + 2.0 * k2p + 2.0 * k3p + k4p) / 6.0
@@ -129,7 +105,7 @@ def imu_mean_rk4(q, p, v, w1, a1, w2, a2, dt, g):
 @njit(cache=True)
 def _bg_coupling_integrand(w, a, tau):
     """``exp([w tau]x) [a]x Jr(w tau) tau``: sensitivity of the integrated specific force."""
-    return _mm(_mm(exp_so3(w * tau), skew_x(a)), Jr_so3(w * tau)) * tau
+    return mat_mat(mat_mat(exp_so3(w * tau), skew_x(a)), Jr_so3(w * tau)) * tau
 
 
 @njit(cache=True)
@@ -143,13 +119,13 @@ def step_blocks(method, R_lin, p_lin, v_lin, new_q, new_p, new_v, w, a, dt, g, A
     ``exp([w tau]x)`` in closed form or by Simpson's rule).
     """
     RT = R_lin.T.copy()
-    dR = _mm(quat_2_rot(new_q), RT)
+    dR = mat_mat(quat_2_rot(new_q), RT)
     A[0] = dR
-    A[1] = -_mm(dR, Jr_so3(-w * dt)) * dt
+    A[1] = -mat_mat(dR, Jr_so3(-w * dt)) * dt
     dp = new_p - p_lin - v_lin * dt + 0.5 * g * dt * dt
     dv = new_v - v_lin + g * dt
-    A[2] = -_mm(skew_x(dp), RT)
-    A[5] = -_mm(skew_x(dv), RT)
+    A[2] = -mat_mat(skew_x(dp), RT)
+    A[5] = -mat_mat(skew_x(dv), RT)
     if method == METHOD_DISCRETE:
         A[3] = 0.0
         A[6] = 0.0
@@ -158,10 +134,10 @@ def step_blocks(method, R_lin, p_lin, v_lin, new_q, new_p, new_v, w, a, dt, g, A
     else:
         F_half = _bg_coupling_integrand(w, a, 0.5 * dt)
         F_full = _bg_coupling_integrand(w, a, dt)
-        A[6] = _mm(RT, (4.0 * F_half + F_full) * (dt / 6.0))
-        A[3] = _mm(RT, F_half * (dt * dt / 3.0))
-        A[7] = -_mm(RT, Jl_so3(w * dt)) * dt
-        A[4] = -_mm(RT, xi2_so3(w, dt))
+        A[6] = mat_mat(RT, (4.0 * F_half + F_full) * (dt / 6.0))
+        A[3] = mat_mat(RT, F_half * (dt * dt / 3.0))
+        A[7] = -mat_mat(RT, Jl_so3(w * dt)) * dt
+        A[4] = -mat_mat(RT, xi2_so3(w, dt))
 
 
 @njit(cache=True)

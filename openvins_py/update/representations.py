@@ -39,6 +39,9 @@ import math
 import numpy as np
 from numba import njit
 
+from openvins_py.utils.kernels import mat3T_vec, mat3_vec, mat_mat
+from openvins_py.utils.quat_ops import skew_x
+
 GLOBAL_3D = 0
 GLOBAL_FULL_INVERSE_DEPTH = 1
 ANCHORED_3D = 2
@@ -98,52 +101,6 @@ def is_anchored(rep):
     if rep < 0 or rep > 5:
         raise ValueError("update.representations: unknown representation code (valid 0..5)")
     return rep >= ANCHORED_3D
-
-
-# ---------------------------------------------------------------------------------------------
-# small 3x3 helpers (no BLAS calls for tiny matrices)
-# ---------------------------------------------------------------------------------------------
-@njit(cache=True)
-def _matT_vec(R, v):
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2]
-    return out
-
-
-@njit(cache=True)
-def _mat_vec(R, v):
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
-    return out
-
-
-@njit(cache=True)
-def _mat_mat(A, B):
-    n = A.shape[0]
-    m = B.shape[1]
-    k = A.shape[1]
-    out = np.zeros((n, m))
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for l in range(k):
-                s += A[i, l] * B[l, j]
-            out[i, j] = s
-    return out
-
-
-@njit(cache=True)
-def _skew(w):
-    S = np.zeros((3, 3))
-    S[0, 1] = -w[2]
-    S[0, 2] = w[1]
-    S[1, 0] = w[2]
-    S[1, 2] = -w[0]
-    S[2, 0] = -w[1]
-    S[2, 1] = w[0]
-    return S
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,13 +212,13 @@ def representation_jacobians(rep, lam, R_GtoIa, p_IainG, R_ItoC, p_IinC, bearing
             R_CtoG[i, j] = (R_GtoIa[0, i] * R_ItoC[j, 0] + R_GtoIa[1, i] * R_ItoC[j, 1]
                             + R_GtoIa[2, i] * R_ItoC[j, 2])
     u = p_local - p_IinC             # p_FinCa - p_IinC
-    v = _matT_vec(R_ItoC, u)        # p_FinIa
-    p_FinG = _mat_vec(R_CtoG, u) + p_IainG
-    dpf_dlam = _mat_mat(R_CtoG, J_local)
+    v = mat3T_vec(R_ItoC, u)        # p_FinIa
+    p_FinG = mat3_vec(R_CtoG, u) + p_IainG
+    dpf_dlam = mat_mat(R_CtoG, J_local)
     # d/dtheta_anchor = -R_GtoIa^T [v]x ; d/dp_anchor = I
-    A = -_mat_mat(R_GtoIa.T.copy(), _skew(v))
+    A = -mat_mat(R_GtoIa.T.copy(), skew_x(v))
     # d/dtheta_ext = -R_CtoG [u]x ; d/dp_IinC = -R_CtoG
-    B = -_mat_mat(R_CtoG, _skew(u))
+    B = -mat_mat(R_CtoG, skew_x(u))
     for i in range(3):
         for j in range(3):
             dpf_danchor[i, j] = A[i, j]
@@ -277,14 +234,14 @@ def global_from_lambda(rep, lam, R_GtoIa, p_IainG, R_ItoC, p_IinC, bearing):
     p_local, _ = _local_point_and_jac(rep, lam, bearing)
     if rep == GLOBAL_3D or rep == GLOBAL_FULL_INVERSE_DEPTH:
         return p_local
-    p_FinIa = _matT_vec(R_ItoC, p_local - p_IinC)
-    return _matT_vec(R_GtoIa, p_FinIa) + p_IainG
+    p_FinIa = mat3T_vec(R_ItoC, p_local - p_IinC)
+    return mat3T_vec(R_GtoIa, p_FinIa) + p_IainG
 
 
 @njit(cache=True)
 def anchor_point_from_global(p_FinG, R_GtoIa, p_IainG, R_ItoC, p_IinC):
     """``p_FinCa = R_ItoC R_GtoIa (p_FinG - p_IainG) + p_IinC`` (point in the anchor camera)."""
-    return _mat_vec(R_ItoC, _mat_vec(R_GtoIa, p_FinG - p_IainG)) + p_IinC
+    return mat3_vec(R_ItoC, mat3_vec(R_GtoIa, p_FinG - p_IainG)) + p_IinC
 
 
 @njit(cache=True)
