@@ -327,6 +327,22 @@ def _check_increasing(path, ns, lines, strict=True):
                              f"(previous {int(ns[r - 1])} at line {lines[r - 1]})")
 
 
+IMU_GAP_FACTOR = 5.0  # an IMU gap longer than this many median periods is an error
+
+
+def _check_imu_gaps(path, ns, lines, factor=IMU_GAP_FACTOR):
+    d = np.diff(ns)
+    if d.size == 0:
+        return
+    limit = factor * float(np.median(d))
+    bad = d > limit
+    if np.any(bad):
+        r = int(np.argmax(bad)) + 1
+        raise RecordingError(f"{path}:{lines[r]}: IMU gap of {d[r - 1] * 1e-9:.4f} s before this "
+                             f"reading (more than {factor:g} times the median period "
+                             f"{np.median(d) * 1e-9:.4f} s)")
+
+
 def _load_tracks(path, cam_id):
     ints, floats, lines = _read_table(path, 4, int_cols=(0, 1))
     ns = ints[:, 0]
@@ -362,6 +378,7 @@ def load_recording(directory):
     if imu_ns.size < 2:
         raise RecordingError(f"{d / 'imu.csv'}: needs at least 2 IMU readings, got {imu_ns.size}")
     _check_increasing(d / "imu.csv", imu_ns, lines)
+    _check_imu_gaps(d / "imu.csv", imu_ns, lines)
 
     track_files = sorted(d.glob("tracks_cam*.csv"), key=lambda p: p.name)
     cam_ids = []

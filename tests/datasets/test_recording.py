@@ -159,3 +159,12 @@ def test_bad_calibration_yaml(tmp_path):
     (bad / "calibration_true.yaml").write_text(text)
     with pytest.raises(RecordingError, match=r"cam0: unknown 'distortion_model'"):
         load_recording(bad)
+
+
+def test_imu_gap_is_rejected(tmp_path):
+    bad = _corrupt(tmp_path, "imu.csv", 5, lambda lines: lines[4])  # an unchanged copy
+    lines = (bad / "imu.csv").read_text().splitlines()
+    del lines[10:40]  # 30 readings missing: a gap of 31 periods before the new line 11
+    (bad / "imu.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingError, match=r"imu\.csv:11: IMU gap of"):
+        load_recording(bad)
