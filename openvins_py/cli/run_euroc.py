@@ -2,6 +2,8 @@
 
     python scripts/run_euroc.py CONFIG EUROC_DIR [--out DIR] [--start S] [--end S]
                                 [--init {groundtruth,auto}] [--set KEY=VALUE ...]
+    python scripts/run_euroc.py CONFIG --bag BAG [--gt GROUNDTRUTH] [--imu-topic T]
+                                [--cam-topic K=TOPIC ...] [same options]
 
 EUROC_DIR is the sequence folder holding ``mav0/`` (or ``mav0/`` itself). The configured tracker
 (``use_klt``: KLT, else ORB) runs on the images at ``track_frequency``; stereo when
@@ -14,6 +16,12 @@ Writes the run outputs into ``--out`` (estimate.txt in TUM, state files, timing.
 'tracking' column; groundtruth.txt and state_groundtruth.txt when the sequence has ground
 truth) and prints ``ATE pos X m ori Y deg | NEES pos A ori B | Z ms/frame`` (ATE after SE(3)
 alignment; without ground truth only the frame count and ms/frame).
+
+``--bag`` reads a ROS1 ``.bag`` file or a ROS2 bag folder instead (optional package rosbags:
+``pip install rosbags``): IMU from ``--imu-topic`` (default /imu0), camera K from the Kalibr
+``rostopic`` of camK (``--cam-topic K=TOPIC`` overrides), times from the header stamps. Bags carry
+no ground truth: ``--init groundtruth`` needs ``--gt`` (a EuRoC ``state_groundtruth_estimate0``
+csv, its folder or the sequence folder); else use ``--init auto``.
 """
 import argparse
 import sys
@@ -24,6 +32,7 @@ from ..core.euroc_runner import (INIT_MODES, EurocRunError, open_euroc, prepare_
                                  run_euroc)
 from ..core.options import ConfigError, load_config, save_config
 from ..datasets.euroc import EurocError
+from ..datasets.rosbag import DEFAULT_IMU_TOPIC
 from .common import add_common_args, parse_overrides, setup_logging, write_json
 
 
@@ -31,25 +40,38 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="run_euroc.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it), e.g. configs/euroc_mav/")
-    ap.add_argument("euroc_dir", help="EuRoC sequence folder (ASL layout: holds mav0/)")
+    ap.add_argument("euroc_dir", nargs="?", help="EuRoC sequence folder (ASL layout: holds mav0/); "
+                    "omit with --bag")
     ap.add_argument("--out", default="output/run_euroc", help="output folder of the run")
     ap.add_argument("--start", type=float, help="skip the images before this many seconds after the first")
     ap.add_argument("--end", type=float, help="stop after this many seconds after the first image")
     ap.add_argument("--init", choices=INIT_MODES, default="groundtruth",
                     help="filter start: ground-truth state at the first image, or VioManager's own")
+    bag = ap.add_argument_group("ROS bag input (instead of EUROC_DIR; needs: pip install rosbags)")
+    bag.add_argument("--bag", help="ROS1 .bag file or ROS2 bag folder")
+    bag.add_argument("--gt", help="ground truth for the bag: EuRoC state_groundtruth_estimate0 csv "
+                     "(or its folder, or the EuRoC sequence folder)")
+    bag.add_argument("--imu-topic", help=f"sensor_msgs/Imu topic (default {DEFAULT_IMU_TOPIC})")
+    bag.add_argument("--cam-topic", metavar="K=TOPIC", action="append", default=[],
+                     help="image topic of camera K (default: camK's Kalibr rostopic); repeatable")
     add_common_args(ap)
     args = ap.parse_args(argv)
     setup_logging(args.verbose)
     config = Path(args.config)
     if config.is_dir():
         config = config / "estimator_config.yaml"
+    ds = None
     try:
         if args.start is not None and args.end is not None and args.end <= args.start:
             raise EurocRunError(f"--end ({args.end}) must be after --start ({args.start})")
+        if (args.euroc_dir is None) == (args.bag is None):
+            raise EurocRunError("give either EUROC_DIR or --bag BAG")
+        if args.bag is None and (args.gt or args.imu_topic or args.cam_topic):
+            raise EurocRunError("--gt, --imu-topic and --cam-topic go with --bag")
         opts = load_config(config, overrides=parse_overrides(args.set))
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            ds = open_euroc(args.euroc_dir, opts)
+            ds = open_euroc(args.euroc_dir, opts) if args.bag is None else open_bag(args, opts)
         for w in caught:
             print(f"run_euroc: warning: {w.message}", file=sys.stderr)
         save_config(opts, Path(args.out) / "config")
@@ -58,6 +80,9 @@ def main(argv=None):
     except (ConfigError, EurocError, EurocRunError, FileNotFoundError) as exc:
         print(f"run_euroc: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if args.bag is not None and ds is not None:
+            ds.close()
     comps = summary.extra.get("ms_components", {})
     track_ms = comps.get("tracking", float("nan"))
     if summary.extra.get("has_groundtruth") and summary.frames >= 3:
@@ -77,6 +102,30 @@ def main(argv=None):
               file=sys.stderr)
         return 1
     return 0
+
+
+def open_bag(args, opts):
+    """The :class:`RosbagDataset` of ``--bag`` with the cameras ``opts`` uses (topics from the
+    config, sizes checked against it) and the ``--gt`` ground truth."""
+    from ..core.euroc_runner import num_used_cameras
+    from ..datasets.rosbag import RosbagDataset, camera_topics
+    cams = opts.cameras[:num_used_cameras(opts)]
+    cam_topics = None
+    if args.cam_topic:
+        cam_topics = camera_topics(cams)
+        for item in args.cam_topic:
+            key, sep, topic = item.partition("=")
+            if not sep or not key.strip().isdigit() or int(key) not in cam_topics or not topic.strip():
+                raise EurocRunError(f"--cam-topic expects K=TOPIC with K in {sorted(cam_topics)}, "
+                                    f"got {item!r}")
+            cam_topics[int(key)] = topic.strip()
+    ds = RosbagDataset(args.bag, args.imu_topic or DEFAULT_IMU_TOPIC, cam_topics,
+                       cameras=cams, groundtruth=args.gt)
+    if ds.groundtruth is None and args.init == "groundtruth":
+        ds.close()
+        raise EurocRunError(f"{args.bag}: a bag has no ground truth: --init groundtruth needs "
+                            "--gt FILE (EuRoC state_groundtruth_estimate0 csv); or use --init auto")
+    return ds
 
 
 if __name__ == "__main__":

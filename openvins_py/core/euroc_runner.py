@@ -216,7 +216,8 @@ def euroc_stream(ds, opts, tracker, start=None, end=None, gt_span=None, stats=No
     t_first, t_last = frames[0][0] * 1e-9 + dt, frames[-1][0] * 1e-9 + dt
     imu = ds.imu_between(t_first - IMU_MARGIN_S, t_last + IMU_MARGIN_S)
     if imu.shape[0] < 2 or imu[0, 0] > t_first or imu[-1, 0] < t_last:
-        raise EurocRunError(f"{ds.root / 'imu0' / 'data.csv'}: the IMU does not cover the images "
+        source = getattr(ds, "imu_source", ds.root / "imu0" / "data.csv")   # bags: their IMU topic
+        raise EurocRunError(f"{source}: the IMU does not cover the images "
                             f"[{t_first:.3f}, {t_last:.3f}] s")
     gen = euroc_frames(ds, frames, tracker, num_used_cameras(opts), use_stereo(opts),
                        opts.tracker.downsample_cameras, stats)
