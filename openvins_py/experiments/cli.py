@@ -1,0 +1,43 @@
+"""Run an experiment sweep (algorithms x datasets x seeds) and evaluate it.
+
+    python scripts/run_experiments.py EXPERIMENT.yaml [--force] [--workers N] [--only-eval]
+
+Writes ``<output>/runs/<algorithm>/<dataset>/run<seed>/`` (the run outputs), the ov_eval layout
+(``truth/``, ``algorithms/``, ``timing/``), ``eval/`` and ``summary.json``, and prints the ATE,
+RPE and timing LaTeX tables. Jobs whose outputs exist with the same settings are reused unless
+``--force``. Exit status 0 when every job succeeded, 1 when a job failed (the others still ran)
+or the evaluation failed, 2 for a bad experiment file.
+"""
+import argparse
+import sys
+
+from ..core.options import ConfigError
+from .runner import run_experiment
+from .spec import load_experiment
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="run_experiments.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("experiment", help="experiment YAML (see README_experiments)")
+    ap.add_argument("--force", action="store_true", help="rerun jobs whose outputs exist")
+    ap.add_argument("--workers", type=int, help="parallel jobs (overrides parallel.workers)")
+    ap.add_argument("--only-eval", action="store_true",
+                    help="run nothing: evaluate the outputs that exist")
+    args = ap.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        ap.error("--workers must be >= 1")
+    if args.force and args.only_eval:
+        ap.error("--force and --only-eval exclude each other")
+    try:
+        spec = load_experiment(args.experiment)
+        summary = run_experiment(spec, force=args.force, workers=args.workers,
+                                 only_eval=args.only_eval)
+    except ConfigError as exc:  # ExperimentError included
+        print(f"run_experiments: {exc}", file=sys.stderr)
+        return 2
+    return 0 if not summary["failed"] and not summary["evaluation_error"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
