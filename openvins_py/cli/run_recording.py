@@ -11,17 +11,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.options import ConfigError, load_config, save_config, sync_shared_options
-from ..core.runner import interpolated_truth, recording_stream, run_stream
+from ..core.options import ConfigError, load_config, save_config
+from ..core.runs import CALIB_SOURCES, prepare_recording_options, run_on_recording
 from ..datasets.recording import RecordingError, load_recording
 from .common import add_common_args, parse_overrides, setup_logging, write_json
-
-
-def run_on_recording(opts, rec, out_dir):
-    truth = interpolated_truth(rec.gt_states)
-    stream = recording_stream(rec, opts.calib_camimu_dt)
-    return run_stream(opts, stream, truth, (rec.calib_true_dt, rec.calib_true), out_dir,
-                      init_state=truth(float(rec.imu_t[0])))
 
 
 def main(argv=None):
@@ -30,7 +23,7 @@ def main(argv=None):
     ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it)")
     ap.add_argument("recording", help="recording folder (imu.csv, tracks_camK.csv, ...)")
     ap.add_argument("--out", default="output/run_recording", help="output folder of the run")
-    ap.add_argument("--calib", choices=("recording", "config"), default="recording",
+    ap.add_argument("--calib", choices=CALIB_SOURCES, default="recording",
                     help="initial camera calibration: the recording's perturbed one, or CONFIG's")
     add_common_args(ap)
     args = ap.parse_args(argv)
@@ -41,19 +34,11 @@ def main(argv=None):
     except (ConfigError, RecordingError, FileNotFoundError) as exc:
         print(f"run_recording: {exc}", file=sys.stderr)
         return 2
-    if args.calib == "recording":
-        opts.cameras = [c.copy() for c in rec.calib_perturbed]
-        for c in opts.cameras:
-            c.timeshift_cam_imu = rec.calib_perturbed_dt
-        opts.calib_camimu_dt = rec.calib_perturbed_dt
-    if len(opts.cameras) < rec.num_cameras:
-        print(f"run_recording: the recording has {rec.num_cameras} cameras, the config "
-              f"{len(opts.cameras)}", file=sys.stderr)
+    try:
+        prepare_recording_options(opts, rec, args.calib)
+    except ConfigError as exc:
+        print(f"run_recording: {exc}", file=sys.stderr)
         return 2
-    opts.cameras = opts.cameras[:rec.num_cameras]
-    opts.max_cameras = rec.num_cameras
-    opts.state.num_cameras = rec.num_cameras
-    sync_shared_options(opts)
     save_config(opts, Path(args.out) / "config")
     summary = run_on_recording(opts, rec, args.out)
     print(summary.line())

@@ -18,54 +18,16 @@ disparity). Default: ``dynamic`` if the config's ``init_dyn_use`` is true, else 
 The outputs begin at the first initialized image.
 """
 import argparse
-import copy
 import logging
 import sys
 from pathlib import Path
 
-from ..core.options import ConfigError, load_config, resolve_path, save_config, sync_shared_options
-from ..core.runner import ns_time, run_stream, simulation_stream
-from ..sim.simulator import SimulationError, Simulator
+from ..core.options import ConfigError, save_config
+from ..core.runs import INIT_MODES, build_simulation, run_estimator_on_simulation  # noqa: F401
+from ..sim.simulator import SimulationError
 from .common import add_common_args, parse_overrides, setup_logging, write_json
 
 log = logging.getLogger("openvins_py")
-
-
-def build_simulation(config, traj=None, seed=None, duration=None, overrides=None):
-    """``(options, simulator)``: options carry the estimator's (possibly perturbed) calibration."""
-    overrides = dict(overrides or {})
-    if seed is not None:
-        overrides["sim_seed_measurements"] = int(seed)
-    opts = load_config(config, overrides=overrides)
-    traj_path = str(Path(traj).resolve()) if traj else str(resolve_path(opts, opts.sim.sim_traj_path))
-    opts.sim.sim_traj_path = traj_path
-    sim = Simulator(opts.sim, traj_path=traj_path, duration=duration)
-    est_opts = copy.deepcopy(opts)
-    est_opts.cameras = [c.copy() for c in sim.perturbed_cameras]
-    for c in est_opts.cameras:
-        c.timeshift_cam_imu = sim.perturbed_calib_dt
-    est_opts.calib_camimu_dt = sim.perturbed_calib_dt
-    sync_shared_options(est_opts)
-    return est_opts, sim
-
-
-INIT_MODES = ("groundtruth", "static", "dynamic")
-
-
-def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
-    """Run the estimator on the simulation; ``init`` is one of :data:`INIT_MODES`
-    (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly)."""
-    if init not in INIT_MODES:
-        raise ValueError(f"run_estimator_on_simulation: init must be one of {INIT_MODES}, "
-                         f"got {init!r}")
-    stream = simulation_stream(sim, est_opts.calib_camimu_dt)
-    init_state = None
-    if init == "groundtruth":
-        init_state = sim.get_state(float(ns_time(sim.imu_times[0])))
-    else:
-        est_opts.init.init_dyn_use = init == "dynamic"
-    return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
-                      out_dir, init_state=init_state)
 
 
 def main(argv=None):

@@ -3,31 +3,22 @@
 :func:`execute_job` is what the local process pool and the Dask workers call: it runs the
 estimator into the job's run folder (outputs as described in README "Outputs", plus
 ``log.txt`` with everything the run printed and ``job.json`` with its status) and returns the
-job record. It never raises for a failing run: the error text is in the record.
-
-The simulation and recording entry points live in ``cli/`` (``build_simulation``,
-``run_estimator_on_simulation``, ``run_recording.main``); this module is the only place in
-``experiments/`` that reaches into ``cli/`` (lazily, inside the job), until those move to
-``core/``.
+job record. It never raises for a failing run: the error text is in the record. The runs
+themselves are ``core.runs`` (simulation, recording) and ``core.euroc_runner``.
 """
 from __future__ import annotations
 
 import contextlib
 import hashlib
-import inspect
-import io
 import json
 import logging
 import math
 import os
 import shutil
-import sys
 import time
 import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-import yaml
 
 from .spec import AlgorithmSpec, DatasetSpec, ExperimentSpec
 
@@ -108,16 +99,14 @@ def _summary_dict(summary):
 
 
 def _run_simulation(job: Job, out: Path):
-    from ..cli.run_simulation import build_simulation, run_estimator_on_simulation
     from ..core.options import save_config
+    from ..core.runs import build_simulation, run_estimator_on_simulation
     alg, ds = job.algorithm, job.dataset
     est_opts, sim = build_simulation(alg.config, ds.traj, job.seed, ds.duration, alg.overrides)
     kwargs = {}
     if alg.init == "auto":
         # the filter's own initializer: dynamic if the config says so, else static
         mode = "dynamic" if est_opts.init.init_dyn_use else "static"
-        if "init" not in inspect.signature(run_estimator_on_simulation).parameters:
-            raise RuntimeError("init: auto needs run_estimator_on_simulation(..., init=...)")
         kwargs["init"] = mode
         est_opts.init.init_dyn_use = mode == "dynamic"
     save_config(est_opts, out / "config")
@@ -138,34 +127,16 @@ def _run_euroc(job: Job, out: Path):
     return _summary_dict(run_euroc(opts, dataset, str(out), ds.start, ds.end, alg.init))
 
 
-def _yaml_value(key, value):
-    """``value`` as the text of ``--set key=TEXT`` (read back with yaml.safe_load)."""
-    text = yaml.safe_dump(value, default_flow_style=True)
-    if text.endswith("\n...\n"):
-        text = text[:-len("\n...\n")]
-    text = text.strip()
-    if yaml.safe_load(text) != value:
-        raise ValueError(f"set.{key}: the value {value!r} cannot be passed on a command line")
-    return text
-
-
 def _run_recording(job: Job, out: Path):
-    from ..cli import run_recording
+    from ..core.options import load_config, save_config
+    from ..core.runs import prepare_recording_options, run_on_recording
+    from ..datasets.recording import load_recording
     alg, ds = job.algorithm, job.dataset
-    summary_file = out / "run_summary.json"
-    argv = [alg.config, ds.path, "--out", str(out), "--json", str(summary_file)]
-    for k, v in alg.overrides.items():
-        argv += ["--set", f"{k}={_yaml_value(k, v)}"]
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err):
-        rc = run_recording.main(argv)
-    sys.stderr.write(err.getvalue())  # into the job's log
-    if rc == 2 or not summary_file.is_file():
-        lines = [ln for ln in err.getvalue().splitlines() if ln.startswith("run_recording:")]
-        msg = lines[-1][len("run_recording:"):].strip() if lines else err.getvalue().strip()
-        raise RuntimeError(msg or f"run_recording exited with status {rc}")
-    with open(summary_file, encoding="utf-8") as fh:
-        return json.load(fh)
+    opts = load_config(alg.config, overrides=alg.overrides)
+    rec = load_recording(ds.path)
+    prepare_recording_options(opts, rec, "recording")
+    save_config(opts, out / "config")
+    return _summary_dict(run_on_recording(opts, rec, str(out)))
 
 
 _RUNNERS = {"simulation": _run_simulation, "recording": _run_recording, "euroc": _run_euroc}

@@ -1,0 +1,75 @@
+"""Runs of the estimator on simulated data and on recordings (shared by the command-line
+tools, the experiment sweeps, the benchmarks and the tests)."""
+import copy
+from pathlib import Path
+
+from ..sim.simulator import Simulator
+from .options import ConfigError, load_config, resolve_path, sync_shared_options
+from .runner import interpolated_truth, ns_time, recording_stream, run_stream, simulation_stream
+
+INIT_MODES = ("groundtruth", "static", "dynamic")
+CALIB_SOURCES = ("recording", "config")
+
+
+def build_simulation(config, traj=None, seed=None, duration=None, overrides=None):
+    """``(options, simulator)``: options carry the estimator's (possibly perturbed) calibration."""
+    overrides = dict(overrides or {})
+    if seed is not None:
+        overrides["sim_seed_measurements"] = int(seed)
+    opts = load_config(config, overrides=overrides)
+    traj_path = str(Path(traj).resolve()) if traj else str(resolve_path(opts, opts.sim.sim_traj_path))
+    opts.sim.sim_traj_path = traj_path
+    sim = Simulator(opts.sim, traj_path=traj_path, duration=duration)
+    est_opts = copy.deepcopy(opts)
+    est_opts.cameras = [c.copy() for c in sim.perturbed_cameras]
+    for c in est_opts.cameras:
+        c.timeshift_cam_imu = sim.perturbed_calib_dt
+    est_opts.calib_camimu_dt = sim.perturbed_calib_dt
+    sync_shared_options(est_opts)
+    return est_opts, sim
+
+
+def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
+    """Run the estimator on the simulation; ``init`` is one of :data:`INIT_MODES`
+    (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly)."""
+    if init not in INIT_MODES:
+        raise ValueError(f"run_estimator_on_simulation: init must be one of {INIT_MODES}, "
+                         f"got {init!r}")
+    stream = simulation_stream(sim, est_opts.calib_camimu_dt)
+    init_state = None
+    if init == "groundtruth":
+        init_state = sim.get_state(float(ns_time(sim.imu_times[0])))
+    else:
+        est_opts.init.init_dyn_use = init == "dynamic"
+    return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
+                      out_dir, init_state=init_state)
+
+
+def prepare_recording_options(opts, rec, calib="recording"):
+    """Options for a run on recording ``rec``: its number of cameras and, with
+    ``calib="recording"``, its ``calibration_perturbed.yaml`` as the initial calibration
+    (``"config"`` keeps the config's). Raises ``ConfigError`` when the config has too few
+    cameras."""
+    if calib not in CALIB_SOURCES:
+        raise ValueError(f"prepare_recording_options: calib must be one of {CALIB_SOURCES}")
+    if calib == "recording":
+        opts.cameras = [c.copy() for c in rec.calib_perturbed]
+        for c in opts.cameras:
+            c.timeshift_cam_imu = rec.calib_perturbed_dt
+        opts.calib_camimu_dt = rec.calib_perturbed_dt
+    if len(opts.cameras) < rec.num_cameras:
+        raise ConfigError(f"{rec.path}: the recording has {rec.num_cameras} cameras, the config "
+                          f"{len(opts.cameras)}")
+    opts.cameras = opts.cameras[:rec.num_cameras]
+    opts.max_cameras = rec.num_cameras
+    opts.state.num_cameras = rec.num_cameras
+    sync_shared_options(opts)
+    return opts
+
+
+def run_on_recording(opts, rec, out_dir):
+    """Run the estimator on recording ``rec``, started from its first ground-truth state."""
+    truth = interpolated_truth(rec.gt_states)
+    stream = recording_stream(rec, opts.calib_camimu_dt)
+    return run_stream(opts, stream, truth, (rec.calib_true_dt, rec.calib_true), out_dir,
+                      init_state=truth(float(rec.imu_t[0])))
