@@ -29,7 +29,9 @@ def full_std_header(num_cams):
 
 
 def _fmt(values):
-    return " ".join(f"{v:.9f}" if abs(v) >= 1e-3 or v == 0 else f"{v:.9e}" for v in values)
+    # Python floats format faster than NumPy scalars (same text)
+    vals = np.asarray(values, dtype=np.float64).ravel().tolist()
+    return " ".join([f"{v:.9f}" if abs(v) >= 1e-3 or v == 0 else f"{v:.9e}" for v in vals])
 
 
 class RunWriter:

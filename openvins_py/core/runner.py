@@ -217,11 +217,20 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     wall0 = time.perf_counter()
     with RunWriter(out_dir, len(options.cameras), TIMING_COMPONENTS,
                    with_groundtruth=gt_fn is not None) as writer:
+        imu_pending = []  # IMU readings since the last frame, fed in one batch before it
+
+        def feed_pending_imu():
+            if imu_pending:
+                vio.feed_measurement_imu_batch([m[1] for m in imu_pending],
+                                               [m[2] for m in imu_pending],
+                                               [m[3] for m in imu_pending])
+                imu_pending.clear()
         try:
             for msg in frames_after_imu(stream, lambda: float(vio.state.calib_dt_CAMtoIMU.value[0])):
                 if msg[0] == "imu":
-                    vio.feed_measurement_imu(msg[1], msg[2], msg[3])
+                    imu_pending.append(msg)
                     continue
+                feed_pending_imu()
                 t_cam, cam_ids, feats = msg[1:4]
                 extra = msg[4] if len(msg) > 4 else {}
                 tf0 = time.perf_counter()
@@ -272,6 +281,7 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                     e_p = p_gt - p_est
                     nees_ori.append(float(np.sum((e_th / std[0:3]) ** 2)))
                     nees_pos.append(float(np.sum((e_p / std[3:6]) ** 2)))
+            feed_pending_imu()  # readings after the last frame
         except Exception as exc:  # keep what was estimated; report and let the caller decide
             summary.error = f"{type(exc).__name__}: {exc}"
             log.error("run stopped at an error: %s", summary.error)

@@ -218,6 +218,23 @@ class VioManager:
         self.propagator.feed_imu(t, w, a, oldest)
         self.last_imu_time = t
 
+    def feed_measurement_imu_batch(self, ts, ws, accs):
+        """Feed several IMU readings at once: ``ts`` (N,), ``ws`` (N,3), ``accs`` (N,3), times
+        increasing. Same buffer as :meth:`feed_measurement_imu` per reading (the pruning
+        limit only grows with time, so the last reading's limit gives the same result)."""
+        ts = np.asarray(ts, dtype=np.float64).reshape(-1)
+        if ts.shape[0] == 0:
+            return
+        t = float(ts[-1])
+        if self.state.clones_IMU:
+            oldest = self.state.margtimestep()
+        elif not self.is_initialized:
+            oldest = t - self.options.init.init_window_time - INIT_IMU_MARGIN
+        else:
+            oldest = -1
+        self.propagator.feed_imu_batch(ts, ws, accs, oldest)
+        self.last_imu_time = t
+
     def feed_measurement_simulation(self, t, cam_ids, feats):
         """Feed one synchronized image time ``t`` (camera clock).
 
@@ -371,8 +388,8 @@ class VioManager:
     def full_std_row(self):
         """Standard deviations in the order of ``state_std.txt`` (0 where not estimated)."""
         st = self.state
-        std = lambda var: np.sqrt(np.maximum(np.diag(StateHelper.get_marginal_covariance(st, [var])), 0.0)) \
-            if var.id >= 0 else np.zeros(var.size)
+        sd = np.sqrt(np.maximum(np.diag(st.Cov), 0.0))  # one gather for all variables
+        std = lambda var: sd[var.id:var.id + var.size] if var.id >= 0 else np.zeros(var.size)
         vals = [std(st.imu), std(st.calib_dt_CAMtoIMU), [len(st.cam_intrinsics)]]
         for c in sorted(st.cam_intrinsics):
             vals += [std(st.cam_intrinsics[c]), std(st.calib_IMUtoCAM[c])]

@@ -1,14 +1,15 @@
 """Feature database: all feature tracks by id, with the queries the updaters need."""
 import numpy as np
 
-from .feature import Feature
+from .feature import Feature, sync_edited_features
 
 
 class FeatureDatabase:
     """Features by id (``dict[int, Feature]``). Not thread-safe (single-threaded pipeline).
 
     Measurements of a feature are appended in time order, so the last timestamp of a camera is
-    its newest and the first its oldest; the queries rely on that.
+    its newest and the first its oldest; the queries rely on that and read the oldest / newest
+    time each feature keeps (so a query costs one comparison per feature).
     """
 
     def __init__(self):
@@ -35,12 +36,13 @@ class FeatureDatabase:
         timestamp = float(timestamp)
         features = self._features
         # Python scalars: cheaper than NumPy scalars in the per-item loop.
-        for fid, (u, v), (un, vn) in zip(ids.tolist(), uv.tolist(), uv_norm.tolist()):
+        for fid, u, v, un, vn in zip(ids.tolist(), uv[:, 0].tolist(), uv[:, 1].tolist(),
+                                     uv_norm[:, 0].tolist(), uv_norm[:, 1].tolist()):
             feat = features.get(fid)
             if feat is None:
                 feat = Feature(fid)
                 features[fid] = feat
-            feat.add_measurement(cam_id, timestamp, u, v, un, vn)
+            feat._append(cam_id, timestamp, u, v, un, vn)
 
     def append_new_measurements(self, other_db):
         """Merges ``other_db`` into this database: new features are copied, known features get
@@ -69,46 +71,40 @@ class FeatureDatabase:
                 mine.set_measurements(cam_id, ts[order], uv[order], uvn[order])
 
     # ------------------------------------------------------------------ queries
-    def _select(self, predicate, remove, skip_deleted):
-        out = []
-        hit_ids = []
-        for fid, feat in self._features.items():
-            if skip_deleted and feat.to_delete:
-                continue
-            if predicate(feat):
-                out.append(feat)
-                hit_ids.append(fid)
-        if remove:
-            for fid in hit_ids:
+    def _select(self, hits, remove):
+        if remove and hits:
+            chosen = {id(f) for f in hits}
+            for fid in [k for k, f in self._features.items() if id(f) in chosen]:
                 del self._features[fid]
-        return out
+        return hits
+
+    def _candidates(self, skip_deleted):
+        sync_edited_features(self._features)
+        feats = self._features.values()
+        if skip_deleted:
+            return [f for f in feats if not f.to_delete]
+        return feats
 
     def features_not_containing_newer(self, timestamp, remove=False, skip_deleted=False):
         """Features with no measurement at or after ``timestamp`` (tracks that were lost)."""
-        def lost(feat):
-            for ts in feat.timestamps.values():
-                if len(ts) and ts[-1] >= timestamp:
-                    return False
-            return True
-        return self._select(lost, remove, skip_deleted)
+        timestamp = float(timestamp)
+        hits = [f for f in self._candidates(skip_deleted) if f._newest < timestamp]
+        return self._select(hits, remove)
 
     def features_containing_older(self, timestamp, remove=False, skip_deleted=False):
         """Features with at least one measurement strictly before ``timestamp``."""
-        def older(feat):
-            for ts in feat.timestamps.values():
-                if len(ts) and ts[0] < timestamp:
-                    return True
-            return False
-        return self._select(older, remove, skip_deleted)
+        timestamp = float(timestamp)
+        hits = [f for f in self._candidates(skip_deleted) if f._oldest < timestamp]
+        return self._select(hits, remove)
 
     def features_containing(self, timestamp, remove=False, skip_deleted=False):
         """Features with a measurement exactly at ``timestamp``."""
-        def contains(feat):
-            for ts in feat.timestamps.values():
-                if len(ts) and timestamp in ts:
-                    return True
-            return False
-        return self._select(contains, remove, skip_deleted)
+        timestamp = float(timestamp)
+        hits = [f for f in self._candidates(skip_deleted)
+                if f._oldest == timestamp or f._newest == timestamp
+                or (f._oldest < timestamp < f._newest
+                    and any(timestamp in lt for lt in f._t.values()))]
+        return self._select(hits, remove)
 
     def get_feature(self, id, remove=False):
         """Feature ``id`` or None; ``remove`` also takes it out of the database."""
@@ -122,12 +118,9 @@ class FeatureDatabase:
 
     def get_oldest_timestamp(self):
         """Oldest measurement time over all features, or None when there is none."""
-        oldest = None
-        for feat in self._features.values():
-            for ts in feat.timestamps.values():
-                if len(ts) and (oldest is None or ts[0] < oldest):
-                    oldest = float(ts[0])
-        return oldest
+        sync_edited_features(self._features)
+        oldest = min((f._oldest for f in self._features.values()), default=float("inf"))
+        return None if oldest == float("inf") else float(oldest)
 
     def size(self):
         """Number of features."""
@@ -147,19 +140,29 @@ class FeatureDatabase:
             del self._features[fid]
 
     def _drop_empty(self):
-        dead = [fid for fid, feat in self._features.items() if feat.num_measurements() == 0]
+        dead = [fid for fid, feat in self._features.items() if feat._count == 0]
         for fid in dead:
             del self._features[fid]
 
     def cleanup_measurements(self, timestamp):
         """Drops measurements at or before ``timestamp``; deletes features left empty."""
-        for feat in self._features.values():
-            feat.clean_older_measurements(timestamp)
-        self._drop_empty()
+        sync_edited_features(self._features)
+        timestamp = float(timestamp)
+        dead = []
+        for fid, feat in self._features.items():
+            if feat._oldest <= timestamp:
+                feat.clean_older_measurements(timestamp)
+            if feat._count == 0:
+                dead.append(fid)
+        for fid in dead:
+            del self._features[fid]
 
     def cleanup_measurements_exact(self, timestamp):
         """Drops measurements exactly at ``timestamp``; deletes features left empty."""
-        times = np.array([timestamp], dtype=np.float64)
+        sync_edited_features(self._features)
+        timestamp = float(timestamp)
+        times = [timestamp]
         for feat in self._features.values():
-            feat.clean_invalid_measurements(times)
+            if feat._oldest <= timestamp <= feat._newest:
+                feat.clean_invalid_measurements(times)
         self._drop_empty()

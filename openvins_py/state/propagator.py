@@ -1,4 +1,5 @@
 """IMU propagation of the state mean and covariance (discrete / RK4 / analytical, FEJ)."""
+import math
 import warnings
 from collections import namedtuple
 
@@ -50,6 +51,8 @@ def select_imu_readings(imu_data, t0, t1, warn=True):
     t_sel = np.concatenate([[t0], ts[lo:hi], [t1]])
     w_sel = np.vstack([w0[None], wm[lo:hi], w1[None]])
     a_sel = np.vstack([a0[None], am[lo:hi], a1[None]])
+    if np.all(np.diff(t_sel) >= 1e-12):  # the usual case: nothing to drop
+        return ImuData(t_sel, np.ascontiguousarray(w_sel), np.ascontiguousarray(a_sel))
     keep = [0]
     for i in range(1, t_sel.shape[0]):
         if t_sel[i] - t_sel[keep[-1]] >= 1e-12:
@@ -115,8 +118,41 @@ class Propagator:
 
     def feed_imu(self, t, wm, am, oldest_time=-1.0):
         """Append one reading; drop readings older than ``oldest_time - 0.1`` s."""
-        self.feed_imu_batch(np.array([t], dtype=np.float64), np.reshape(wm, (1, 3)),
-                            np.reshape(am, (1, 3)), oldest_time)
+        try:
+            t = float(t)
+            w0, w1, w2 = wm
+            a0, a1, a2 = am
+            w0, w1, w2, a0, a1, a2 = float(w0), float(w1), float(w2), float(a0), float(a1), float(a2)
+        except (TypeError, ValueError):  # not 3 + 3 scalars: the batch path reports it
+            self.feed_imu_batch(np.array([t], dtype=np.float64), np.reshape(wm, (1, 3)),
+                                np.reshape(am, (1, 3)), oldest_time)
+            return
+        # Same checks and result as feed_imu_batch, without building arrays per reading.
+        isfinite = math.isfinite
+        if not (isfinite(t) and isfinite(w0) and isfinite(w1) and isfinite(w2)
+                and isfinite(a0) and isfinite(a1) and isfinite(a2)):
+            raise ValueError(f"feed_imu: non-finite IMU reading at t={t!r}")
+        e = self._end
+        if e > self._start and t <= self._t[e - 1]:
+            raise ValueError(f"feed_imu: non-increasing IMU time t={t!r} (previous "
+                             f"{float(self._t[e - 1])!r})")
+        if e + 1 > self._cap:
+            self._reserve(1)
+            e = self._end
+        self._t[e] = t
+        w = self._w[e]
+        w[0] = w0
+        w[1] = w1
+        w[2] = w2
+        a = self._a[e]
+        a[0] = a0
+        a[1] = a1
+        a[2] = a2
+        self._end = e + 1
+        if oldest_time is not None and oldest_time > 0 and self._t[self._start] < oldest_time - 0.1:
+            s = self._start + int(np.searchsorted(self._t[self._start:self._end],
+                                                  oldest_time - 0.1, side="left"))
+            self._start = min(s, self._end)
 
     def feed_imu_batch(self, ts, wms, ams, oldest_time=-1.0):
         """Append readings (times strictly increasing and after the buffered ones)."""

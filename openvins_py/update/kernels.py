@@ -6,6 +6,10 @@
   Projection").
 - :func:`measurement_compress_inplace`: the same Givens QR on ``H_x`` itself when it is tall
   (seed: "Measurement Compression"); keeps ``H^T H`` and ``H^T r``.
+- :func:`measurement_compress_householder_inplace`: the same compression by Householder
+  reflections (rows in staircase order), faster on the stacked MSCKF system.
+- :func:`msckf_features_stack`: Jacobian, nullspace projection and chi2 gate of many
+  features in one call; stacks the accepted rows.
 - :func:`chi2_distance` / :func:`chi2_test_ok`: Mahalanobis gate
   ``r^T (H P H^T + sigma^2 I)^-1 r < mult * chi2_95(dof)``.
 - :func:`zupt_jacobian_kernel`: the synthetic zero-acceleration / zero-angular-velocity
@@ -17,6 +21,14 @@ import math
 
 import numpy as np
 from numba import njit
+
+from .jacobians import feature_jacobian_kernel
+from .representations import rep_size
+
+# Per-feature outcome of :func:`msckf_features_stack`.
+FEATURE_USED = 0
+FEATURE_CHI2_REJECTED = 1
+FEATURE_SKIPPED = 2  # fewer than two observations, a point behind a camera, or no rows left
 
 
 @njit(cache=True)
@@ -93,6 +105,98 @@ def measurement_compress_inplace(H_x, res):
 
 
 @njit(cache=True)
+def measurement_compress_householder_inplace(H_x, res):
+    """Compress a tall system with a Householder QR of ``H_x`` (in place), same contract as
+    :func:`measurement_compress_inplace`: if ``m > n`` returns ``(H_x[:n], res[:n])`` with
+    ``H_x[:n]`` upper triangular R1 (non-negative diagonal, as the Givens kernel) and
+    ``res[:n] = Q1^T res``; else the inputs unchanged. Keeps ``H^T H`` and ``H^T res``.
+
+    The rows are first put in staircase order (by first non-zero column, stable; a row
+    permutation is orthogonal), so reflector ``j`` only spans the rows that reach column
+    ``j``: the stacked MSCKF system has one block per feature, non-zero from its oldest
+    clone on. Works on the transposed copy ``[H | res]^T`` so every reflector touches
+    contiguous memory, four columns at a time.
+    """
+    m = H_x.shape[0]
+    n = H_x.shape[1]
+    if m <= n:
+        return H_x[:m], res[:m]
+    first = np.full(m, n, dtype=np.int64)
+    for i in range(m):
+        for j in range(n):
+            if H_x[i, j] != 0.0:
+                first[i] = j
+                break
+    order = np.argsort(first, kind="mergesort")
+    A = np.empty((n + 1, m))
+    for ii in range(m):
+        i = order[ii]
+        for j in range(n):
+            A[j, ii] = H_x[i, j]
+        A[n, ii] = res[i]
+    # reach[j]: number of (sorted) rows whose first non-zero column is <= j
+    reach = np.empty(n, dtype=np.int64)
+    c = 0
+    for j in range(n):
+        while c < m and first[order[c]] <= j:
+            c += 1
+        reach[j] = c
+    for j in range(n):
+        hi = max(reach[j], j + 1)
+        x0 = A[j, j]
+        ss = 0.0
+        for i in range(j + 1, hi):
+            ss += A[j, i] * A[j, i]
+        if ss == 0.0:
+            continue
+        norm = math.sqrt(x0 * x0 + ss)
+        alpha = -norm if x0 >= 0.0 else norm
+        v0 = x0 - alpha
+        A[j, j] = v0
+        scale = 1.0 / (alpha * v0)  # -2 / (v^T v)
+        k = j + 1
+        while k + 3 <= n:
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for i in range(j, hi):
+                vi = A[j, i]
+                s0 += vi * A[k, i]
+                s1 += vi * A[k + 1, i]
+                s2 += vi * A[k + 2, i]
+                s3 += vi * A[k + 3, i]
+            s0 *= scale
+            s1 *= scale
+            s2 *= scale
+            s3 *= scale
+            for i in range(j, hi):
+                vi = A[j, i]
+                A[k, i] += s0 * vi
+                A[k + 1, i] += s1 * vi
+                A[k + 2, i] += s2 * vi
+                A[k + 3, i] += s3 * vi
+            k += 4
+        while k <= n:
+            s = 0.0
+            for i in range(j, hi):
+                s += A[j, i] * A[k, i]
+            s *= scale
+            for i in range(j, hi):
+                A[k, i] += s * A[j, i]
+            k += 1
+        A[j, j] = alpha
+    for j in range(n):
+        sg = -1.0 if A[j, j] < 0.0 else 1.0
+        for k in range(j):
+            H_x[j, k] = 0.0
+        for k in range(j, n):
+            H_x[j, k] = sg * A[k, j]
+        res[j] = sg * A[n, j]
+    return H_x[:n], res[:n]
+
+
+@njit(cache=True)
 def chi2_distance(res, H_x, P_marg, sigma_px_sq):
     """``res^T (H_x P_marg H_x^T + sigma_px_sq I)^-1 res`` by Cholesky (inf if not PD).
 
@@ -151,6 +255,117 @@ def chi2_test_ok(res, H_x, P_marg, sigma_px_sq, chi2_mult, chi2_table):
     if dof < 1 or dof >= chi2_table.shape[0]:
         raise ValueError("update.kernels.chi2_test_ok: residual size outside the chi2 table")
     return chi2_distance(res, H_x, P_marg, sigma_px_sq) < chi2_mult * chi2_table[dof]
+
+
+@njit(cache=True)
+def _chi2_on_touched_columns(res, H_x, P, sigma_px_sq):
+    """``res^T (H_x P H_x^T + sigma_px_sq I)^-1 res`` using only the non-zero columns of
+    ``H_x`` (BLAS products on the gathered blocks, then a Cholesky); inf if not PD."""
+    m = H_x.shape[0]
+    n = H_x.shape[1]
+    cols = np.empty(n, dtype=np.int64)
+    c = 0
+    for j in range(n):
+        for i in range(m):
+            if H_x[i, j] != 0.0:
+                cols[c] = j
+                c += 1
+                break
+    Hc = np.empty((m, c))
+    for i in range(m):
+        for a in range(c):
+            Hc[i, a] = H_x[i, cols[a]]
+    Pc = np.empty((c, c))
+    for a in range(c):
+        for b in range(c):
+            Pc[a, b] = P[cols[a], cols[b]]
+    S = np.dot(np.dot(Hc, Pc), Hc.T)
+    for i in range(m):
+        S[i, i] += sigma_px_sq
+    for j in range(m):
+        d = S[j, j]
+        for l in range(j):
+            d -= S[j, l] * S[j, l]
+        if not (d > 0.0):
+            return np.inf
+        d = math.sqrt(d)
+        S[j, j] = d
+        for i in range(j + 1, m):
+            s = S[i, j]
+            for l in range(j):
+                s -= S[i, l] * S[j, l]
+            S[i, j] = s / d
+    chi2 = 0.0
+    y = np.empty(m)
+    for i in range(m):
+        s = res[i]
+        for l in range(i):
+            s -= S[i, l] * y[l]
+        y[i] = s / S[i, i]
+        chi2 += y[i] * y[i]
+    return chi2
+
+
+@njit(cache=True)
+def msckf_features_stack(rep, lam_all, bearing_all, anchor_clone, anchor_cam,
+                         R_GtoI, p_IinG, R_GtoI_lin, p_IinG_lin, zeros_K3,
+                         obs_offsets, obs_clone, obs_cam, uv,
+                         R_ItoC, p_IinC, calib8, model_codes, calib_extrinsics, calib_intrinsics,
+                         P_win, sigma_px_sq, chi2_mult, chi2_thresholds):
+    """MSCKF rows of ``F`` features in one call.
+
+    Feature ``f`` has the observations ``obs_offsets[f]:obs_offsets[f+1]`` of ``obs_clone``,
+    ``obs_cam`` (window indices) and ``uv`` (raw pixels), the parameters ``lam_all[f]``,
+    ``bearing_all[f]``, ``anchor_clone[f]``, ``anchor_cam[f]`` of representation ``rep``; the
+    window arrays are those of ``jacobians.feature_jacobian_kernel``. Per feature: Jacobian,
+    nullspace projection (:func:`nullspace_project_inplace`), then the gate ``chi2 >
+    chi2_mult * chi2_thresholds[dof]`` rejects it (``P_win`` is the covariance of the ``H_x``
+    columns, ``chi2_thresholds`` must cover the largest ``dof``). Returns
+    ``(H (rows, n_x), res (rows,), status (F,))`` with the accepted rows stacked in feature
+    order and ``status`` one of ``FEATURE_USED``, ``FEATURE_CHI2_REJECTED``, ``FEATURE_SKIPPED``.
+    """
+    F = obs_offsets.shape[0] - 1
+    n_f = rep_size(rep)
+    n_x = P_win.shape[0]
+    max_rows = 0
+    for f in range(F):
+        m2 = 2 * (obs_offsets[f + 1] - obs_offsets[f])
+        if m2 > n_f:
+            max_rows += m2 - n_f
+    H_all = np.empty((max_rows, n_x))
+    r_all = np.empty(max_rows)
+    status = np.empty(F, dtype=np.int64)
+    row = 0
+    for f in range(F):
+        a = obs_offsets[f]
+        b = obs_offsets[f + 1]
+        status[f] = FEATURE_SKIPPED
+        if b - a < 2:
+            continue
+        r, H_f, H_x, ok = feature_jacobian_kernel(
+            rep, lam_all[f], bearing_all[f], anchor_clone[f], anchor_cam[f],
+            R_GtoI, p_IinG, R_GtoI_lin, p_IinG_lin, zeros_K3, zeros_K3,
+            obs_clone[a:b], obs_cam[a:b], uv[a:b], R_ItoC, p_IinC, calib8, model_codes,
+            calib_extrinsics, calib_intrinsics, False)
+        if not ok:
+            continue
+        Hp, rp = nullspace_project_inplace(H_f, H_x, r)
+        m = rp.shape[0]
+        if m == 0:
+            continue
+        if m >= chi2_thresholds.shape[0]:
+            raise ValueError("update.kernels.msckf_features_stack: chi2_thresholds too short")
+        chi2 = _chi2_on_touched_columns(rp, Hp, P_win, sigma_px_sq)
+        if chi2 > chi2_mult * chi2_thresholds[m]:
+            status[f] = FEATURE_CHI2_REJECTED
+            continue
+        status[f] = FEATURE_USED
+        for i in range(m):
+            for j in range(n_x):
+                H_all[row + i, j] = Hp[i, j]
+            r_all[row + i] = rp[i]
+        row += m
+    return H_all[:row], r_all[:row], status
 
 
 # ---------------------------------------------------------------------------------------------

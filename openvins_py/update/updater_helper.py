@@ -7,7 +7,8 @@ extrinsics and intrinsics once, and defines the common column layout of ``H_x``
 """
 import numpy as np
 
-from ..feat.feature_initializer import triangulate_features
+from ..feat.feature import stack_measurements
+from ..feat.feature_initializer import StackedClones, triangulate_features
 from .jacobians import feature_jacobian_kernel
 from .representations import (
     ANCHORED_INVERSE_DEPTH_SINGLE,
@@ -68,8 +69,27 @@ class UpdateWindow:
             out[cid] = d
         return out
 
+    def stacked_clones(self):
+        """The camera poses of :meth:`clones_cam` as a ``StackedClones`` (built directly)."""
+        order = np.argsort(self.times, kind="stable")
+        R_list, p_list = [], []
+        sc = StackedClones.__new__(StackedClones)
+        sc.times, sc.offsets = {}, {}
+        for cid in self.cam_ids:
+            i = self.cam_index[cid]
+            R_ItoC, p_IinC = self.R_ItoC[i], self.p_IinC[i]
+            sc.offsets[cid] = len(R_list)
+            sc.times[cid] = self.times[order]
+            for k in order.tolist():
+                R_GtoC = R_ItoC @ self.R_GtoI[k]
+                R_list.append(R_GtoC)
+                p_list.append(self.p_IinG[k] - R_GtoC.T @ p_IinC)
+        sc.R_GtoC = np.ascontiguousarray(np.array(R_list, dtype=np.float64).reshape(-1, 3, 3))
+        sc.p_CinG = np.ascontiguousarray(np.array(p_list, dtype=np.float64).reshape(-1, 3))
+        return sc
+
     def triangulate(self, initializer, features):
-        return triangulate_features(features, self.clones_cam(), initializer.options)
+        return triangulate_features(features, self.stacked_clones(), initializer.options)
 
     def marginal_covariance(self):
         from ..state.state_helper import StateHelper
@@ -100,6 +120,55 @@ class UpdateWindow:
         return (np.ascontiguousarray(np.concatenate(clone_idx).astype(np.int64)),
                 np.ascontiguousarray(np.concatenate(cam_idx)),
                 np.ascontiguousarray(np.concatenate(uvs)))
+
+    def observations_batch(self, features):
+        """The features' observations in the window stacked, as :meth:`observations` per
+        feature: ``(offsets (F+1,), obs_clone (N,), obs_cam (N,), uv (N,2))``, feature ``f``
+        owning rows ``offsets[f]:offsets[f+1]``."""
+        counts, cam_ids, ts, uv = stack_measurements(features)
+        F = len(features)
+        if ts.size == 0:
+            z = np.zeros(0, dtype=np.int64)
+            return np.zeros(F + 1, dtype=np.int64), z, z.copy(), np.zeros((0, 2))
+        lut_size = max(int(cam_ids.max()), max(self.cam_ids, default=0)) + 1
+        if int(cam_ids.min()) < 0:
+            raise KeyError(f"no camera {int(cam_ids.min())} in the state")
+        lut = np.full(lut_size, -1, dtype=np.int64)
+        for cid, i in self.cam_index.items():
+            lut[cid] = i
+        cam_idx = lut[cam_ids]
+        if (cam_idx < 0).any():
+            raise KeyError(int(cam_ids[np.argmax(cam_idx < 0)]))
+        k = np.searchsorted(self.times, ts)
+        np.minimum(k, len(self.times) - 1, out=k)
+        ok = self.times[k] == ts
+        owner = np.repeat(np.arange(F, dtype=np.int64), counts)
+        offsets = np.zeros(F + 1, dtype=np.int64)
+        np.cumsum(np.bincount(owner[ok], minlength=F), out=offsets[1:])
+        return (offsets, np.ascontiguousarray(k[ok], dtype=np.int64),
+                np.ascontiguousarray(cam_idx[ok]), np.ascontiguousarray(uv[ok]))
+
+    def representation_batch(self, features, rep):
+        """``(lam (F, rep_size), bearing (F,3), anchor_clone (F,), anchor_cam (F,))`` of
+        triangulated features, as :meth:`feature_jacobian` uses them."""
+        F = len(features)
+        anchor_clone = np.zeros(F, dtype=np.int64)
+        anchor_cam = np.zeros(F, dtype=np.int64)
+        if rep == GLOBAL_3D:
+            lam = np.array([f.p_FinG for f in features], dtype=np.float64).reshape(F, 3)
+            return lam, np.zeros((F, 3)), anchor_clone, anchor_cam
+        lams, bearings = [], []
+        anchored = is_anchored(rep)
+        for i, feat in enumerate(features):
+            if anchored:
+                anchor_clone[i] = self.clone_index(feat.anchor_clone_timestamp)
+                anchor_cam[i] = self.cam_index[feat.anchor_cam_id]
+            lam, bearing = self.representation_params(rep, feat.p_FinG, anchor_clone[i],
+                                                      anchor_cam[i])
+            lams.append(np.asarray(lam, dtype=np.float64).reshape(-1))
+            bearings.append(bearing)
+        return (np.ascontiguousarray(np.stack(lams)), np.ascontiguousarray(np.stack(bearings)),
+                anchor_clone, anchor_cam)
 
     def representation_params(self, rep, p_FinG, anchor_clone, anchor_cam):
         """``(lambda, bearing)`` of a global point in representation ``rep``."""

@@ -1,12 +1,21 @@
 """MSCKF update: triangulate lost/old tracks, project out the feature, gate, compress, update."""
 import numpy as np
 
+from ..feat.feature import materialize_features
 from ..feat.feature_initializer import FeatureInitializer
 from ..state.state_helper import StateHelper
 from . import kernels as uk
-from .chi2 import chi2_threshold
+from .chi2 import CHI2_TABLE_MAX_DOF, chi2_table, chi2_threshold
 from .representations import rep_code
 from .updater_helper import UpdateWindow
+
+
+def chi2_thresholds(max_dof):
+    """``t[dof] = chi2_threshold(dof)`` for ``dof <= max_dof`` (``t[0]`` NaN)."""
+    if max_dof <= CHI2_TABLE_MAX_DOF:
+        return chi2_table()
+    extra = [chi2_threshold(d) for d in range(CHI2_TABLE_MAX_DOF + 1, max_dof + 1)]
+    return np.concatenate([chi2_table(), extra])
 
 
 class UpdaterMSCKF:
@@ -18,12 +27,17 @@ class UpdaterMSCKF:
         self.last_stats = {}
 
     def update(self, state, features):
-        """Update ``state`` with the given ``Feature`` tracks; marks every one ``to_delete``."""
+        """Update ``state`` with the given ``Feature`` tracks; marks every one ``to_delete``.
+
+        All features go through one kernel call (Jacobian, nullspace projection, chi2 gate,
+        stacking: ``kernels.msckf_features_stack``); the stacked system is compressed by
+        Householder QR, faster than the Givens kernel at every size measured (BENCHMARKS.md).
+        """
         stats = {"given": len(features), "triangulated": 0, "chi2_rejected": 0, "used": 0}
         self.last_stats = stats
         if not features or len(state.clones_IMU) == 0:
             return
-        clone_times = np.array(list(state.clones_IMU.keys()))
+        clone_times = frozenset(float(t) for t in state.clones_IMU)
         for feat in features:
             feat.clean_old_measurements(clone_times)
         features = [f for f in features if f.num_measurements() >= 2]
@@ -32,6 +46,7 @@ class UpdaterMSCKF:
         if not features:
             return
 
+        materialize_features(features)  # the triangulation reads the arrays
         window = UpdateWindow(state)
         good = [f for f, ok in zip(features, window.triangulate(self.initializer, features)) if ok]
         stats["triangulated"] = len(good)
@@ -41,29 +56,20 @@ class UpdaterMSCKF:
         rep = rep_code(state.options.feat_rep_msckf)
         P_win = window.marginal_covariance()
         sigma2 = self.options.sigma_pix_sq
-        Hx_rows, res_rows = [], []
-        for feat in good:
-            out = window.feature_jacobian(feat, rep)
-            if out is None:
-                continue
-            r, H_f, H_x = out
-            H_x, r = uk.nullspace_project_inplace(H_f, H_x, r)
-            if r.size == 0:
-                continue
-            S = H_x @ P_win @ H_x.T
-            S[np.diag_indices_from(S)] += sigma2
-            chi2 = float(r @ np.linalg.solve(S, r))
-            if chi2 > self.options.chi2_multipler * chi2_threshold(r.size):
-                stats["chi2_rejected"] += 1
-                continue
-            Hx_rows.append(H_x)
-            res_rows.append(r)
-        if not Hx_rows:
+        offsets, obs_clone, obs_cam, uv = window.observations_batch(good)
+        lam, bearing, anchor_clone, anchor_cam = window.representation_batch(good, rep)
+        max_obs = int(np.max(np.diff(offsets))) if len(good) else 0
+        H, res, status = uk.msckf_features_stack(
+            rep, lam, bearing, anchor_clone, anchor_cam, window.R_GtoI, window.p_IinG,
+            window.R_GtoI_lin, window.p_IinG_lin, window.zeros_K3, offsets, obs_clone, obs_cam,
+            uv, window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
+            window.calib_ext, window.calib_intr, P_win, float(sigma2),
+            float(self.options.chi2_multipler), chi2_thresholds(2 * max_obs))
+        stats["chi2_rejected"] = int(np.count_nonzero(status == uk.FEATURE_CHI2_REJECTED))
+        stats["used"] = int(np.count_nonzero(status == uk.FEATURE_USED))
+        if res.size == 0:
             return
-        H = np.vstack(Hx_rows)
-        res = np.concatenate(res_rows)
-        stats["used"] = len(Hx_rows)
         if H.shape[0] > H.shape[1]:
-            H, res = uk.measurement_compress_inplace(H, res)
+            H, res = uk.measurement_compress_householder_inplace(H, res)
         R = sigma2 * np.eye(res.size)
         StateHelper.EKFUpdate(state, window.H_order, H, res, R)

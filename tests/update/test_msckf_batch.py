@@ -1,0 +1,258 @@
+"""Batched MSCKF path: Householder compression vs NumPy QR and the Givens kernel, the
+one-call feature stack vs the per-feature Python path, and the whole MSCKF update vs the
+per-feature reference update (Givens compression)."""
+import copy
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from openvins_py.feat.feature import Feature
+from openvins_py.feat.feature_initializer import triangulate_features
+from openvins_py.feat.options import FeatureInitializerOptions
+from openvins_py.state import State, StateHelper
+from openvins_py.state.options import StateOptions
+from openvins_py.update import kernels as kn
+from openvins_py.update import representations as rp
+from openvins_py.update.chi2 import chi2_threshold
+from openvins_py.update.options import UpdaterOptions
+from openvins_py.update.updater_helper import UpdateWindow
+from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
+from openvins_py.utils.quat_ops import rot_2_quat
+from openvins_py.utils.sensor_calib import CameraCalib
+
+
+def _rot(v):
+    return Rotation.from_rotvec(v).as_matrix()
+
+
+# ------------------------------------------------------------------ Householder compression
+def _staircase_system(rng, blocks=8, n=30, rows=(5, 14)):
+    """Stacked feature-like blocks: each dense from a random first column on (a row
+    permutation of a staircase, as the MSCKF stack)."""
+    H_rows, r_rows = [], []
+    for _ in range(blocks):
+        m = int(rng.integers(*rows))
+        first = int(rng.integers(0, n - 6))
+        last = int(rng.integers(first + 6, n + 1))
+        B = np.zeros((m, n))
+        B[:, first:last] = rng.normal(0, 200.0, (m, last - first))
+        H_rows.append(B)
+        r_rows.append(rng.normal(0, 1.0, m))
+    return np.vstack(H_rows), np.concatenate(r_rows)
+
+
+@pytest.mark.parametrize("kind", ["dense", "staircase", "rank_deficient", "zero_columns"])
+def test_householder_compression_matches_qr(kind):
+    rng = np.random.default_rng(21)
+    if kind == "dense":
+        H, r = rng.normal(0, 100, (57, 20)), rng.normal(0, 1, 57)
+    else:
+        H, r = _staircase_system(rng)
+        if kind == "rank_deficient":
+            H[:, 7] = H[:, 3] - 2.0 * H[:, 11]
+        if kind == "zero_columns":
+            H[:, [0, 9, 29]] = 0.0
+    H_c, r_c = kn.measurement_compress_householder_inplace(H.copy(), r.copy())
+    n = H.shape[1]
+    assert H_c.shape == (n, n) and r_c.shape == (n,)
+    assert np.all(np.tril(H_c, -1) == 0.0) and np.all(np.diag(H_c) >= 0.0)
+    scale = np.abs(H.T @ H).max()
+    np.testing.assert_allclose(H_c.T @ H_c, H.T @ H, atol=1e-13 * scale)
+    np.testing.assert_allclose(H_c.T @ r_c, H.T @ r, atol=1e-11 * np.abs(H.T @ r).max())
+    # R1 of NumPy's QR up to the row signs; Q1^T r (where R1 is invertible)
+    Q, R = np.linalg.qr(H)
+    sg = np.where(np.diag(R) < 0, -1.0, 1.0)
+    R_ref, qr_ref = sg[:, None] * R, sg * (Q.T @ r)
+    if kind in ("dense", "staircase"):
+        np.testing.assert_allclose(H_c, R_ref, atol=1e-11 * np.abs(R_ref).max())
+        np.testing.assert_allclose(r_c, qr_ref, atol=1e-9)
+        # and the Givens kernel gives the same R1 (both have a non-negative diagonal)
+        H_g, r_g = kn.measurement_compress_inplace(H.copy(), r.copy())
+        np.testing.assert_allclose(H_c, H_g, atol=1e-11 * np.abs(R_ref).max())
+        np.testing.assert_allclose(r_c, r_g, atol=1e-9)
+
+
+def test_householder_compression_skips_fat_system_and_rejects_nothing_else():
+    rng = np.random.default_rng(22)
+    H, r = rng.normal(size=(8, 12)), rng.normal(size=8)
+    H_c, r_c = kn.measurement_compress_householder_inplace(H.copy(), r.copy())
+    np.testing.assert_array_equal(H_c, H)
+    np.testing.assert_array_equal(r_c, r)
+    # a broken kernel (no reflection at all) must fail the invariants above
+    H2, r2 = _staircase_system(rng)
+    H_c, _ = kn.measurement_compress_householder_inplace(H2.copy(), r2.copy())
+    assert not np.allclose(H_c, H2[:H2.shape[1]])
+
+
+# ------------------------------------------------------------------ scenario
+def _state(rng, n_clones=6, calib=True, rep="GLOBAL_3D"):
+    opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=calib,
+                        do_calib_camera_intrinsics=calib, num_cameras=2, feat_rep_msckf=rep)
+    cams = [CameraCalib(cam_id=0, model="radtan", intrinsics=np.array([458.0, 457.0, 367.0, 248.0]),
+                        distortion=np.array([-0.28, 0.074, 2e-4, 1.8e-5]),
+                        q_ItoC=rot_2_quat(_rot([0.02, -0.03, 0.01])), p_IinC=np.array([0.02, -0.06, 0.01])),
+            CameraCalib(cam_id=1, model="equidistant", resolution=(512, 512),
+                        intrinsics=np.array([190.0, 191.0, 254.0, 256.0]),
+                        distortion=np.array([0.0034, 0.0007, -0.002, 0.0003]),
+                        q_ItoC=rot_2_quat(_rot([-0.03, 0.02, 0.05])),
+                        p_IinC=np.array([-0.09, 0.01, 0.003]))]
+    st = State(opts, cams, 0.0)
+    for k in range(n_clones):
+        x = np.concatenate([rot_2_quat(_rot(rng.normal(0, 0.05, 3))),
+                            [0.15 * k, 0.04 * k, 0.01 * k], np.zeros(9)])
+        st.imu.set_value(x)
+        st.imu.set_fej(x)
+        st.timestamp = 0.1 * (k + 1)
+        StateHelper.augment_clone(st, np.zeros(3))
+    n = st.Cov.shape[0]
+    A = rng.normal(size=(n, n))
+    st.Cov = 1e-5 * (A @ A.T / n + 0.2 * np.eye(n))
+    return st
+
+
+def _features(st, rng, n_good=12):
+    """Tracks of random points in random clone/camera subsets (+0.5 px noise), one outlier
+    track, one track with a single in-window measurement, one with off-window times."""
+    times = np.array(sorted(st.clones_IMU))
+    K = len(times)
+    feats = []
+
+    def measure(fid, p_FinG, obs, noise=0.5, extra_times=()):
+        f = Feature(fid)
+        for cid in sorted({c for _, c in obs}):
+            ks = [k for k, c in obs if c == cid]
+            uv = np.empty((len(ks), 2))
+            for i, k in enumerate(ks):
+                clone = st.clones_IMU[times[k]]
+                ext = st.calib_IMUtoCAM[cid]
+                p_C = ext.Rot() @ clone.Rot() @ (p_FinG - clone.pos()) + ext.pos()
+                uv[i] = st.cam_intrinsics_cameras[cid].distort(p_C[:2] / p_C[2])
+            uv += rng.normal(0, noise, uv.shape)
+            ts = times[ks]
+            if cid == 0 and extra_times:
+                ts = np.concatenate([ts, extra_times])
+                uv = np.vstack([uv, uv[-1:].repeat(len(extra_times), 0)])
+            f.set_measurements(cid, ts, uv, st.cam_intrinsics_cameras[cid].undistort(uv))
+        return f
+
+    for i in range(n_good):
+        p = np.array([rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 1.0), rng.uniform(4.0, 7.0)])
+        first = int(rng.integers(0, K - 2))
+        obs = [(k, int(c)) for k in range(first, K) for c in rng.choice(2, rng.integers(1, 3),
+                                                                        replace=False)]
+        feats.append(measure(100 + i, p, obs))
+    feats.append(measure(200, np.array([0.3, 0.2, 5.0]), [(k, 0) for k in range(K)], noise=40.0))
+    feats.append(measure(201, np.array([0.1, 0.1, 5.0]), [(K - 1, 0)]))
+    feats.append(measure(202, np.array([-0.4, 0.3, 6.0]), [(k, 1) for k in range(2, K)],
+                         extra_times=(9.5, 9.6)))
+    return feats
+
+
+def _reference_update(state, features, options, featinit):
+    """The per-feature MSCKF update (Python loop, NumPy chi2, Givens compression)."""
+    clone_times = np.array(list(state.clones_IMU.keys()))
+    for feat in features:
+        feat.clean_old_measurements(clone_times)
+    features = [f for f in features if f.num_measurements() >= 2]
+    window = UpdateWindow(state)
+    ok = triangulate_features(features, window.clones_cam(), featinit)
+    good = [f for f, o in zip(features, ok) if o]
+    rep = rp.rep_code(state.options.feat_rep_msckf)
+    P_win = window.marginal_covariance()
+    Hs, rs, used, rejected = [], [], [], []
+    for feat in good:
+        out = window.feature_jacobian(feat, rep)
+        if out is None:
+            continue
+        r, H_f, H_x = out
+        H_x, r = kn.nullspace_project_inplace(H_f, H_x, r)
+        if r.size == 0:
+            continue
+        S = H_x @ P_win @ H_x.T + options.sigma_pix_sq * np.eye(r.size)
+        if r @ np.linalg.solve(S, r) > options.chi2_multipler * chi2_threshold(r.size):
+            rejected.append(feat.featid)
+            continue
+        used.append(feat.featid)
+        Hs.append(H_x)
+        rs.append(r)
+    H, res = np.vstack(Hs), np.concatenate(rs)
+    H, res = kn.measurement_compress_inplace(H, res)
+    StateHelper.EKFUpdate(state, window.H_order, H, res, options.sigma_pix_sq * np.eye(res.size))
+    return used, rejected
+
+
+@pytest.mark.parametrize("rep", ["GLOBAL_3D", "ANCHORED_MSCKF_INVERSE_DEPTH"])
+def test_feature_stack_matches_per_feature_path(rep):
+    rng = np.random.default_rng(31)
+    st = _state(rng, rep=rep)
+    feats = _features(st, rng)
+    window = UpdateWindow(st)
+    clone_times = np.array(list(st.clones_IMU.keys()))
+    for f in feats:
+        f.clean_old_measurements(clone_times)
+    feats = [f for f in feats if f.num_measurements() >= 2]
+    ok = triangulate_features(feats, window.stacked_clones(), FeatureInitializerOptions())
+    # the directly stacked clone poses are those of the clonesCAM dict
+    ok_ref = triangulate_features([f.copy() for f in feats], window.clones_cam(),
+                                  FeatureInitializerOptions())
+    assert ok == ok_ref
+    good = [f for f, o in zip(feats, ok) if o]
+    code = rp.rep_code(rep)
+    offsets, obs_clone, obs_cam, uv = window.observations_batch(good)
+    for i, f in enumerate(good):
+        oc, ocam, ouv = window.observations(f)
+        a, b = offsets[i], offsets[i + 1]
+        np.testing.assert_array_equal(obs_clone[a:b], oc)
+        np.testing.assert_array_equal(obs_cam[a:b], ocam)
+        np.testing.assert_array_equal(uv[a:b], ouv)
+    lam, bearing, a_clone, a_cam = window.representation_batch(good, code)
+    P_win = window.marginal_covariance()
+    sigma2, mult = 1.0, 1.0
+    H, res, status = kn.msckf_features_stack(
+        code, lam, bearing, a_clone, a_cam, window.R_GtoI, window.p_IinG, window.R_GtoI_lin,
+        window.p_IinG_lin, window.zeros_K3, offsets, obs_clone, obs_cam, uv, window.R_ItoC,
+        window.p_IinC, window.calib8, window.model_codes, window.calib_ext, window.calib_intr,
+        P_win, sigma2, mult, chi2_thresholds(2 * int(np.diff(offsets).max())))
+    H_ref, r_ref, status_ref = [], [], []
+    for f in good:
+        out = window.feature_jacobian(f, code)
+        if out is None:
+            status_ref.append(kn.FEATURE_SKIPPED)
+            continue
+        r, H_f, H_x = out
+        H_x, r = kn.nullspace_project_inplace(H_f, H_x, r)
+        S = H_x @ P_win @ H_x.T + sigma2 * np.eye(r.size)
+        if r @ np.linalg.solve(S, r) > mult * chi2_threshold(r.size):
+            status_ref.append(kn.FEATURE_CHI2_REJECTED)
+            continue
+        status_ref.append(kn.FEATURE_USED)
+        H_ref.append(H_x)
+        r_ref.append(r)
+    assert status.tolist() == status_ref
+    assert kn.FEATURE_CHI2_REJECTED in status_ref and status_ref.count(kn.FEATURE_USED) >= 8
+    np.testing.assert_array_equal(H, np.vstack(H_ref))  # same kernels, same rows
+    np.testing.assert_array_equal(res, np.concatenate(r_ref))
+
+
+@pytest.mark.parametrize("rep,calib", [("GLOBAL_3D", True), ("GLOBAL_3D", False),
+                                       ("ANCHORED_MSCKF_INVERSE_DEPTH", True)])
+def test_msckf_update_matches_reference_update(rep, calib):
+    rng = np.random.default_rng(32)
+    st = _state(rng, rep=rep, calib=calib)
+    feats = _features(st, rng)
+    st_ref, feats_ref = copy.deepcopy(st), [f.copy() for f in feats]
+    values0 = [v.value.copy() for v in st.variables]
+    options = UpdaterOptions(chi2_multipler=1.0, sigma_pix=1.0)
+    featinit = FeatureInitializerOptions()
+    used, rejected = _reference_update(st_ref, feats_ref, options, featinit)
+    up = UpdaterMSCKF(options, featinit)
+    up.update(st, feats)
+    assert up.last_stats["used"] == len(used) and up.last_stats["chi2_rejected"] == len(rejected)
+    assert len(rejected) == 1 and all(f.to_delete for f in feats if f.featid != 201)
+    # different compression (Householder vs Givens): equal to rounding
+    np.testing.assert_allclose(st.Cov, st_ref.Cov, rtol=0, atol=1e-12 * np.abs(st_ref.Cov).max())
+    for v, v_ref in zip(st.variables, st_ref.variables):
+        np.testing.assert_allclose(v.value, v_ref.value, rtol=0, atol=1e-10)
+    moved = max(np.abs(v.value - v0).max() for v, v0 in zip(st.variables, values0))
+    assert moved > 1e-6  # the update did something
