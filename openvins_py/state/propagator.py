@@ -65,6 +65,14 @@ def select_imu_readings(imu_data, t0, t1, warn=True):
                    np.ascontiguousarray(a_sel[keep]))
 
 
+# Readings further apart than this many periods of the IMU update_rate are a gap (an error).
+IMU_GAP_PERIODS = 5.0
+
+
+class ImuGapError(ValueError):
+    """Missing IMU data inside a propagation interval."""
+
+
 class Propagator:
     """Propagates the IMU state and covariance with buffered IMU readings.
 
@@ -197,6 +205,19 @@ class Propagator:
                              f"to {timestamp}")
         return state.timestamp + t_off_old, timestamp + t_off_new, t_off_new
 
+    def _check_gaps(self, ts):
+        """Raise :class:`ImuGapError` if readings of the interval are further apart than
+        ``IMU_GAP_PERIODS`` periods of the Kalibr ``update_rate``."""
+        rate = float(self.noises.update_rate)
+        if ts.shape[0] < 2 or not rate > 0:
+            return
+        d = np.diff(ts)
+        k = int(np.argmax(d))
+        if d[k] > IMU_GAP_PERIODS / rate:
+            raise ImuGapError(f"propagate: IMU gap of {d[k]:.4f} s between t={ts[k]:.6f} and "
+                              f"t={ts[k + 1]:.6f} (more than {IMU_GAP_PERIODS:g} periods of the "
+                              f"IMU update_rate {rate:g} Hz of kalibr_imu_chain.yaml)")
+
     def propagate(self, state, timestamp):
         """Propagate the state (mean and covariance) to camera-clock time ``timestamp``
         without cloning. Returns the bias-corrected angular velocity at the end."""
@@ -205,6 +226,7 @@ class Propagator:
             raise ValueError(f"propagate: IMU-clock interval [{t0}, {t1}] is empty (time "
                              "offset change larger than the frame interval)")
         data = select_imu_readings(self.imu_data, t0, t1)
+        self._check_gaps(data.t)
         imu = state.imu
         x_new, Phi, Qd = kernels.propagate_imu_interval(
             imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
