@@ -38,7 +38,10 @@ def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
     stream = simulation_stream(sim, est_opts.calib_camimu_dt)
     init_state = None
     if init == "groundtruth":
-        init_state = sim.get_state(float(ns_time(sim.imu_times[0])))
+        # The true state at the first reading as a recording stores it (evaluated at the exact
+        # time, stamped with the ns-rounded one), so recordings start identically.
+        init_state = sim.get_state(float(sim.imu_times[0]))
+        init_state[0] = float(ns_time(sim.imu_times[0]))
     else:
         est_opts.init.init_dyn_use = init == "dynamic"
     return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
