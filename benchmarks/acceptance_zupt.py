@@ -1,14 +1,15 @@
 """Acceptance benchmark of the zero-velocity update on ``udel_gore_zupt.txt``.
 
     .venv/bin/python benchmarks/acceptance_zupt.py [--data DIR] [--duration S]
-        [--variants off,seed,ours] [--seed N]
+        [--variants off,seed,ours-ekf,ours] [--seed N]
 
 Simulates the trajectory with the rpng_sim config (mono, no online calibration, no SLAM,
 ``max_msckf_in_update=40``) and runs the estimator with ZUPT off, with the seed's synthetic
-measurement only (``seed``: OpenVINS's ZUPT, no velocity constraint) and with ours (synthetic
-measurement + ``v_IinG = 0``). The true stationary stretches come from the ground-truth speed
-(< ``--still-speed`` m/s for over 1 s). Per stretch it prints how far the estimated position
-moves over it (end minus start, and the largest excursion from the start), and for the ZUPT runs
+measurement only (``seed``: OpenVINS's ZUPT, no velocity constraint, mean not propagated) and
+with ours (synthetic measurement + ``v_IinG = 0``, onset test, pose held as Schmidt consider
+states; ``ours-ekf``: the same measurements with IMU propagation and a plain EKF update). The
+true stationary stretches come from the ground-truth speed (< ``--still-speed`` m/s for over
+1 s). Per stretch it prints how far the estimated position moves over it (end minus start, and the largest excursion from the start), and for the ZUPT runs
 how often the IMU-based detection (chi2 and speed checks) agrees with the truth per frame.
 OpenVINS C++ moved 2.8-4.4 cm per stretch with ZUPT on and 2.9-6.3 cm with it off.
 """
@@ -58,7 +59,13 @@ def run_variant(est_opts, sim, variant):
     opts.zupt.try_zupt = variant != "off"
     vio = VioManager(opts)
     if variant == "seed":
-        vio.updater_zupt.velocity_sigma = None
+        # OpenVINS's ZUPT: synthetic measurement only, mean not propagated, plain EKF update
+        u = vio.updater_zupt
+        u.velocity_sigma, u.onset, u.consider, u.propagation = None, False, None, "static"
+    elif variant == "ours-ekf":
+        # ours without holding the pose: IMU propagation, plain EKF update, no onset test
+        u = vio.updater_zupt
+        u.onset, u.consider, u.propagation = False, None, "imu"
     vio.initialize_with_gt(sim.get_state(float(sim.imu_times[0])))
     rows = []
     wall0 = time.perf_counter()
@@ -103,7 +110,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DATA), help="workspace data folder")
     ap.add_argument("--duration", type=float, default=None, help="simulate only this many seconds")
-    ap.add_argument("--variants", default="off,seed,ours")
+    ap.add_argument("--variants", default="off,seed,ours-ekf,ours")
     ap.add_argument("--seed", type=int, default=None, help="measurement seed")
     ap.add_argument("--still-speed", type=float, default=1e-3, help="true rest speed [m/s]")
     args = ap.parse_args(argv)
@@ -159,11 +166,16 @@ def main(argv=None):
             sel = (t_imu >= t_prev) & (t_imu <= r["t"][k])
             truth[k] = bool(sel.any() and np.all(speed[sel] < args.still_speed))
         det = r["det"] == 1
+        e = np.linalg.norm(r["p"] - r["p_true"], axis=1)
         agree = np.mean(det[ev] == truth[ev]) if ev.any() else float("nan")
         tp = np.sum(det & truth & ev)
         print(f"{v}: IMU detection agrees with truth in {100 * agree:.1f} % of {int(ev.sum())} "
               f"frames; at-rest frames detected {tp}/{int(np.sum(truth & ev))}, false detections "
               f"{int(np.sum(det & ~truth & ev))}/{int(np.sum(~truth & ev))}")
+    for v, r in runs.items():
+        e = np.linalg.norm(r["p"] - r["p_true"], axis=1)
+        print(f"{v}: position error RMSE {100 * np.sqrt(np.mean(e ** 2)):.1f} cm, final "
+              f"{100 * e[-1]:.1f} cm")
     return 0
 
 

@@ -11,15 +11,21 @@ is found at rest, the state is propagated to the image time without a clone and 
   whose synthetic measurement only says "constant velocity"; it is applied only behind the
   speed check ``|v_IinG| < zupt_max_velocity``).
 
+By default the pose (IMU position and clone poses) is held while at rest: those states are
+Schmidt consider states of the ZUPT update (see :class:`UpdaterZeroVelocity`).
+
 The caller then skips the clone and the feature update for that image; the image's feature
 measurements are removed from the feature database (they have no clone to refer to).
 """
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
-from ..state.propagator import Propagator, select_imu_readings
+from ..state import kernels as prop_kernels
+from ..state.propagator import Propagator, ImuData, select_imu_readings
 from ..state.state_helper import StateHelper
+from ..utils.quat_ops import quat_2_rot
 from ..utils.sensor_calib import ImuNoises
 from . import kernels
 from .chi2 import chi2_threshold
@@ -32,6 +38,11 @@ DEFAULT_VELOCITY_SIGMA = 1e-3
 # motion gives chi2 values orders of magnitude above either threshold.
 REST_CONTINUE_PERCENTILE = 0.9999
 _rest_thresholds = {}
+# Onset: right after motion, an image whose window still holds the end of the deceleration can
+# be at rest over its trailing part; these trailing fractions of the window are tested (longest
+# first) so that the ZUPT starts at the first image at rest instead of one image later.
+ONSET_TAIL_FRACTIONS = (0.75, 0.5, 0.25)
+ONSET_MIN_READINGS = 8
 
 
 def _rest_threshold(dof):
@@ -63,6 +74,7 @@ class ZuptDecision:
     disparity: float = float("nan")
     num_disparity_features: int = 0
     skipped: str = ""  # reason the test was not run ("" when it ran)
+    onset: bool = False  # at rest over a trailing part of the window only (first rest image)
 
 
 def mean_last_disparity(featdb, timestamp):
@@ -99,12 +111,25 @@ class UpdaterZeroVelocity:
     propagator). Without it an own :class:`Propagator` (RK4, FEJ) is made and fed by
     :meth:`feed_imu`. ``velocity_sigma=None`` leaves out the zero-velocity constraint (plain
     seed/OpenVINS measurement).
+
+    ``propagation``: ``"static"`` (default, as OpenVINS: pose and velocity kept, bias covariance
+    grows) or ``"imu"`` (full IMU propagation). ``onset``: at the first image after motion, also
+    test the trailing part of the window (the stop happened inside it), so the ZUPT starts at
+    the first image at rest. ``consider``: ``"poses"`` (default) makes the IMU position and all
+    clone poses Schmidt consider states of the ZUPT updates, i.e. the pose estimate is held while
+    at rest (tilt, biases and velocity are still updated, covariances stay consistent);
+    ``"position"`` holds the IMU position only; ``None`` is the plain EKF update.
+    Acceptance run (udel_gore_zupt, rpng_sim mono): the defaults move the position 0.00 cm per
+    stretch at an unchanged position RMSE (7.2 cm against 7.4 cm with imu/no onset/no consider,
+    whose per-stretch moves were 0.6-5.8 cm: velocity/tilt/bias corrections pulled the
+    position through its correlations).
     """
 
     MIN_DISPARITY_FEATURES = 20  # as OpenVINS: fewer tracked features cannot show rest
 
     def __init__(self, zupt_options=None, imu_noises=None, gravity_mag=9.81, propagator=None,
-                 velocity_sigma=DEFAULT_VELOCITY_SIGMA, propagation="imu"):
+                 velocity_sigma=DEFAULT_VELOCITY_SIGMA, propagation="static", onset=True,
+                 consider="poses"):
         self.options = zupt_options if zupt_options is not None else ZuptOptions()
         self.noises = imu_noises if imu_noises is not None else ImuNoises()
         o = self.options
@@ -125,8 +150,13 @@ class UpdaterZeroVelocity:
         if propagation not in ("imu", "static"):
             raise ValueError(f"UpdaterZeroVelocity: propagation must be 'imu' or 'static', got "
                              f"{propagation!r}")
+        if consider not in (None, "position", "poses"):
+            raise ValueError(f"UpdaterZeroVelocity: consider must be None, 'position' or "
+                             f"'poses', got {consider!r}")
         self.velocity_sigma = velocity_sigma
         self.propagation = propagation
+        self.onset = bool(onset)
+        self.consider = consider
         self.gravity = np.array([0.0, 0.0, float(gravity_mag)])
         self.own_buffer = propagator is None
         self.propagator = propagator if propagator is not None else Propagator(
@@ -178,9 +208,13 @@ class UpdaterZeroVelocity:
         """
         imu = state.imu
         res, H = self._measurement(state, data)
+        P = StateHelper.get_marginal_covariance(state, [imu.q(), imu.bg(), imu.ba()])
+        return self._chi2(res, H, P, data)
+
+    def _chi2(self, res, H, P, data):
         m = res.shape[0]
         c = float(self.options.zupt_noise_multiplier)
-        P = StateHelper.get_marginal_covariance(state, [imu.q(), imu.bg(), imu.ba()])
+        P = P.copy()
         dt_sum = float(data.t[-1] - data.t[0])
         P[3:6, 3:6] += dt_sum * self.noises.sigma_wb ** 2 * np.eye(3)
         P[6:9, 6:9] += dt_sum * self.noises.sigma_ab ** 2 * np.eye(3)
@@ -190,6 +224,42 @@ class UpdaterZeroVelocity:
         S = Hc @ P @ Hc.T + c * np.eye(k)
         chi2 = float(rc @ np.linalg.solve(S, rc)) + max(res_sq - float(rc @ rc), 0.0) / c
         return chi2, m
+
+    def _onset_window(self, state, data):
+        """At the first image after motion: the longest trailing part of the window (fractions
+        :data:`ONSET_TAIL_FRACTIONS`, at least :data:`ONSET_MIN_READINGS` readings) over which
+        the synthetic measurement passes the chi2 test at the state predicted to the image time,
+        whose speed must pass the velocity check. Returns ``(tail ImuData, chi2, limit,
+        predicted speed)`` or ``None``."""
+        prop = self.propagator
+        imu = state.imu
+        x_new, Phi, Qd = prop_kernels.propagate_imu_interval(
+            imu.value, imu.fej, data.t, data.wm, data.am, prop.gravity_mag, prop.method_code,
+            prop.do_fej, prop.noise_vector)
+        speed = float(np.linalg.norm(x_new[7:10]))
+        if not speed < self.options.zupt_max_velocity:
+            return None
+        i0 = imu.id
+        P15 = Phi @ state.Cov[i0:i0 + 15, i0:i0 + 15] @ Phi.T + Qd
+        sel = np.r_[0:3, 9:15]
+        P9 = P15[np.ix_(sel, sel)]
+        R = np.ascontiguousarray(quat_2_rot(x_new[0:4]))
+        t0, t1 = float(data.t[0]), float(data.t[-1])
+        for frac in ONSET_TAIL_FRACTIONS:
+            k = int(np.searchsorted(data.t, t1 - frac * (t1 - t0)))
+            if data.t.shape[0] - k < ONSET_MIN_READINGS:
+                continue
+            tail = ImuData(np.ascontiguousarray(data.t[k:]), np.ascontiguousarray(data.wm[k:]),
+                           np.ascontiguousarray(data.am[k:]))
+            res, H = kernels.zupt_jacobian_kernel(
+                R, R, np.ascontiguousarray(x_new[7:10]), np.ascontiguousarray(x_new[10:13]),
+                np.ascontiguousarray(x_new[13:16]), self.gravity, tail.t, tail.wm, tail.am,
+                self.noises.sigma_w, self.noises.sigma_a, False, False)
+            chi2, dof = self._chi2(res, H, P9, tail)
+            limit = self.options.zupt_chi2_multipler * chi2_threshold(dof)
+            if chi2 < limit:
+                return tail, chi2, limit, speed
+        return None
 
     # ------------------------------------------------------------------ main entry
     def try_update(self, state, timestamp, featdb=None):
@@ -224,13 +294,21 @@ class UpdaterZeroVelocity:
                                     and dec.disparity < o.zupt_max_disparity)
         dec.speed = float(np.linalg.norm(state.imu.vel()))
         dec.velocity_passed = dec.speed < o.zupt_max_velocity
+        onset = None
+        if (self.onset and not self.was_at_rest and o.zupt_chi2_multipler > 0
+                and not dec.imu_passed and not dec.disparity_passed):
+            onset = self._onset_window(state, data)
+            if onset is not None:
+                data, dec.chi2, dec.chi2_limit, dec.speed = onset
+                dec.imu_passed = dec.velocity_passed = dec.onset = True
         dec.stationary = (dec.imu_passed or dec.disparity_passed) and dec.velocity_passed
         self.was_at_rest = dec.stationary
         if not dec.stationary:
             self.has_moved = True
             return False
 
-        if self.propagation == "imu":
+        if self.propagation == "imu" or onset is not None:
+            # the onset window holds the end of the motion: always integrate it
             self.propagator.propagate(state, timestamp)
         else:
             self._propagate_at_rest(state, timestamp, float(data.t[-1] - data.t[0]))
@@ -271,5 +349,35 @@ class UpdaterZeroVelocity:
             res[m_aw:] = -w_v * imu.vel()
         Hc, rc = kernels.measurement_compress_inplace(H, res)
         Hc, rc = np.array(Hc), np.array(rc)
-        StateHelper.EKFUpdate(state, [imu.q(), imu.bg(), imu.ba(), imu.v()], Hc, rc,
-                              c * np.eye(rc.shape[0]))
+        order = [imu.q(), imu.bg(), imu.ba(), imu.v()]
+        if self.consider is None:
+            StateHelper.EKFUpdate(state, order, Hc, rc, c * np.eye(rc.shape[0]))
+        else:
+            self._schmidt_update(state, order, Hc, rc, c)
+
+    def _consider_indices(self, state):
+        imu = state.imu
+        idx = [np.arange(imu.p().id, imu.p().id + 3)]
+        if self.consider == "poses":
+            idx += [np.arange(cl.id, cl.id + cl.size) for cl in state.clones_IMU.values()]
+        return np.concatenate(idx)
+
+    def _schmidt_update(self, state, H_order, H, res, c):
+        """Schmidt ("consider") EKF update: the consider states (:attr:`consider`) keep their
+        mean and covariance; their cross-covariances with the updated states are corrected
+        (``P_ac -= K_a S K_a^T`` restricted), so the result stays consistent."""
+        idx = np.concatenate([np.arange(v.id, v.id + v.size) for v in H_order])
+        P = state.Cov
+        M = P[:, idx] @ H.T
+        S = H @ M[idx, :] + c * np.eye(res.shape[0])
+        L = np.linalg.cholesky(0.5 * (S + S.T))
+        W = scipy.linalg.solve_triangular(L, M.T, lower=True, check_finite=False).T
+        z = scipy.linalg.solve_triangular(L, res, lower=True, check_finite=False)
+        dx = W @ z
+        cidx = self._consider_indices(state)
+        Wc = W[cidx]
+        P -= W @ W.T
+        P[np.ix_(cidx, cidx)] += Wc @ Wc.T
+        dx[cidx] = 0.0
+        StateHelper.check_covariance(state, "ZUPT Schmidt update")
+        StateHelper._apply_correction(state, dx)

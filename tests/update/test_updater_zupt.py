@@ -74,8 +74,10 @@ class Scene:
 def _updater(**kw):
     velocity_sigma = kw.pop("velocity_sigma", 1e-3)
     propagation = kw.pop("propagation", "imu")
+    consider = kw.pop("consider", None)
+    onset = kw.pop("onset", True)
     return UpdaterZeroVelocity(_options(**kw), NOISES, 9.81, velocity_sigma=velocity_sigma,
-                               propagation=propagation)
+                               propagation=propagation, onset=onset, consider=consider)
 
 
 def _snapshot(state):
@@ -217,10 +219,11 @@ def test_update_matches_dense_ekf(velocity_sigma):
     np.testing.assert_allclose(sc.state.imu.value, imu.value, rtol=0, atol=1e-10)
 
 
-@pytest.mark.parametrize("propagation", ["imu", "static"])
-def test_repeated_updates_keep_covariance_healthy(propagation):
+@pytest.mark.parametrize("propagation, consider", [("imu", None), ("static", None),
+                                                   ("static", "poses")])
+def test_repeated_updates_keep_covariance_healthy(propagation, consider):
     sc = Scene(8, v_est=(0.02, 0.0, -0.01))
-    upd = _updater(propagation=propagation)
+    upd = _updater(propagation=propagation, consider=consider)
     p0 = sc.state.imu.pos().copy()
     for _ in range(50):  # 5 s at rest
         t1 = sc.feed(upd, FRAME_DT)
@@ -230,8 +233,77 @@ def test_repeated_updates_keep_covariance_healthy(propagation):
     assert np.min(np.linalg.eigvalsh(0.5 * (P + P.T))) > -1e-15
     assert np.linalg.norm(sc.state.imu.vel()) < 2e-3
     assert np.linalg.norm(sc.state.imu.bias_g() - sc.bg) < 2e-4
-    # position moves only through its correlation with the corrected velocity
-    assert np.linalg.norm(sc.state.imu.pos() - p0) < 0.05
+    # position moves only through its correlation with the corrected velocity (not at all
+    # when it is held as a consider state with the mean not propagated)
+    moved = np.linalg.norm(sc.state.imu.pos() - p0)
+    assert moved < 0.05 and (consider is None or moved == 0.0)
+
+
+@pytest.mark.parametrize("onset", [True, False])
+def test_onset_starts_zupt_at_first_image_at_rest(onset):
+    # decelerate from 5 cm/s to rest in the first half of the window, then stand still
+    sc = Scene(11, v_est=(0.05, 0.0, 0.0))
+    upd = _updater(onset=onset)
+    sc.feed(upd, 0.5 * FRAME_DT, accel_G=(-1.0, 0.0, 0.0))
+    t1 = sc.feed(upd, 0.5 * FRAME_DT)
+    p0 = sc.state.imu.pos().copy()
+    assert upd.try_update(sc.state, t1) == onset
+    assert upd.last_decision.onset == onset
+    if onset:
+        assert sc.state.timestamp == t1
+        assert np.linalg.norm(sc.state.imu.vel()) < 1e-3
+        # the deceleration was integrated: moved ~ v^2 / (2 a) = 1.25 mm plus the rest window
+        assert 5e-4 < np.linalg.norm(sc.state.imu.pos() - p0) < 5e-3
+    # while moving (constant 0.5 m/s^2 over the window) the onset test must not fire
+    sc2 = Scene(12, v_est=(0.05, 0.0, 0.0))
+    upd2 = _updater(onset=True)
+    t1 = sc2.feed(upd2, FRAME_DT, accel_G=(0.5, 0.0, 0.0))
+    assert not upd2.try_update(sc2.state, t1) and not upd2.last_decision.onset
+
+
+@pytest.mark.parametrize("consider", ["position", "poses"])
+def test_schmidt_update_matches_joseph_reference(consider):
+    sc = Scene(13, v_est=(0.004, 0.002, -0.003))
+    st = sc.state
+    StateHelper.augment_clone(st, np.zeros(3))  # one clone (at t=0), correlated with the IMU
+    n = st.Cov.shape[0]
+    rng = np.random.default_rng(3)
+    A = rng.normal(0, 1, (n, n)) * 0.02
+    st.Cov[:] = st.Cov + A @ A.T * 1e-2  # dense correlations, e.g. position with tilt/biases
+    upd = _updater(consider=consider, zupt_noise_multiplier=2.0)
+    sc.feed(upd, FRAME_DT)
+    data = _window(sc, upd)
+    ref = copy.deepcopy(st)
+    clone = next(iter(st.clones_IMU.values()))
+    clone_before = clone.value.copy()
+    upd._update_at_rest(st, data)
+
+    # reference: stacked rows, plain gain with the consider rows zeroed, Joseph form
+    imu = ref.imu
+    res, H9 = kn.zupt_jacobian_kernel(imu.Rot(), imu.Rot_fej(), imu.vel(), imu.bias_g(),
+                                      imu.bias_a(), G, data.t, data.wm, data.am,
+                                      NOISES.sigma_w, NOISES.sigma_a, False, False)
+    H = np.zeros((len(res) + 3, n))
+    H[:len(res), 0:3], H[:len(res), 9:15] = H9[:, 0:3], H9[:, 3:9]
+    H[len(res):, 6:9] = np.eye(3)
+    res = np.concatenate([res, -imu.vel()])
+    R = np.diag(np.r_[2.0 * np.ones(len(res) - 3), 1e-6 * np.ones(3)])
+    P = ref.Cov
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    cons = list(range(3, 6)) + (list(range(15, n)) if consider == "poses" else [])
+    K[cons, :] = 0.0
+    IKH = np.eye(n) - K @ H
+    P_ref = IKH @ P @ IKH.T + K @ R @ K.T
+    dx = K @ res
+    imu.update(dx[:15])
+    np.testing.assert_allclose(st.Cov, P_ref, rtol=1e-6, atol=1e-13)
+    np.testing.assert_allclose(st.imu.value, imu.value, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(st.imu.pos(), ref.imu.pos())  # position held exactly
+    if consider == "poses":
+        np.testing.assert_array_equal(clone.value, clone_before)
+    else:
+        assert not np.array_equal(clone.value, clone_before)
+    StateHelper.check_covariance(st, "Schmidt ZUPT", full=True)
 
 
 # ---------------------------------------------------------------------------- images / modes
@@ -296,6 +368,8 @@ def test_options_are_validated():
         UpdaterZeroVelocity(_options(), velocity_sigma=-1.0)
     with pytest.raises(ValueError, match="propagation"):
         UpdaterZeroVelocity(_options(), propagation="euler")
+    with pytest.raises(ValueError, match="consider"):
+        UpdaterZeroVelocity(_options(), consider="velocity")
 
 
 # ---------------------------------------------------------------------------- simulation
