@@ -62,7 +62,7 @@ init_window_time: 2.0  # window of IMU/camera data [s]
 init_imu_thresh: 1.0  # accelerometer std that marks excitation (a jerk)
 init_max_disparity: 1.5  # max disparity to call the platform stationary [px]
 init_max_features: 50  # features tracked for init
-init_dyn_use: false  # use the dynamic initializer
+init_dyn_use: true  # use the dynamic initializer (the simulation starts while moving)
 init_dyn_mle_opt_calib: false  # optimize calibration in the MLE
 init_dyn_mle_max_iter: 50  # MLE iterations (0: skip the MLE)
 init_dyn_mle_max_time: 0.5  # MLE time budget [s]

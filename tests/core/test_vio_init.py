@@ -153,7 +153,8 @@ def test_static_init_on_udel_gore_zupt_within_half_a_second_of_the_motion(tmp_pa
 def test_default_init_follows_init_dyn_use(tmp_path, capsys):
     from openvins_py.cli.run_simulation import main
     # a config with init_dyn_use false and a moving start: the static initializer never fires
-    rc = main([str(CONFIG), "--duration", "3", "--out", str(tmp_path / "o")])
+    rc = main([str(CONFIG), "--duration", "3", "--out", str(tmp_path / "o"),
+               "--set", "init_dyn_use=false"])
     assert rc == 0
     assert "static initializer never initialized" in capsys.readouterr().err
     rows = [ln for ln in (tmp_path / "o" / "estimate.txt").read_text().splitlines()
