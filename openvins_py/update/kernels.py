@@ -197,6 +197,35 @@ def measurement_compress_householder_inplace(H_x, res):
 
 
 @njit(cache=True)
+def _mahalanobis_inplace(S, res):
+    """``res^T S^-1 res`` for a symmetric ``S`` (overwritten by its Cholesky factor in the lower
+    triangle, then a forward solve); inf if ``S`` is not positive definite."""
+    m = S.shape[0]
+    for j in range(m):
+        d = S[j, j]
+        for l in range(j):
+            d -= S[j, l] * S[j, l]
+        if not (d > 0.0):
+            return np.inf
+        d = math.sqrt(d)
+        S[j, j] = d
+        for i in range(j + 1, m):
+            s = S[i, j]
+            for l in range(j):
+                s -= S[i, l] * S[j, l]
+            S[i, j] = s / d
+    chi2 = 0.0
+    y = np.empty(m)
+    for i in range(m):
+        s = res[i]
+        for l in range(i):
+            s -= S[i, l] * y[l]
+        y[i] = s / S[i, i]
+        chi2 += y[i] * y[i]
+    return chi2
+
+
+@njit(cache=True)
 def chi2_distance(res, H_x, P_marg, sigma_px_sq):
     """``res^T (H_x P_marg H_x^T + sigma_px_sq I)^-1 res`` by Cholesky (inf if not PD).
 
@@ -220,29 +249,7 @@ def chi2_distance(res, H_x, P_marg, sigma_px_sq):
             S[i, j] = s
             S[j, i] = s
         S[i, i] += sigma_px_sq
-    # Cholesky S = L L^T in the lower triangle, then forward-solve L y = res.
-    for j in range(m):
-        d = S[j, j]
-        for l in range(j):
-            d -= S[j, l] * S[j, l]
-        if not (d > 0.0):
-            return np.inf
-        d = math.sqrt(d)
-        S[j, j] = d
-        for i in range(j + 1, m):
-            s = S[i, j]
-            for l in range(j):
-                s -= S[i, l] * S[j, l]
-            S[i, j] = s / d
-    chi2 = 0.0
-    y = np.empty(m)
-    for i in range(m):
-        s = res[i]
-        for l in range(i):
-            s -= S[i, l] * y[l]
-        y[i] = s / S[i, i]
-        chi2 += y[i] * y[i]
-    return chi2
+    return _mahalanobis_inplace(S, res)
 
 
 @njit(cache=True)
@@ -282,28 +289,7 @@ def _chi2_on_touched_columns(res, H_x, P, sigma_px_sq):
     S = np.dot(np.dot(Hc, Pc), Hc.T)
     for i in range(m):
         S[i, i] += sigma_px_sq
-    for j in range(m):
-        d = S[j, j]
-        for l in range(j):
-            d -= S[j, l] * S[j, l]
-        if not (d > 0.0):
-            return np.inf
-        d = math.sqrt(d)
-        S[j, j] = d
-        for i in range(j + 1, m):
-            s = S[i, j]
-            for l in range(j):
-                s -= S[i, l] * S[j, l]
-            S[i, j] = s / d
-    chi2 = 0.0
-    y = np.empty(m)
-    for i in range(m):
-        s = res[i]
-        for l in range(i):
-            s -= S[i, l] * y[l]
-        y[i] = s / S[i, i]
-        chi2 += y[i] * y[i]
-    return chi2
+    return _mahalanobis_inplace(S, res)
 
 
 @njit(cache=True)
