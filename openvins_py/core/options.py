@@ -1,15 +1,13 @@
 """All estimator options, composed from each layer's option record, and the YAML loader."""
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from ..feat.options import FeatureInitializerOptions
 from ..init.options import InitializerOptions
 from ..sim.options import SimOptions
 from ..state.options import StateOptions
 from ..track.options import TrackerOptions
 from ..update.options import UpdaterOptions, ZuptOptions
-from ..utils.sensor_calib import CameraCalib, ImuNoises
+from ..utils.sensor_calib import CameraCalib, ImuNoises  # noqa: F401  (CameraCalib re-exported)
 
 
 VERBOSITY_LEVELS = ("ALL", "DEBUG", "INFO", "WARNING", "ERROR", "SILENT")

@@ -17,8 +17,8 @@ from ..state.state_helper import StateHelper
 from ..types import PoseJPL
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
-from ..utils.threads import limit_blas_threads
 from ..update.updater_zupt import UpdaterZeroVelocity
+from ..utils.threads import limit_blas_threads
 
 log = logging.getLogger("openvins_py")
 
@@ -208,14 +208,16 @@ class VioManager:
         return float(res.timestamp), res.imu_state[0:4].copy(), res.imu_state[4:7].copy()
 
     # ------------------------------------------------------------------ measurements
-    def feed_measurement_imu(self, t, w, a):
+    def _imu_keep_after(self, t):
+        """Oldest IMU time still needed when the newest reading is at ``t``."""
         if self.state.clones_IMU:
-            oldest = self.state.margtimestep()
-        elif not self.is_initialized:  # the initializers need the last window only
-            oldest = t - self.options.init.init_window_time - INIT_IMU_MARGIN
-        else:
-            oldest = -1
-        self.propagator.feed_imu(t, w, a, oldest)
+            return self.state.margtimestep()
+        if not self.is_initialized:  # the initializers need the last window only
+            return t - self.options.init.init_window_time - INIT_IMU_MARGIN
+        return -1
+
+    def feed_measurement_imu(self, t, w, a):
+        self.propagator.feed_imu(t, w, a, self._imu_keep_after(t))
         self.last_imu_time = t
 
     def feed_measurement_imu_batch(self, ts, ws, accs):
@@ -226,13 +228,7 @@ class VioManager:
         if ts.shape[0] == 0:
             return
         t = float(ts[-1])
-        if self.state.clones_IMU:
-            oldest = self.state.margtimestep()
-        elif not self.is_initialized:
-            oldest = t - self.options.init.init_window_time - INIT_IMU_MARGIN
-        else:
-            oldest = -1
-        self.propagator.feed_imu_batch(ts, ws, accs, oldest)
+        self.propagator.feed_imu_batch(ts, ws, accs, self._imu_keep_after(t))
         self.last_imu_time = t
 
     def feed_measurement_simulation(self, t, cam_ids, feats):
@@ -269,7 +265,6 @@ class VioManager:
     # ------------------------------------------------------------------ core step
     def _propagate_and_update(self, t, timing):
         st = self.state
-        opts = self.options
         self.last_zupt = False
         if t <= st.timestamp + 1e-6:
             if abs(t - st.timestamp) <= 1e-6 and not st.clones_IMU:

@@ -9,7 +9,7 @@ Error conventions (truth ``x``, estimate ``x_hat``, error ``x (-) x_hat``):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -5,7 +5,7 @@ import functools
 import numpy as np
 import scipy.linalg
 
-from ..types import Landmark, PoseJPL, Type
+from ..types import Type
 from . import kernels
 from .errors import CovarianceError
 

@@ -1,6 +1,4 @@
 """Additive vector variable."""
-import numpy as np
-
 from .base import Type
 
 
