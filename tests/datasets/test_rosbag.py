@@ -192,7 +192,7 @@ def test_measurements_in_time_order(bags, source, ros):
                 if m[1] in imu_pos:                 # IMU first at equal times
                     assert imu_pos[m[1]] < k
                     n_ties += 1
-        assert n_ties == (N_FRAMES if HAVE_EUROC else 0)   # EuRoC images share IMU stamps
+        assert n_ties == N_FRAMES   # the images (real or synthetic) share IMU stamps
         cams = [m for m in items if m[0] == "cam"]
         for (t_ns, imgs), m in zip(source["frames"], cams):
             assert m[1] == t_ns * 1e-9
@@ -486,6 +486,7 @@ def test_run_euroc_on_the_bag_equals_the_folder_run(bags, tmp_path, capsys):
     assert np.abs(est[:, 1:4] - gtr[:, 1:4]).max() < 0.03      # at rest: the estimate holds
 
 
+@pytest.mark.skipif(not HAVE_EUROC, reason="needs the EuRoC-sized images of the workspace snippet")
 def test_run_euroc_bag_argument_errors(bags, tmp_path, capsys):
     from openvins_py.cli.run_euroc import main
     cases = [
