@@ -10,6 +10,8 @@
   reflections (rows in staircase order), faster on the stacked MSCKF system.
 - :func:`msckf_features_stack`: Jacobian, nullspace projection and chi2 gate of many
   features in one call; stacks the accepted rows.
+- :func:`slam_landmarks_stack`: the same for SLAM landmarks in the state (Jacobians at
+  FEJ, single-depth bearing projection, chi2 gate, columns ``[window | landmarks]``).
 - :func:`chi2_distance` / :func:`chi2_test_ok`: Mahalanobis gate
   ``r^T (H P H^T + sigma^2 I)^-1 r < mult * chi2_95(dof)``.
 - :func:`zupt_jacobian_kernel`: the synthetic zero-acceleration / zero-angular-velocity
@@ -442,3 +444,162 @@ def zupt_jacobian_kernel(R_GtoI, R_GtoI_lin, v_IinG, b_g, b_a, gravity, timestam
                     H[row + a, j] = -wt_v * rs * dt
                     H[row + a, 6 + j] = -wt_v * R_GtoI_lin[j, a] * dt
     return res, H
+
+
+# ---------------------------------------------------------------------------------------------
+# SLAM landmark update
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _chi2_window_landmark(res, H_x, H_f, P_big, lm_col, sigma_px_sq):
+    """``res^T (H P H^T + sigma_px_sq I)^-1 res`` for ``H = [H_x | H_f]`` whose columns are
+    the window (``P_big[:n_x, :n_x]``) and the landmark (``P_big[lm_col:lm_col + n_f]``);
+    only the non-zero window columns enter the products. inf if not PD."""
+    m = H_x.shape[0]
+    n_x = H_x.shape[1]
+    n_f = H_f.shape[1]
+    cols = np.empty(n_x + n_f, dtype=np.int64)
+    c = 0
+    for j in range(n_x):
+        for i in range(m):
+            if H_x[i, j] != 0.0:
+                cols[c] = j
+                c += 1
+                break
+    n_w = c
+    for j in range(n_f):
+        cols[c] = lm_col + j
+        c += 1
+    Hc = np.empty((m, c))
+    for i in range(m):
+        for a in range(n_w):
+            Hc[i, a] = H_x[i, cols[a]]
+        for j in range(n_f):
+            Hc[i, n_w + j] = H_f[i, j]
+    Pc = np.empty((c, c))
+    for a in range(c):
+        for b in range(c):
+            Pc[a, b] = P_big[cols[a], cols[b]]
+    S = np.dot(np.dot(Hc, Pc), Hc.T)
+    for i in range(m):
+        S[i, i] += sigma_px_sq
+    return _mahalanobis_inplace(S, res)
+
+
+@njit(cache=True)
+def slam_landmarks_stack(reps, lam_all, lam_lin_all, bearing_all, anchor_clone, anchor_cam,
+                         R_GtoI, p_IinG, R_GtoI_lin, p_IinG_lin, relinearize, zeros_K3,
+                         obs_offsets, obs_clone, obs_cam, uv,
+                         R_ItoC, p_IinC, calib8, model_codes, calib_extrinsics, calib_intrinsics,
+                         P_big, lm_cols, sigma_px_sq, chi2_mult, chi2_thresholds):
+    """EKF rows of ``L`` SLAM landmarks (already in the state) in one call.
+
+    Landmark ``l`` has the state representation ``reps[l]`` with ``lam_all[l, :rep_size]``
+    (value) and ``lam_lin_all[l]`` (linearization value), observations
+    ``obs_offsets[l]:obs_offsets[l+1]`` and anchor ``anchor_clone[l]`` / ``anchor_cam[l]``.
+    A single depth (``ANCHORED_INVERSE_DEPTH_SINGLE``) is passed as its MSCKF inverse depth
+    (3 values) with the fixed unit ``bearing_all[l]``; its bearing columns are projected out
+    (``2M - 2`` rows, only ``rho`` in the state). The residual is at the current window, the
+    Jacobians at ``R_GtoI_lin`` / ``p_IinG_lin`` and ``lam_lin_all`` if ``relinearize``.
+    The gate uses ``P_big`` (covariance of ``[window columns | landmark columns]``, landmark
+    ``l`` at ``lm_cols[l]``) and rejects ``not chi2 < chi2_mult[l] * chi2_thresholds[dof]``.
+
+    Returns ``(H, res, R_diag, status)``: the accepted rows stacked in landmark order, columns
+    ``[window | accepted landmarks in order]``, ``R_diag`` the per-row ``sigma_px_sq[l]``,
+    ``status[l]`` one of ``FEATURE_USED``, ``FEATURE_CHI2_REJECTED``, ``FEATURE_SKIPPED``
+    (too few observations, a point behind a camera or no rows).
+    """
+    L = obs_offsets.shape[0] - 1
+    n_x = R_GtoI.shape[0] * 6
+    per_cam = (6 if calib_extrinsics else 0) + (8 if calib_intrinsics else 0)
+    n_x += R_ItoC.shape[0] * per_cam
+    krep_msckf = 4  # ANCHORED_MSCKF_INVERSE_DEPTH
+    single = 5      # ANCHORED_INVERSE_DEPTH_SINGLE
+    max_rows = 2 * obs_clone.shape[0]
+    Hx_all = np.empty((max_rows, n_x))
+    Hf_all = np.zeros((max_rows, 3))
+    r_all = np.empty(max_rows)
+    row_start = np.zeros(L, dtype=np.int64)
+    row_count = np.zeros(L, dtype=np.int64)
+    status = np.empty(L, dtype=np.int64)
+    row = 0
+    for l in range(L):
+        a = obs_offsets[l]
+        b = obs_offsets[l + 1]
+        status[l] = FEATURE_SKIPPED
+        rep = reps[l]
+        is_single = rep == single
+        need = 2 if is_single else 1
+        if b - a < need:
+            continue
+        krep = krep_msckf if is_single else rep
+        n_k = rep_size(krep)
+        r, H_f, H_x, ok = feature_jacobian_kernel(
+            krep, lam_all[l, :n_k], zeros_K3[0], anchor_clone[l], anchor_cam[l],
+            R_GtoI, p_IinG, R_GtoI_lin, p_IinG_lin, zeros_K3, zeros_K3,
+            obs_clone[a:b], obs_cam[a:b], uv[a:b], R_ItoC, p_IinC, calib8, model_codes,
+            calib_extrinsics, calib_intrinsics, False)
+        if not ok:
+            continue
+        if relinearize:
+            _, H_f, H_x, ok = feature_jacobian_kernel(
+                krep, lam_lin_all[l, :n_k], zeros_K3[0], anchor_clone[l], anchor_cam[l],
+                R_GtoI_lin, p_IinG_lin, R_GtoI_lin, p_IinG_lin, zeros_K3, zeros_K3,
+                obs_clone[a:b], obs_cam[a:b], uv[a:b], R_ItoC, p_IinC, calib8, model_codes,
+                calib_extrinsics, calib_intrinsics, False)
+            if not ok:
+                continue
+        if is_single:
+            m2 = r.shape[0]
+            H_xf = np.empty((m2, n_x + 1))
+            H_b = np.empty((m2, 2))
+            bz = bearing_all[l, 2]
+            for i in range(m2):
+                for j in range(n_x):
+                    H_xf[i, j] = H_x[i, j]
+                H_xf[i, n_x] = H_f[i, 2] / bz
+                H_b[i, 0] = H_f[i, 0]
+                H_b[i, 1] = H_f[i, 1]
+            Hp, rp = nullspace_project_inplace(H_b, H_xf, r)
+            rp = rp.copy()
+            H_x = np.ascontiguousarray(Hp[:, :n_x])
+            H_f = np.ascontiguousarray(Hp[:, n_x:])
+            r = rp
+        m = r.shape[0]
+        if m == 0:
+            continue
+        if m >= chi2_thresholds.shape[0]:
+            raise ValueError("update.kernels.slam_landmarks_stack: chi2_thresholds too short")
+        chi2 = _chi2_window_landmark(r.copy(), H_x, H_f, P_big, lm_cols[l], sigma_px_sq[l])
+        if not (chi2 < chi2_mult[l] * chi2_thresholds[m]):
+            status[l] = FEATURE_CHI2_REJECTED
+            continue
+        status[l] = FEATURE_USED
+        n_f = H_f.shape[1]
+        for i in range(m):
+            for j in range(n_x):
+                Hx_all[row + i, j] = H_x[i, j]
+            for j in range(n_f):
+                Hf_all[row + i, j] = H_f[i, j]
+            r_all[row + i] = r[i]
+        row_start[l] = row
+        row_count[l] = m
+        row += m
+    n_cols = n_x
+    for l in range(L):
+        if status[l] == FEATURE_USED:
+            n_cols += 1 if reps[l] == single else rep_size(reps[l])
+    H = np.zeros((row, n_cols))
+    R_diag = np.empty(row)
+    col = n_x
+    for l in range(L):
+        if status[l] != FEATURE_USED:
+            continue
+        n_f = 1 if reps[l] == single else rep_size(reps[l])
+        for i in range(row_start[l], row_start[l] + row_count[l]):
+            for j in range(n_x):
+                H[i, j] = Hx_all[i, j]
+            for j in range(n_f):
+                H[i, col + j] = Hf_all[i, j]
+            R_diag[i] = sigma_px_sq[l]
+        col += n_f
+    return H, r_all[:row].copy(), R_diag, status

@@ -10,6 +10,9 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
   chi2 on the rows free of the feature, invertible initialization, update with the rest).
 - :meth:`UpdaterSLAM.update`: landmarks already in the state are ordinary state variables:
   their ``H_f`` columns join ``H_x`` and the update is a plain EKF update (per-feature chi2).
+  All landmarks go through one kernel call (``kernels.slam_landmarks_stack``: Jacobians,
+  bearing projection, chi2 on one gathered covariance, stacking); :meth:`landmark_system`
+  is the same system for one landmark.
 - ANCHORED_INVERSE_DEPTH_SINGLE keeps only ``rho`` in the state; the bearing ``b`` is fixed at
   initialization and treated as unknown (marginalized): its two Jacobian columns are projected
   out (left nullspace) both at initialization and in every update, so a measurement set needs
@@ -30,7 +33,7 @@ from ..feat.feature_initializer import FeatureInitializer
 from ..state.state_helper import StateHelper
 from ..types import Landmark
 from . import kernels as uk
-from .chi2 import chi2_threshold
+from .chi2 import chi2_table
 from .jacobians import feature_jacobian_kernel
 from .representations import (
     ANCHORED_INVERSE_DEPTH_SINGLE,
@@ -323,54 +326,87 @@ class UpdaterSLAM:
                 cand.append((f, lm))
         if not cand:
             return
-        window = UpdateWindow(state)
-        nw = window.num_cols
-        P_win = StateHelper.get_marginal_covariance(state, window.H_order)
-        idx_w = np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])
-        blocks = []
-        for f, lm in cand:
+        for f, _ in cand:
             f.to_delete = True
-            sysm = self.landmark_system(window, lm, f)
-            opts = self._opts(state, f.featid)
-            if sysm is None or sysm[0].size == 0:
+        window = UpdateWindow(state)
+        H, res, R_diag, status = self._stack_landmarks(state, window, cand)
+        for (f, lm), st in zip(cand, status.tolist()):
+            if st == uk.FEATURE_USED:
+                continue
+            if st == uk.FEATURE_SKIPPED or not self._is_aruco(state, f.featid):
                 lm.update_fail_count += 1
-                stats["chi2_rejected"] += 1
-                continue
-            r, H_xf = sysm
-            # Marginal covariance of [window | landmark] without a full extraction per feature.
-            P = np.empty((nw + lm.size, nw + lm.size))
-            P[:nw, :nw] = P_win
-            P[:nw, nw:] = state.Cov[idx_w, lm.id:lm.id + lm.size]
-            P[nw:, :nw] = P[:nw, nw:].T
-            P[nw:, nw:] = state.Cov[lm.id:lm.id + lm.size, lm.id:lm.id + lm.size]
-            chi2 = uk.chi2_distance(r, H_xf, P, opts.sigma_pix_sq)
-            if not chi2 < opts.chi2_multipler * chi2_threshold(int(r.size)):
-                if not self._is_aruco(state, f.featid):
-                    lm.update_fail_count += 1
-                stats["chi2_rejected"] += 1
-                continue
-            blocks.append((lm, r, H_xf, opts.sigma_pix_sq))
-        if not blocks:
+            stats["chi2_rejected"] += 1
+        used = [lm for (_, lm), st in zip(cand, status.tolist()) if st == uk.FEATURE_USED]
+        if not used:
             return
-        order = list(window.H_order) + [b[0] for b in blocks]
-        m = sum(b[1].size for b in blocks)
-        H = np.zeros((m, nw + sum(b[0].size for b in blocks)))
-        res = np.empty(m)
-        R_diag = np.empty(m)
-        row, col = 0, nw
-        for lm, r, H_xf, s2 in blocks:
-            k = r.size
-            H[row:row + k, :nw] = H_xf[:, :nw]
-            H[row:row + k, col:col + lm.size] = H_xf[:, nw:]
-            res[row:row + k] = r
-            R_diag[row:row + k] = s2
-            row += k
-            col += lm.size
-        stats["used"] = len(blocks)
+        order = list(window.H_order) + used
+        stats["used"] = len(used)
         if H.shape[0] > H.shape[1] and np.all(R_diag == R_diag[0]):
-            H, res = uk.measurement_compress_inplace(H, res)
+            H, res = uk.measurement_compress_householder_inplace(H, res)
             R_diag = R_diag[:res.size]
         StateHelper.EKFUpdate(state, order, H, res, np.diag(R_diag))
+
+    def landmark_observations(self, window, features):
+        """Observations of ``features`` in ``window`` (:meth:`UpdateWindow.observations_batch`)."""
+        return window.observations_batch(features)
+
+    def _stack_landmarks(self, state, window, cand):
+        """``(H, res, R_diag, status)`` of :func:`kernels.slam_landmarks_stack` for the
+        ``(feature, landmark)`` pairs ``cand``; one covariance gather for all chi2 gates."""
+        L = len(cand)
+        feats = [f for f, _ in cand]
+        offsets, obs_clone, obs_cam, uv = self.landmark_observations(window, feats)
+        reps = np.empty(L, dtype=np.int64)
+        lam_all = np.zeros((L, 3))
+        lam_lin = np.zeros((L, 3))
+        bearing_all = np.zeros((L, 3))
+        anchor_t = np.zeros(L)
+        anchor_cam = np.zeros(L, dtype=np.int64)
+        anchored = np.zeros(L, dtype=bool)
+        sigma = np.empty(L)
+        mult = np.empty(L)
+        idx = [np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])]
+        lm_cols = np.empty(L, dtype=np.int64)
+        col = window.num_cols
+        for i, (f, lm) in enumerate(cand):
+            rep = rep_code(lm.feat_representation)
+            reps[i] = rep
+            if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+                bearing = np.asarray(lm.bearing_single, dtype=np.float64)
+                bearing_all[i] = bearing
+                lam_all[i] = _single_to_msckf_lambda(bearing, lm.value[0])
+                lam_lin[i] = lam_all[i]
+            else:
+                n = lm.size
+                lam_all[i, :n] = lm.value
+                lam_lin[i, :n] = lm.value if is_anchored(rep) else lm.fej
+            if is_anchored(rep):
+                anchored[i] = True
+                anchor_t[i] = lm.anchor_clone_timestamp
+                anchor_cam[i] = window.cam_index[lm.anchor_cam_id]
+            opts = self._opts(state, f.featid)
+            sigma[i] = opts.sigma_pix_sq
+            mult[i] = opts.chi2_multipler
+            idx.append(np.arange(lm.id, lm.id + lm.size))
+            lm_cols[i] = col
+            col += lm.size
+        anchor_clone = np.zeros(L, dtype=np.int64)
+        if anchored.any():
+            t = anchor_t[anchored]
+            k = np.minimum(np.searchsorted(window.times, t), len(window.times) - 1)
+            if np.any(window.times[k] != t):
+                bad = t[np.argmax(window.times[k] != t)]
+                raise KeyError(f"no clone at time {bad:.9f}")
+            anchor_clone[anchored] = k
+        idx = np.concatenate(idx)
+        P_big = np.ascontiguousarray(state.Cov[np.ix_(idx, idx)])
+        relinearize = window.R_GtoI_lin is not window.R_GtoI
+        return uk.slam_landmarks_stack(
+            reps, lam_all, lam_lin, bearing_all, anchor_clone, anchor_cam,
+            window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin, relinearize,
+            window.zeros_K3, offsets, obs_clone, obs_cam, uv, window.R_ItoC, window.p_IinC,
+            window.calib8, window.model_codes, window.calib_ext, window.calib_intr, P_big,
+            lm_cols, sigma, mult, chi2_table())
 
     # ------------------------------------------------------------------ anchors
     def change_anchors(self, state):

@@ -309,18 +309,20 @@ def test_short_stereo_simulation_uses_both_cameras(tmp_path):
                                     "feat_rep_slam": "ANCHORED_MSCKF_INVERSE_DEPTH",
                                     "feat_rep_msckf": "ANCHORED_3D"})
     seen = {"cams_per_update": 0}
-    orig = us.UpdaterSLAM.landmark_system
+    orig = us.UpdaterSLAM.landmark_observations
 
-    def spy(self, window, lm, feat):
-        obs = window.observations(feat)
-        if obs is not None:
-            seen["cams_per_update"] = max(seen["cams_per_update"], len(set(obs[1].tolist())))
-        return orig(self, window, lm, feat)
-    us.UpdaterSLAM.landmark_system = spy
+    def spy(self, window, features):
+        obs = orig(self, window, features)
+        offsets, obs_cam = obs[0], obs[2]
+        for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist()):
+            seen["cams_per_update"] = max(seen["cams_per_update"],
+                                          len(set(obs_cam[a:b].tolist())))
+        return obs
+    us.UpdaterSLAM.landmark_observations = spy
     try:
         s = run_estimator_on_simulation(est, sim, str(tmp_path))
     finally:
-        us.UpdaterSLAM.landmark_system = orig
+        us.UpdaterSLAM.landmark_observations = orig
     assert not s.error, s.error
     lms = s.extra["vio"].state.features_SLAM.values()
     assert len(lms) >= 10
