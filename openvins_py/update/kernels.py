@@ -267,6 +267,21 @@ def chi2_test_ok(res, H_x, P_marg, sigma_px_sq, chi2_mult, chi2_table):
 
 
 @njit(cache=True)
+def _chi2_gathered(Hc, P, cols, res, sigma_px_sq):
+    """``res^T (Hc P[cols, cols] Hc^T + sigma_px_sq I)^-1 res`` for the columns ``cols`` of
+    ``P`` that the gathered Jacobian ``Hc`` touches."""
+    c = cols.shape[0]
+    Pc = np.empty((c, c))
+    for a in range(c):
+        for b in range(c):
+            Pc[a, b] = P[cols[a], cols[b]]
+    S = np.dot(np.dot(Hc, Pc), Hc.T)
+    for i in range(Hc.shape[0]):
+        S[i, i] += sigma_px_sq
+    return _mahalanobis_inplace(S, res)
+
+
+@njit(cache=True)
 def _chi2_on_touched_columns(res, H_x, P, sigma_px_sq):
     """``res^T (H_x P H_x^T + sigma_px_sq I)^-1 res`` using only the non-zero columns of
     ``H_x`` (BLAS products on the gathered blocks, then a Cholesky); inf if not PD."""
@@ -284,14 +299,7 @@ def _chi2_on_touched_columns(res, H_x, P, sigma_px_sq):
     for i in range(m):
         for a in range(c):
             Hc[i, a] = H_x[i, cols[a]]
-    Pc = np.empty((c, c))
-    for a in range(c):
-        for b in range(c):
-            Pc[a, b] = P[cols[a], cols[b]]
-    S = np.dot(np.dot(Hc, Pc), Hc.T)
-    for i in range(m):
-        S[i, i] += sigma_px_sq
-    return _mahalanobis_inplace(S, res)
+    return _chi2_gathered(Hc, P, cols[:c], res, sigma_px_sq)
 
 
 @njit(cache=True)
@@ -475,14 +483,7 @@ def _chi2_window_landmark(res, H_x, H_f, P_big, lm_col, sigma_px_sq):
             Hc[i, a] = H_x[i, cols[a]]
         for j in range(n_f):
             Hc[i, n_w + j] = H_f[i, j]
-    Pc = np.empty((c, c))
-    for a in range(c):
-        for b in range(c):
-            Pc[a, b] = P_big[cols[a], cols[b]]
-    S = np.dot(np.dot(Hc, Pc), Hc.T)
-    for i in range(m):
-        S[i, i] += sigma_px_sq
-    return _mahalanobis_inplace(S, res)
+    return _chi2_gathered(Hc, P_big, cols[:c], res, sigma_px_sq)
 
 
 @njit(cache=True)
