@@ -8,9 +8,12 @@ import numpy as np
 from ..utils.quat_ops import log_so3, quat_2_rot
 
 
-def yaw_of(R_GtoI):
-    """Yaw (rotation about the global z axis) of ``R_ItoG = R_GtoI^T``."""
-    return float(np.arctan2(R_GtoI[0, 1], R_GtoI[0, 0]))
+def gauge_yaw(R_GtoI_true, R_GtoI_est):
+    """Yaw ``psi`` of ``rot_z(psi) = R_{G_est -> G_true}`` that best maps the estimated
+    attitude onto the true one (maximizes ``tr(Rz^T R_ItoG_true R_ItoG_est^T)``): defined for
+    any attitude, unlike the heading of one IMU axis, which fails when that axis points up."""
+    M = R_GtoI_true.T @ R_GtoI_est
+    return float(np.arctan2(M[1, 0] - M[0, 1], M[0, 0] + M[1, 1]))
 
 
 def rot_z(psi):
@@ -39,7 +42,7 @@ def ori_vel_error(est, truth, est_anchor, truth_anchor):
     initializer fixes) has the estimated yaw."""
     R_a_t = quat_2_rot(np.asarray(truth_anchor[0:4], dtype=np.float64))
     R_a_e = quat_2_rot(np.asarray(est_anchor[0:4], dtype=np.float64))
-    Rz = rot_z(yaw_of(R_a_t) - yaw_of(R_a_e))  # R_{G_est -> G_true}
+    Rz = rot_z(gauge_yaw(R_a_t, R_a_e))  # R_{G_est -> G_true}
     Rt = quat_2_rot(np.asarray(truth[0:4], dtype=np.float64)) @ Rz
     Re = quat_2_rot(np.asarray(est[0:4], dtype=np.float64))
     dth = -log_so3(np.ascontiguousarray(Rt @ Re.T))
