@@ -341,8 +341,7 @@ class VioManager:
         tracked = []
         for fid, lm in st.features_SLAM.items():
             f = self.featdb.get_feature(fid)
-            if f is not None and any(len(ts) and ts[-1] >= st.timestamp
-                                     for ts in f.timestamps.values()):
+            if f is not None and f.newest_timestamp() >= st.timestamp:
                 tracked.append(f)
             else:
                 lm.should_marg = True
@@ -360,7 +359,7 @@ class VioManager:
                 or st.timestamp - self.startup_time < self.options.dt_slam_delay):
             return feats_marg, []
         n_max = st.options.max_clone_size
-        maxtracks = [f for f in feats_marg if any(len(ts) > n_max for ts in f.timestamps.values())]
+        maxtracks = [f for f in feats_marg if f.max_track_length() > n_max]
         if not maxtracks:
             return feats_marg, []
         maxtracks.sort(key=lambda f: f.featid)

@@ -360,6 +360,12 @@ class Feature:
             self._sync()
         return self._count
 
+    def newest_timestamp(self):
+        """Time of the newest measurement over all cameras (-inf if none)."""
+        if self._edited:
+            self._sync()
+        return self._newest
+
     def max_track_length(self):
         """Largest number of measurements of one camera."""
         if self._edited:

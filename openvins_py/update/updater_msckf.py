@@ -58,7 +58,7 @@ class UpdaterMSCKF:
         sigma2 = self.options.sigma_pix_sq
         offsets, obs_clone, obs_cam, uv = window.observations_batch(good)
         lam, bearing, anchor_clone, anchor_cam = window.representation_batch(good, rep)
-        max_obs = int(np.max(np.diff(offsets))) if len(good) else 0
+        max_obs = int(np.max(np.diff(offsets)))
         H, res, status = uk.msckf_features_stack(
             rep, lam, bearing, anchor_clone, anchor_cam, window.R_GtoI, window.p_IinG,
             window.R_GtoI_lin, window.p_IinG_lin, window.zeros_K3, offsets, obs_clone, obs_cam,

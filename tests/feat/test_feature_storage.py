@@ -169,3 +169,14 @@ def test_copy_deepcopy_and_pickle_are_independent():
         g.uvs_norm[0] = np.zeros((1, 2))
         assert g.num_measurements() == 1
         assert f.num_measurements() == 3 and f.timestamps[0].tolist() == [0.1, 0.2, 0.3]
+
+
+def test_newest_timestamp_tracks_all_cameras_and_edits():
+    f = Feature(3)
+    assert f.newest_timestamp() == -np.inf
+    f.add_measurement(0, 1.0, 1.0, 2.0, 0.1, 0.2)
+    f.add_measurement(1, 2.5, 1.0, 2.0, 0.1, 0.2)
+    f.add_measurement(0, 2.0, 1.0, 2.0, 0.1, 0.2)
+    assert f.newest_timestamp() == 2.5
+    f.clean_old_measurements([1.0, 2.0])
+    assert f.newest_timestamp() == 2.0
