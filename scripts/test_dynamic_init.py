@@ -137,13 +137,32 @@ def _median(rows, stage, key):
     return float(np.median(vals)) if vals else None
 
 
+def _bias_priors(args, iopt, sim):
+    """MLE bias prior std devs: the config's ``init_dyn_prior_sigma_bg/ba``, a number, or
+    ``sim``: the spread the simulated biases reach by the end of the trajectory (they start
+    at zero, the guess, and random-walk with the IMU's bias densities)."""
+    span = float(sim.end_time - sim.start_time)
+    noises = sim.options.imu_noises
+    out = []
+    for value, config_value, density in ((args.prior_bg, iopt.init_dyn_prior_sigma_bg, noises.sigma_wb),
+                                         (args.prior_ba, iopt.init_dyn_prior_sigma_ba, noises.sigma_ab)):
+        if value is None:
+            out.append(float(config_value))
+        elif value == "sim":
+            out.append(float(density * np.sqrt(span)))
+        else:
+            out.append(float(value))
+    return out
+
+
 def run_dynamic(args, opts, traj):
     sim = Simulator(opts.sim, traj_path=str(traj))
     data = SimData(sim)
     iopt = opts.init
     iopt.cameras = data.cams
     W = float(iopt.init_window_time)
-    init = DynamicInitializer(iopt, prior_sigma_bg=args.prior_bg, prior_sigma_ba=args.prior_ba)
+    prior_bg, prior_ba = _bias_priors(args, iopt, sim)
+    init = DynamicInitializer(iopt, prior_sigma_bg=prior_bg, prior_sigma_ba=prior_ba)
     # candidate windows: one per frame with a full window of data before it
     first = np.searchsorted(data.frame_t_imu, data.frame_t_imu[0] + W + 0.15)
     cand = np.arange(first, len(data.frames), max(1, int(round(0.5 * sim.options.sim_freq_cam))))
@@ -195,7 +214,7 @@ def run_dynamic(args, opts, traj):
         "trajectory": traj.name, "config": str(Path(args.config).resolve()),
         "seed": int(opts.sim.sim_seed_measurements), "cameras": len(data.cams),
         "init_max_features": int(iopt.init_max_features),
-        "prior_sigma_bg": args.prior_bg, "prior_sigma_ba": args.prior_ba,
+        "prior_sigma_bg": prior_bg, "prior_sigma_ba": prior_ba,
         "windows": len(rows), "succeeded": len(ok),
         "linear": {f"{k}_median": _median(ok, "linear", k) for k in KEYS},
         "mle": {f"{k}_median": _median(ok, "mle", k) for k in KEYS},
@@ -274,6 +293,18 @@ def run_static(args, opts, traj):
             "per_stretch": rows}
 
 
+def _prior_arg(text):
+    if text == "sim":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number or 'sim', got {text!r}")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number or 'sim', got {text!r}")
+    return value
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it)")
@@ -284,10 +315,13 @@ def main(argv=None):
     ap.add_argument("--mono", action="store_true", help="use only cam0")
     ap.add_argument("--static", action="store_true", help="evaluate the static initializer")
     ap.add_argument("--max-features", type=int, help="override init_max_features")
-    ap.add_argument("--prior-bg", type=float, default=0.05,
-                    help="MLE prior std of the gyro bias [rad/s] (default 0.05)")
-    ap.add_argument("--prior-ba", type=float, default=0.10,
-                    help="MLE prior std of the accel bias [m/s^2] (default 0.10)")
+    ap.add_argument("--prior-bg", type=_prior_arg, default=None,
+                    help="MLE prior std of the gyro bias [rad/s]: a number, or 'sim' (the "
+                         "simulated bias spread at the trajectory end); default: the config's "
+                         "init_dyn_prior_sigma_bg")
+    ap.add_argument("--prior-ba", type=_prior_arg, default=None,
+                    help="MLE prior std of the accel bias [m/s^2]: a number or 'sim'; "
+                         "default: the config's init_dyn_prior_sigma_ba")
     args = ap.parse_args(argv)
     opts, traj = _load(args)
     summary = run_static(args, opts, traj) if args.static else run_dynamic(args, opts, traj)

@@ -65,20 +65,27 @@ def _construct_opencv_matrix(loader, node):
 _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _construct_opencv_matrix)
 
 
-class _Mapping(dict):
-    """A nested YAML mapping: key -> _Entry (distinguishes file mappings from plain values)."""
+class YamlMapping(dict):
+    """A YAML mapping as read by :func:`read_yaml`: key -> :class:`YamlEntry`.
+
+    Its own type tells a mapping read from a file apart from a plain ``dict`` value.
+    """
 
 
 @dataclass
-class _Entry:
-    value: object
+class YamlEntry:
+    """One value of a YAML mapping with where it came from (for error messages)."""
+
+    value: object        # a YamlMapping for a nested mapping
     source: str          # file path, or OVERRIDES
     line: int = None     # 1-based line of the key in ``source``
 
     def place(self):
+        """``"<source>, line <n>"`` (just the source when the line is unknown)."""
         return self.source if self.line is None else f"{self.source}, line {self.line}"
 
     def where(self, key):
+        """``"<source>, line <n>: key '<key>'"``: the prefix of an error message."""
         return f"{self.place()}: key '{key}'"
 
 
@@ -99,7 +106,7 @@ def _strip_opencv_header(text):
 
 
 def _mapping_entries(node, loader, source):
-    out = _Mapping()
+    out = YamlMapping()
     for key_node, value_node in node.value:
         line = key_node.start_mark.line + 1
         if not isinstance(key_node, yaml.ScalarNode):
@@ -111,12 +118,17 @@ def _mapping_entries(node, loader, source):
             value = _mapping_entries(value_node, loader, source)
         else:
             value = loader.construct_object(value_node, deep=True)
-        out[key] = _Entry(value, source, line)
+        out[key] = YamlEntry(value, source, line)
     return out
 
 
-def _read_yaml(path):
-    """Top-level entries (key -> _Entry) of an (OpenCV-flavoured) YAML file."""
+def read_yaml(path):
+    """Top-level entries of an (OpenCV-flavoured) YAML file as a :class:`YamlMapping`.
+
+    Nested mappings are :class:`YamlMapping` too; every :class:`YamlEntry` keeps its file and
+    line. Raises :class:`ConfigError` (naming the file and line) for a missing or unreadable
+    file, malformed YAML, a duplicate key or a top level that is not a mapping.
+    """
     path = str(path)
     if not os.path.isfile(path):
         raise ConfigError(f"{path}: file not found")
@@ -129,7 +141,7 @@ def _read_yaml(path):
     try:
         root = loader.get_single_node()
         if root is None:
-            return _Mapping()
+            return YamlMapping()
         if not isinstance(root, yaml.MappingNode):
             raise ConfigError(f"{path}, line {root.start_mark.line + 1}: the top level must be a mapping "
                               "of keys to values")
@@ -151,10 +163,11 @@ def _is_number(v):
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
-def _describe(v):
+def describe_value(v):
+    """A value as error messages name it, e.g. ``the string 'abc'``, ``a mapping``."""
     if v is None:
         return "an empty value"
-    if isinstance(v, _Mapping):
+    if isinstance(v, YamlMapping):
         return "a mapping"
     if isinstance(v, (bool, np.bool_)):
         return f"the boolean {str(bool(v)).lower()}"
@@ -192,8 +205,8 @@ def _convert(entry, key, kind):
     else:
         if isinstance(v, str) and v in kind:
             return v
-        raise ConfigError(f"{entry.where(key)}: {_describe(v)} is not valid; valid values: {', '.join(kind)}")
-    raise ConfigError(f"{entry.where(key)}: expected {_EXPECTED[kind]}, got {_describe(v)}")
+        raise ConfigError(f"{entry.where(key)}: {describe_value(v)} is not valid; valid values: {', '.join(kind)}")
+    raise ConfigError(f"{entry.where(key)}: expected {_EXPECTED[kind]}, got {describe_value(v)}")
 
 
 def _checked(entry, key, kind, check=None):
@@ -218,7 +231,7 @@ def _matrix(entry, key, rows, cols):
                   and all(_is_number(x) for x in r) for r in v))
     if not ok:
         raise ConfigError(f"{entry.where(key)}: expected a {rows}x{cols} matrix (a list of {rows} rows of "
-                          f"{cols} numbers), got {_describe(v) if not isinstance(v, list) else 'a different shape'}")
+                          f"{cols} numbers), got {describe_value(v) if not isinstance(v, list) else 'a different shape'}")
     return np.array(v, dtype=float)
 
 
@@ -228,7 +241,7 @@ def _numbers(entry, key, n, kind="float"):
         lambda x: isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_)))
     if not (isinstance(v, (list, tuple, np.ndarray)) and len(v) == n and all(test(x) for x in v)):
         what = "numbers" if kind == "float" else "integers"
-        raise ConfigError(f"{entry.where(key)}: expected a list of {n} {what}, got {_describe(v)}")
+        raise ConfigError(f"{entry.where(key)}: expected a list of {n} {what}, got {describe_value(v)}")
     return np.array(v, dtype=float if kind == "float" else int)
 
 
@@ -368,6 +381,10 @@ _KEYS = (
        "min reciprocal condition number of the information"),
     _k("init_dyn_bias_g", "init.init_dyn_bias_g", "vec3", None, "init", "initial gyro bias guess [rad/s]"),
     _k("init_dyn_bias_a", "init.init_dyn_bias_a", "vec3", None, "init", "initial accel bias guess [m/s^2]"),
+    _k("init_dyn_prior_sigma_bg", "init.init_dyn_prior_sigma_bg", "float", _POS, "init",
+       "MLE prior std of the gyro bias around init_dyn_bias_g [rad/s]"),
+    _k("init_dyn_prior_sigma_ba", "init.init_dyn_prior_sigma_ba", "float", _POS, "init",
+       "MLE prior std of the accel bias around init_dyn_bias_a [m/s^2]"),
     # output
     _k("record_timing_information", "record_timing_information", "bool", None, "output",
        "record per-frame timing"),
@@ -445,8 +462,10 @@ _KEYS = (
 )
 _KEY_BY_NAME = {k.name: k for k in _KEYS}
 _FILE_KEYS = ("relative_config_imu", "relative_config_imucam")
-_MASK_KEY = re.compile(r"mask(\d+)")
-_KNOWN_KEYS = tuple(k.name for k in _KEYS) + _FILE_KEYS + ("mask0", "mask1")
+# ``mask<cam id>``: the mask image file of a camera (any camera id).
+MASK_KEY_PATTERN = re.compile(r"mask(\d+)")
+# Every key an estimator config may hold (the mask keys listed for cameras 0 and 1, for hints).
+KNOWN_KEYS = tuple(k.name for k in _KEYS) + _FILE_KEYS + ("mask0", "mask1")
 # Input paths that save_config may make absolute (outputs are left as written).
 _INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath")
 
@@ -475,7 +494,7 @@ def _set_attr(obj, path, value):
 # Kalibr files
 # ----------------------------------------------------------------------------------------------
 def _load_imu_chain(path):
-    entries = _read_yaml(path)
+    entries = read_yaml(path)
     for key, entry in entries.items():
         if key != "imu0":
             if re.fullmatch(r"imu\d+", key):
@@ -485,8 +504,9 @@ def _load_imu_chain(path):
     if "imu0" not in entries:
         raise ConfigError(f"{path}: no 'imu0' entry (a Kalibr IMU chain file is expected)")
     imu = entries["imu0"]
-    if not isinstance(imu.value, _Mapping):
-        raise ConfigError(f"{imu.where('imu0')}: expected a mapping of IMU parameters, got {_describe(imu.value)}")
+    if not isinstance(imu.value, YamlMapping):
+        raise ConfigError(f"{imu.where('imu0')}: expected a mapping of IMU parameters, got "
+                          f"{describe_value(imu.value)}")
     m = imu.value
     noises = ImuNoises()
     for key, attr in _IMU_NOISE_KEYS:
@@ -523,9 +543,9 @@ def _load_imu_chain(path):
 
 def _parse_camera(path, cam_id, entry):
     name = f"cam{cam_id}"
-    if not isinstance(entry.value, _Mapping):
+    if not isinstance(entry.value, YamlMapping):
         raise ConfigError(f"{entry.where(name)}: expected a mapping of camera parameters, got "
-                          f"{_describe(entry.value)}")
+                          f"{describe_value(entry.value)}")
     m = entry.value
 
     def required(key):
@@ -591,7 +611,7 @@ def _parse_camera(path, cam_id, entry):
 
 
 def _load_imucam_chain(path, max_cameras, max_cameras_where):
-    entries = _read_yaml(path)
+    entries = read_yaml(path)
     cams = {}
     for key, entry in entries.items():
         match = re.fullmatch(r"cam(\d+)", key)
@@ -636,12 +656,12 @@ def load_config(path, overrides=None):
     unknown keys give a :class:`ConfigWarning`.
     """
     path = os.path.abspath(os.path.expanduser(str(path)))
-    entries = _read_yaml(path)
+    entries = read_yaml(path)
     for key, value in (overrides or {}).items():
-        entries[str(key)] = _Entry(value, OVERRIDES, None)
+        entries[str(key)] = YamlEntry(value, OVERRIDES, None)
     for key, entry in entries.items():
-        if key not in _KEY_BY_NAME and key not in _FILE_KEYS and not _MASK_KEY.fullmatch(key):
-            _warn_unknown(key, entry, _KNOWN_KEYS)
+        if key not in _KEY_BY_NAME and key not in _FILE_KEYS and not MASK_KEY_PATTERN.fullmatch(key):
+            _warn_unknown(key, entry, KNOWN_KEYS)
 
     opts = VioManagerOptions()
     opts.config_path = path
@@ -654,7 +674,7 @@ def load_config(path, overrides=None):
             _set_attr(opts, target, copy.copy(value))
 
     for key, entry in entries.items():
-        match = _MASK_KEY.fullmatch(key)
+        match = MASK_KEY_PATTERN.fullmatch(key)
         if match:
             opts.tracker.masks[int(match.group(1))] = _checked(entry, key, "str")
     if opts.tracker.use_mask:
@@ -729,7 +749,7 @@ def options_to_dict(opts, absolute_paths=False, imu_file=IMU_FILE_NAME, imucam_f
     for cam_id in sorted(opts.tracker.masks):
         out[f"mask{cam_id}"] = str(opts.tracker.masks[cam_id])
     if absolute_paths:
-        for key in list(_INPUT_PATH_KEYS) + [k for k in out if _MASK_KEY.fullmatch(k)]:
+        for key in list(_INPUT_PATH_KEYS) + [k for k in out if MASK_KEY_PATTERN.fullmatch(k)]:
             if out[key]:
                 out[key] = resolve_path(opts, out[key])
     out["relative_config_imu"] = imu_file

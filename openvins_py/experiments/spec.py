@@ -27,7 +27,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..core.config_loader import _KNOWN_KEYS, _MASK_KEY, _Mapping, _describe, _read_yaml
+from ..core.config_loader import KNOWN_KEYS, MASK_KEY_PATTERN, YamlMapping, describe_value, read_yaml
 from ..core.options import ConfigError
 from ..eval.alignment import ALIGN_MODES
 
@@ -115,7 +115,7 @@ def _where(entry, dotted):
 
 def _plain(value):
     """An entry value with nested mappings turned into plain dicts."""
-    if isinstance(value, _Mapping):
+    if isinstance(value, YamlMapping):
         return {k: _plain(e.value) for k, e in value.items()}
     return value
 
@@ -134,23 +134,23 @@ def _check_keys(mapping, known, prefix):
 
 
 def _mapping(entry, dotted):
-    if not isinstance(entry.value, _Mapping):
+    if not isinstance(entry.value, YamlMapping):
         raise ExperimentError(f"{_where(entry, dotted)}: expected a mapping, got "
-                              f"{_describe(entry.value)}")
+                              f"{describe_value(entry.value)}")
     return entry.value
 
 
 def _string(entry, dotted):
     if not isinstance(entry.value, str) or not entry.value.strip():
         raise ExperimentError(f"{_where(entry, dotted)}: expected a non-empty string, got "
-                              f"{_describe(entry.value)}")
+                              f"{describe_value(entry.value)}")
     return entry.value
 
 
 def _number(entry, dotted, positive=False, nonneg=False):
     v = entry.value
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ExperimentError(f"{_where(entry, dotted)}: expected a number, got {_describe(v)}")
+        raise ExperimentError(f"{_where(entry, dotted)}: expected a number, got {describe_value(v)}")
     if positive and not v > 0:
         raise ExperimentError(f"{_where(entry, dotted)}: must be > 0, got {v}")
     if nonneg and not v >= 0:
@@ -160,7 +160,7 @@ def _number(entry, dotted, positive=False, nonneg=False):
 
 def _choice(entry, dotted, allowed):
     if entry.value not in allowed:
-        raise ExperimentError(f"{_where(entry, dotted)}: {_describe(entry.value)} is not valid; "
+        raise ExperimentError(f"{_where(entry, dotted)}: {describe_value(entry.value)} is not valid; "
                               f"valid values: {', '.join(allowed)}")
     return entry.value
 
@@ -205,9 +205,9 @@ def _algorithm(name, entry, base):
     overrides = {}
     if "set" in m and m["set"].value is not None:
         for key, e in _mapping(m["set"], dotted + ".set").items():
-            if key not in _KNOWN_KEYS and not _MASK_KEY.fullmatch(key):
+            if key not in KNOWN_KEYS and not MASK_KEY_PATTERN.fullmatch(key):
                 raise ExperimentError(f"{e.place()}: unknown estimator key '{dotted}.set.{key}'"
-                                      f"{_closest_hint(key, _KNOWN_KEYS)}")
+                                      f"{_closest_hint(key, KNOWN_KEYS)}")
             overrides[key] = _plain(e.value)
     init = _choice(m["init"], dotted + ".init", INIT_MODES) if "init" in m else "groundtruth"
     return AlgorithmSpec(name, str(p), overrides, init)
@@ -248,11 +248,11 @@ def _seeds(entry):
     v = entry.value
     if not isinstance(v, list) or not v:
         raise ExperimentError(f"{_where(entry, 'seeds')}: expected a non-empty list of "
-                              f"integers, got {_describe(v)}")
+                              f"integers, got {describe_value(v)}")
     for s in v:
         if isinstance(s, bool) or not isinstance(s, int) or s < 0:
             raise ExperimentError(f"{_where(entry, 'seeds')}: every seed must be an integer "
-                                  f">= 0, got {_describe(s)}")
+                                  f">= 0, got {describe_value(s)}")
     dup = sorted({s for s in v if v.count(s) > 1})
     if dup:
         raise ExperimentError(f"{_where(entry, 'seeds')}: seeds given twice: {dup}")
@@ -269,7 +269,7 @@ def _parallel(entry):
         w = m["workers"].value
         if isinstance(w, bool) or not isinstance(w, int) or w < 1:
             raise ExperimentError(f"{_where(m['workers'], 'parallel.workers')}: expected an "
-                                  f"integer >= 1, got {_describe(w)}")
+                                  f"integer >= 1, got {describe_value(w)}")
         p.workers = int(w)
     if "scheduler" in m:
         p.scheduler = _string(m["scheduler"], "parallel.scheduler")
@@ -292,7 +292,7 @@ def _evaluation(entry):
                        for s in segs)):
             raise ExperimentError(f"{_where(m['segments'], 'evaluation.segments')}: expected a "
                                   f"non-empty list of positive numbers (metres), got "
-                                  f"{_describe(segs)}")
+                                  f"{describe_value(segs)}")
         ev.segments = tuple(float(s) for s in segs)
     if "max_diff" in m:
         ev.max_diff = _number(m["max_diff"], "evaluation.max_diff", positive=True)
@@ -303,7 +303,7 @@ def load_experiment(path) -> ExperimentSpec:
     """Read and validate an experiment YAML; raises :class:`ExperimentError`."""
     path = Path(os.path.expanduser(str(path))).resolve()
     try:
-        top = _read_yaml(path)
+        top = read_yaml(path)
     except ExperimentError:
         raise
     except ConfigError as exc:  # missing file, malformed YAML, duplicate key

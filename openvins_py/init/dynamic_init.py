@@ -48,12 +48,13 @@ class DynamicInitializer:
     ``min_frames_per_feature`` (selected frames a feature must be seen in; default
     ``max(2, init_dyn_num_pose // 2)``) and the MLE prior standard deviations
     ``prior_sigma_gauge`` (yaw and position of the first clone, Section 4.3),
-    ``prior_sigma_bg``, ``prior_sigma_ba`` (biases around ``init_dyn_bias_g/a``).
+    ``prior_sigma_bg``, ``prior_sigma_ba`` (biases around ``init_dyn_bias_g/a``; default the
+    options' ``init_dyn_prior_sigma_bg/ba``).
     ``init_dyn_mle_opt_calib`` is not supported (the calibration stays fixed).
     """
 
     def __init__(self, options, min_features=8, min_frames_per_feature=None,
-                 prior_sigma_gauge=1e-5, prior_sigma_bg=0.05, prior_sigma_ba=0.10):
+                 prior_sigma_gauge=1e-5, prior_sigma_bg=None, prior_sigma_ba=None):
         self.options = options
         self.min_features = int(min_features)
         num_pose = int(options.init_dyn_num_pose)
@@ -62,8 +63,10 @@ class DynamicInitializer:
         self.min_frames_per_feature = (max(2, num_pose // 2) if min_frames_per_feature is None
                                        else int(min_frames_per_feature))
         self.prior_sigma_gauge = float(prior_sigma_gauge)
-        self.prior_sigma_bg = float(prior_sigma_bg)
-        self.prior_sigma_ba = float(prior_sigma_ba)
+        self.prior_sigma_bg = float(options.init_dyn_prior_sigma_bg if prior_sigma_bg is None
+                                    else prior_sigma_bg)
+        self.prior_sigma_ba = float(options.init_dyn_prior_sigma_ba if prior_sigma_ba is None
+                                    else prior_sigma_ba)
         self.reason = ""
         self._cams = None
 

@@ -26,6 +26,9 @@ class InitializerOptions:
     init_dyn_min_rec_cond: float = 1e-15  # init_dyn_min_rec_cond
     init_dyn_bias_g: np.ndarray = field(default_factory=lambda: np.zeros(3))  # init_dyn_bias_g
     init_dyn_bias_a: np.ndarray = field(default_factory=lambda: np.zeros(3))  # init_dyn_bias_a
+    # Not OpenVINS keys (it hard-codes these two): how well the bias guesses are known.
+    init_dyn_prior_sigma_bg: float = 0.05  # init_dyn_prior_sigma_bg [rad/s]
+    init_dyn_prior_sigma_ba: float = 0.10  # init_dyn_prior_sigma_ba [m/s^2]
     # Copied in by the loader from the rest of the config.
     gravity_mag: float = 9.81
     sigma_pix: float = 1.0

@@ -326,12 +326,18 @@ class StateHelper:
             del state.clones_IMU[t_old]
 
     @staticmethod
-    def marginalize_slam(state):
-        """Marginalize the SLAM landmarks flagged ``should_marg`` (never ArUco ids, i.e. ids
-        below ``4 * max_aruco_features``)."""
-        limit = 4 * state.options.max_aruco_features
+    def is_aruco_feature(state, featid, use_aruco):
+        """Whether ``featid`` is an ArUco tag corner: only when ``use_aruco`` (tracker option),
+        and then the ids below ``4 * max_aruco_features`` (4 corners a tag). Without ArUco,
+        natural features may use any id (our trackers and the simulator start at 0 / 1)."""
+        return bool(use_aruco) and featid < 4 * state.options.max_aruco_features
+
+    @staticmethod
+    def marginalize_slam(state, *, use_aruco):
+        """Marginalize the SLAM landmarks flagged ``should_marg``; ArUco tags
+        (:meth:`is_aruco_feature`, only with ``use_aruco``) are never marginalized."""
         for featid in list(state.features_SLAM):
             lm = state.features_SLAM[featid]
-            if lm.should_marg and lm.featid >= limit:
+            if lm.should_marg and not StateHelper.is_aruco_feature(state, lm.featid, use_aruco):
                 StateHelper.marginalize(state, lm)
                 del state.features_SLAM[featid]

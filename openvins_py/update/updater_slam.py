@@ -132,7 +132,7 @@ class UpdaterSLAM:
 
     # ------------------------------------------------------------------ helpers
     def _is_aruco(self, state, featid):
-        return self.use_aruco and featid < 4 * state.options.max_aruco_features
+        return StateHelper.is_aruco_feature(state, featid, self.use_aruco)
 
     def _opts(self, state, featid):
         return self.options_aruco if self._is_aruco(state, featid) else self.options
@@ -491,8 +491,4 @@ class UpdaterSLAM:
     # ------------------------------------------------------------------ marginalization
     def marginalize_lost(self, state):
         """Marginalize the landmarks flagged ``should_marg`` (ArUco tags are kept)."""
-        if self.use_aruco:
-            StateHelper.marginalize_slam(state)
-            return
-        for fid in [fid for fid, lm in state.features_SLAM.items() if lm.should_marg]:
-            StateHelper.marginalize(state, state.features_SLAM.pop(fid))
+        StateHelper.marginalize_slam(state, use_aruco=self.use_aruco)

@@ -22,13 +22,14 @@ from scipy.spatial.transform import Rotation
 from openvins_py.cli.common import parse_overrides
 from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
 from openvins_py.core.runner import frames_after_imu
-from openvins_py.feat.feature import Feature
 from openvins_py.state import Propagator, State, StateHelper
 from openvins_py.state.options import StateOptions
 from openvins_py.update import representations as rp
 from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, rot_2_quat
 from openvins_py.utils.sensor_calib import CameraCalib, ImuNoises
+
+from _feature_projection import project_feature
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 # The acceptance case (benchmarks/acceptance_calib.py), first 30 s: udel_gore excites every
@@ -74,19 +75,10 @@ def _calib_state(rng, n_clones=5):
 
 
 def _measure(st, p_FinG, obs, rng):
-    """Feature seen at ``obs = [(clone index, cam id), ...]``: projected with the State, + noise."""
+    """Feature seen at ``obs = [(clone index, cam id), ...]``: projected with the State, + noise,
+    with its true position and anchor (first observation) set."""
     times = np.array(sorted(st.clones_IMU))
-    f = Feature(17)
-    for cid in sorted({c for _, c in obs}):
-        ks = [k for k, c in obs if c == cid]
-        uv = np.empty((len(ks), 2))
-        for i, k in enumerate(ks):
-            clone = st.clones_IMU[times[k]]
-            ext = st.calib_IMUtoCAM[cid]
-            p_C = ext.Rot() @ clone.Rot() @ (p_FinG - clone.pos()) + ext.pos()
-            uv[i] = st.cam_intrinsics_cameras[cid].distort(p_C[:2] / p_C[2])
-        uv += rng.normal(0, 0.5, uv.shape)
-        f.set_measurements(cid, times[ks], uv, st.cam_intrinsics_cameras[cid].undistort(uv))
+    f = project_feature(st, 17, p_FinG, obs, rng)
     f.p_FinG = np.array(p_FinG, dtype=np.float64)
     f.anchor_cam_id = obs[0][1]
     f.anchor_clone_timestamp = float(times[obs[0][0]])

@@ -188,24 +188,46 @@ def test_augment_clone_with_time_offset():
         StateHelper.augment_clone(state, w)
 
 
-def test_marginalize_old_clone_and_slam():
+def test_marginalize_old_clone():
     rng = np.random.default_rng(6)
-    state = _make_state(rng, n_clones=4, n_slam=0, max_clone_size=3, max_aruco_features=10)
+    state = _make_state(rng, n_clones=4, n_slam=0, max_clone_size=3)
     oldest = state.clones_IMU[0.0]
     StateHelper.marginalize_old_clone(state)
     assert 0.0 not in state.clones_IMU and oldest.id == -1 and state.num_clones() == 3
     StateHelper.marginalize_old_clone(state)
     assert state.num_clones() == 3
     assert state.margtimestep() == pytest.approx(0.1)
-    for fid in (3, 39, 40, 77):  # ids below 4*10 are ArUco corners
+
+
+@pytest.mark.parametrize("use_aruco, kept", [(True, [3, 39, 41]), (False, [41])])
+def test_marginalize_slam_keeps_aruco_ids_only_with_aruco(use_aruco, kept):
+    """Ids below 4 * max_aruco_features (= 40) are ArUco corners only when ``use_aruco``:
+    without it a flagged landmark with a small id (our trackers start at 0 / 1) is marginalized."""
+    rng = np.random.default_rng(6)
+    state = _make_state(rng, n_clones=3, n_slam=0, max_aruco_features=10)
+    for fid in (3, 39, 40, 41, 77):
         lm = Landmark("GLOBAL_3D", featid=fid)
+        lm.set_from_xyz(rng.normal(size=3))
         StateHelper.initialize_invertible(state, lm, [state.imu], np.zeros((3, 15)), np.eye(3),
                                           np.eye(3), np.zeros(3))
-        lm.should_marg = True
+        lm.should_marg = fid != 41
         state.features_SLAM[fid] = lm
-    StateHelper.marginalize_slam(state)
-    assert sorted(state.features_SLAM) == [3, 39]
-    assert state.max_covariance_size() == 15 + 18 + 6
+    n = state.max_covariance_size()
+    state.Cov = _spd(rng, n, 1e-2)
+    keep_vars = [state.imu] + [state.clones_IMU[t] for t in sorted(state.clones_IMU)] + \
+        [state.features_SLAM[f] for f in kept]
+    keep_idx = np.concatenate([np.arange(v.id, v.id + v.size) for v in keep_vars])
+    P_kept = state.Cov[np.ix_(keep_idx, keep_idx)].copy()
+    marged = [state.features_SLAM[f] for f in state.features_SLAM if f not in kept]
+    assert StateHelper.is_aruco_feature(state, 39, use_aruco) == use_aruco
+    assert not StateHelper.is_aruco_feature(state, 40, use_aruco)
+
+    StateHelper.marginalize_slam(state, use_aruco=use_aruco)
+    assert sorted(state.features_SLAM) == kept
+    assert all(lm.id == -1 for lm in marged)
+    assert state.max_covariance_size() == 15 + 18 + 3 * len(kept)
+    # the kept variables' joint covariance is untouched (marginal of a Gaussian)
+    np.testing.assert_array_equal(StateHelper.get_marginal_covariance(state, keep_vars), P_kept)
 
 
 def _info_form_reference(state, H_order, H_R, H_L, R, res):

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from openvins_py.feat.feature import Feature
 from openvins_py.feat.feature_initializer import triangulate_features
 from openvins_py.feat.options import FeatureInitializerOptions
 from openvins_py.state import State, StateHelper
@@ -20,6 +19,8 @@ from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
 from openvins_py.utils.quat_ops import rot_2_quat
 from openvins_py.utils.sensor_calib import CameraCalib
+
+from _feature_projection import project_feature
 
 
 def _rot(v):
@@ -119,22 +120,8 @@ def _features(st, rng, n_good=12):
     feats = []
 
     def measure(fid, p_FinG, obs, noise=0.5, extra_times=()):
-        f = Feature(fid)
-        for cid in sorted({c for _, c in obs}):
-            ks = [k for k, c in obs if c == cid]
-            uv = np.empty((len(ks), 2))
-            for i, k in enumerate(ks):
-                clone = st.clones_IMU[times[k]]
-                ext = st.calib_IMUtoCAM[cid]
-                p_C = ext.Rot() @ clone.Rot() @ (p_FinG - clone.pos()) + ext.pos()
-                uv[i] = st.cam_intrinsics_cameras[cid].distort(p_C[:2] / p_C[2])
-            uv += rng.normal(0, noise, uv.shape)
-            ts = times[ks]
-            if cid == 0 and extra_times:
-                ts = np.concatenate([ts, extra_times])
-                uv = np.vstack([uv, uv[-1:].repeat(len(extra_times), 0)])
-            f.set_measurements(cid, ts, uv, st.cam_intrinsics_cameras[cid].undistort(uv))
-        return f
+        return project_feature(st, fid, p_FinG, obs, rng, noise_px=noise,
+                               extra_times_cam0=extra_times)
 
     for i in range(n_good):
         p = np.array([rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 1.0), rng.uniform(4.0, 7.0)])

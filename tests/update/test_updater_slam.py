@@ -276,6 +276,28 @@ def test_perform_anchor_change_covariance_and_value(rep):
     assert lm.anchor_clone_timestamp == st.timestamp
 
 
+# ------------------------------------------------------------------------------ marginalization
+@pytest.mark.parametrize("use_aruco", [False, True])
+def test_marginalize_lost_keeps_aruco_range_ids_only_with_aruco(use_aruco):
+    """Tracker ids start at 0 / 1: without ArUco a lost landmark with a small id is
+    marginalized; with ArUco an id below 4 * max_aruco_features is a tag and kept."""
+    rng = np.random.default_rng(60)
+    st = _make_state(rng)
+    upd = UpdaterSLAM(UpdaterOptions(chi2_multipler=1.0, sigma_pix=1.0),
+                      FeatureInitializerOptions(), use_aruco=use_aruco)
+    big_id = 4 * st.options.max_aruco_features
+    feats = [_feature(st, rng, 1, [-0.3, 0.2, 4.5]), _feature(st, rng, 2, [0.4, -0.1, 5.0]),
+             _feature(st, rng, big_id, [0.1, 0.3, 4.0])]
+    assert len(upd.delayed_init(st, feats)) == 3
+    lost = [st.features_SLAM[1], st.features_SLAM[big_id]]
+    for lm in lost:
+        lm.should_marg = True
+    upd.marginalize_lost(st)
+    assert sorted(st.features_SLAM) == ([1, 2] if use_aruco else [2])
+    assert lost[1].id == -1 and (lost[0].id == -1) != use_aruco
+    assert st.max_covariance_size() == 15 + 6 * st.num_clones() + 3 * len(st.features_SLAM)
+
+
 # ------------------------------------------------------------------------------ simulated runs
 @pytest.mark.skipif(not (DATA / "trajectories" / "udel_gore.txt").is_file(),
                     reason="workspace data not available")
