@@ -76,6 +76,8 @@ init_dyn_inflation_ba: 100.0  # inflation of the recovered accel-bias covariance
 init_dyn_min_rec_cond: 1.0e-12  # min reciprocal condition number of the information
 init_dyn_bias_g: [0.0, 0.0, 0.0]  # initial gyro bias guess [rad/s]
 init_dyn_bias_a: [0.0, 0.0, 0.0]  # initial accel bias guess [m/s^2]
+init_dyn_prior_sigma_bg: 0.05  # MLE prior std of the gyro bias around init_dyn_bias_g [rad/s]
+init_dyn_prior_sigma_ba: 0.10  # MLE prior std of the accel bias around init_dyn_bias_a [m/s^2]
 
 # ----------------------------------------------------------------------
 # Visual front-end

@@ -172,3 +172,41 @@ def test_mle_budget_and_condition_check(exact):
     assert res is not None and res.linear_result["mle"]["status"] == "max_time"
     init = DynamicInitializer(_options(sc, init_dyn_min_rec_cond=0.5))
     assert init.initialize(sc.imu, sc.features) is None and "bad condition" in init.reason
+
+
+def test_bias_prior_keys_set_the_mle_prior(exact):
+    """``init_dyn_prior_sigma_bg/ba`` are the MLE's bias priors: a tighter accel-bias prior
+    gives a smaller recovered (raw) accel-bias covariance (the newest clone's bias also carries
+    the random walk over the window)."""
+    sc = exact
+    raw = {}
+    for sigma in (0.10, 0.01):
+        init = DynamicInitializer(_options(sc, init_dyn_prior_sigma_ba=sigma))
+        assert init.prior_sigma_ba == sigma and init.prior_sigma_bg == 0.05
+        res = init.initialize(sc.imu, sc.features)
+        assert res is not None, init.reason
+        raw[sigma] = np.sqrt(np.diag(res.covariance_raw)[12:15])
+        walk = ImuNoises().sigma_ab * np.sqrt(2.0)
+        assert np.all(raw[sigma] <= np.hypot(sigma, walk) * 1.01)
+    assert np.all(raw[0.01] < 0.5 * raw[0.10])
+    # an explicit constructor value wins over the options
+    assert DynamicInitializer(_options(sc), prior_sigma_ba=0.3).prior_sigma_ba == 0.3
+
+
+def test_bias_prior_keys_load_from_yaml(tmp_path):
+    import re
+    import shutil
+    from pathlib import Path
+    from openvins_py.core.options import load_config
+    folder = tmp_path / "cfg"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "configs" / "sim_default", folder)
+    cfg = folder / "estimator_config.yaml"
+    text = cfg.read_text()
+    assert load_config(cfg).init.init_dyn_prior_sigma_ba == 0.10
+    text = re.sub(r"init_dyn_prior_sigma_bg: [^ ]+", "init_dyn_prior_sigma_bg: 0.002", text)
+    cfg.write_text(re.sub(r"init_dyn_prior_sigma_ba: [^ ]+", "init_dyn_prior_sigma_ba: 0.03", text))
+    opts = load_config(cfg)
+    assert opts.init.init_dyn_prior_sigma_bg == 0.002 and opts.init.init_dyn_prior_sigma_ba == 0.03
+    cfg.write_text(re.sub(r"init_dyn_prior_sigma_ba: [^ ]+", "init_dyn_prior_sigma_ba: -1.0", text))
+    with pytest.raises(ValueError, match="init_dyn_prior_sigma_ba"):
+        load_config(cfg)
