@@ -257,7 +257,7 @@ class UpdaterSLAM:
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
             bearing = np.array(lm.bearing_single, dtype=np.float64)
             lam = _single_to_msckf_lambda(bearing, lam[0])
-            lam_fej = _single_to_msckf_lambda(bearing, lam_fej[0])
+            lam_fej = lam  # anchored: linearized at the estimate (see _linearize)
             krep = ANCHORED_MSCKF_INVERSE_DEPTH
         out = self._linearize(window, krep, lam, lam_fej, anchor_clone, anchor_cam,
                               obs_clone, obs_cam, uv)
