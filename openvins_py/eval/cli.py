@@ -526,18 +526,24 @@ def _timing_json(data, stats):
                                "max": s["max"]} for n, s in stats.items()}}
 
 
+def _timing_summary(path):
+    """``(data, printed lines, JSON record)`` of the timing file ``path``."""
+    data = load_timing(path)
+    stats = timing_stats(data)
+    return data, format_timing_lines(data, stats), _timing_json(data, stats)
+
+
 @_script
 def timing_flamegraph(argv=None):
     """``timing_flamegraph <timing.csv>``: mean/std/99th/max per component, stacked plot."""
     ap = _parser("timing_flamegraph", timing_flamegraph.__doc__)
     ap.add_argument("timing")
     args = ap.parse_args(argv)
-    data = load_timing(args.timing)
-    stats = timing_stats(data)
+    data, lines, rep_json = _timing_summary(args.timing)
     rep = _Report()
-    for ln in format_timing_lines(data, stats):
+    for ln in lines:
         rep.line(ln)
-    rep.data = _timing_json(data, stats)
+    rep.data = rep_json
     if args.plot_dir:
         rep.data["plots"] = [_save(P.plot_timing_flamegraph(data), args,
                                    f"timing_flamegraph_{data.name}")]
@@ -555,14 +561,13 @@ def timing_comparison(argv=None):
     rep.data = {"files": {}}
     datas = []
     for f in args.timing:
-        data = load_timing(f)
-        stats = timing_stats(data)
+        data, lines, file_json = _timing_summary(f)
         rep.line("=====")
         rep.line(f"[TIME]: loading data for {data.name}")
-        for ln in format_timing_lines(data, stats):
+        for ln in lines:
             rep.line(ln)
         rep.line("=====")
-        rep.data["files"][data.name] = _timing_json(data, stats)
+        rep.data["files"][data.name] = file_json
         datas.append(data)
     if args.plot_dir:
         rep.data["plots"] = [_save(P.plot_timing_comparison(datas), args, "timing_comparison")]
@@ -577,12 +582,11 @@ def timing_histogram(argv=None):
     ap.add_argument("timing")
     ap.add_argument("--bins", type=int, default=50)
     args = ap.parse_args(argv)
-    data = load_timing(args.timing)
-    stats = timing_stats(data)
+    data, lines, rep_json = _timing_summary(args.timing)
     rep = _Report()
-    for ln in format_timing_lines(data, stats):
+    for ln in lines:
         rep.line(ln)
-    rep.data = _timing_json(data, stats)
+    rep.data = rep_json
     if args.plot_dir:
         rep.data["plots"] = [_save(P.plot_timing_histogram(data, args.bins), args,
                                    f"timing_histogram_{data.name}")]
