@@ -2,13 +2,19 @@
 import numpy as np
 
 
-def _frozen(values, expected_len, owner, what):
-    """Contiguous float64 read-only copy of ``values`` with a length check."""
-    arr = np.array(values, dtype=np.float64).reshape(-1)
+def _as_vector(values, expected_len, owner, what):
+    """``values`` as a contiguous 1-D float64 array of ``expected_len`` entries (else a
+    ValueError naming ``owner.what``)."""
+    arr = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(-1))
     if arr.shape[0] != expected_len:
         raise ValueError(f"{owner}.{what}: expected {expected_len} values, got shape "
                          f"{np.shape(values)}")
-    arr = np.ascontiguousarray(arr)
+    return arr
+
+
+def _frozen(values, expected_len, owner, what):
+    """Contiguous float64 read-only copy of ``values`` with a length check."""
+    arr = np.array(_as_vector(values, expected_len, owner, what))
     arr.setflags(write=False)
     return arr
 
@@ -61,6 +67,10 @@ class Type:
     def update(self, dx):
         """Apply an error-state correction ``dx`` (length ``size``)."""
         raise NotImplementedError
+
+    def _checked(self, new_value, what):
+        """``new_value`` as a 1-D float64 array of this variable's value length."""
+        return _as_vector(new_value, self._value_len, type(self).__name__, what)
 
     def _check_dx(self, dx):
         dx = np.asarray(dx, dtype=np.float64).reshape(-1)

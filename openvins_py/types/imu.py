@@ -35,14 +35,8 @@ class IMU(Type):
         self._bg.set_local_id(new_id + 9 if ok else -1)
         self._ba.set_local_id(new_id + 12 if ok else -1)
 
-    def _split(self, new_value, what):
-        v = np.asarray(new_value, dtype=np.float64).reshape(-1)
-        if v.shape[0] != 16:
-            raise ValueError(f"IMU.{what}: expected 16 values, got shape {np.shape(new_value)}")
-        return v
-
     def set_value(self, new_value):
-        v = self._split(new_value, "set_value")
+        v = self._checked(new_value, "set_value")
         self._pose.set_value(v[0:7])
         self._v.set_value(v[7:10])
         self._bg.set_value(v[10:13])
@@ -50,7 +44,7 @@ class IMU(Type):
         self._sync_value()
 
     def set_fej(self, new_value):
-        v = self._split(new_value, "set_fej")
+        v = self._checked(new_value, "set_fej")
         self._pose.set_fej(v[0:7])
         self._v.set_fej(v[7:10])
         self._bg.set_fej(v[10:13])

@@ -14,20 +14,12 @@ class JPLQuat(Type):
         self.set_fej(np.array([0.0, 0.0, 0.0, 1.0]))
 
     def set_value(self, new_value):
-        q = np.asarray(new_value, dtype=np.float64).reshape(-1)
-        if q.shape[0] != 4:
-            raise ValueError(f"JPLQuat.set_value: expected 4 values, got shape {np.shape(new_value)}")
-        q = quat_normalize(np.ascontiguousarray(q))
-        super().set_value(q)
+        super().set_value(quat_normalize(self._checked(new_value, "set_value")))
         self._R = quat_2_rot(self._value)
         self._R.setflags(write=False)
 
     def set_fej(self, new_value):
-        q = np.asarray(new_value, dtype=np.float64).reshape(-1)
-        if q.shape[0] != 4:
-            raise ValueError(f"JPLQuat.set_fej: expected 4 values, got shape {np.shape(new_value)}")
-        q = quat_normalize(np.ascontiguousarray(q))
-        super().set_fej(q)
+        super().set_fej(quat_normalize(self._checked(new_value, "set_fej")))
         self._R_fej = quat_2_rot(self._fej)
         self._R_fej.setflags(write=False)
 

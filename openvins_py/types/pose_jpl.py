@@ -28,17 +28,13 @@ class PoseJPL(Type):
         self._p.set_local_id(new_id + 3 if new_id >= 0 else -1)
 
     def set_value(self, new_value):
-        v = np.asarray(new_value, dtype=np.float64).reshape(-1)
-        if v.shape[0] != 7:
-            raise ValueError(f"PoseJPL.set_value: expected 7 values, got shape {np.shape(new_value)}")
+        v = self._checked(new_value, "set_value")
         self._q.set_value(v[0:4])
         self._p.set_value(v[4:7])
         self._sync_value()
 
     def set_fej(self, new_value):
-        v = np.asarray(new_value, dtype=np.float64).reshape(-1)
-        if v.shape[0] != 7:
-            raise ValueError(f"PoseJPL.set_fej: expected 7 values, got shape {np.shape(new_value)}")
+        v = self._checked(new_value, "set_fej")
         self._q.set_fej(v[0:4])
         self._p.set_fej(v[4:7])
         self._sync_fej()
