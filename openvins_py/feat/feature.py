@@ -123,16 +123,19 @@ class Feature:
                 f"cams={sorted(self.timestamps)}, to_delete={self.to_delete})")
 
     # ------------------------------------------------------------------ public dicts
-    def _materialize(self):
+    def _cleared_public_dicts(self):
+        """The three public dicts (made on first use), emptied for a rebuild."""
         if self._ts_d is None:
             ref = weakref.ref(self)
             self._ts_d = self._new_dict(ref)
             self._uv_d = self._new_dict(ref)
             self._uvn_d = self._new_dict(ref)
-        ts_d, uv_d, uvn_d = self._ts_d, self._uv_d, self._uvn_d
-        dict.clear(ts_d)
-        dict.clear(uv_d)
-        dict.clear(uvn_d)
+        for d in (self._ts_d, self._uv_d, self._uvn_d):
+            dict.clear(d)
+        return self._ts_d, self._uv_d, self._uvn_d
+
+    def _materialize(self):
+        ts_d, uv_d, uvn_d = self._cleared_public_dicts()
         uvl, uvnl = self._uv, self._uvn
         for cam_id, lt in self._t.items():
             dict.__setitem__(ts_d, cam_id, np.array(lt, dtype=np.float64))
@@ -461,17 +464,9 @@ def materialize_features(features):
     UV = np.array(big_uv, dtype=np.float64).reshape(-1, 2)
     UVN = np.array(big_uvn, dtype=np.float64).reshape(-1, 2)
     pos = 0
-    setitem, clear = dict.__setitem__, dict.clear
+    setitem = dict.__setitem__
     for feat in todo:
-        if feat._ts_d is None:
-            ref = weakref.ref(feat)
-            feat._ts_d = feat._new_dict(ref)
-            feat._uv_d = feat._new_dict(ref)
-            feat._uvn_d = feat._new_dict(ref)
-        ts_d, uv_d, uvn_d = feat._ts_d, feat._uv_d, feat._uvn_d
-        clear(ts_d)
-        clear(uv_d)
-        clear(uvn_d)
+        ts_d, uv_d, uvn_d = feat._cleared_public_dicts()
         for cam_id, lt in feat._t.items():
             end = pos + len(lt)
             setitem(ts_d, cam_id, T[pos:end])
