@@ -171,6 +171,16 @@ class TrackBase:
                              f"the previous one {st.timestamp:.9f}")
         return t
 
+    def _stereo_inputs(self, timestamp, img0, img1, cam_id0, cam_id1):
+        """``(t, c0, c1, im0, im1)`` of a stereo pair: distinct camera ids, a timestamp after
+        both cameras' last one, both images validated and equalized."""
+        c0, c1 = int(cam_id0), int(cam_id1)
+        if c0 == c1:
+            raise ValueError(f"{type(self).__name__}.feed_stereo: the two camera ids must differ, got {c0}")
+        t = self._check_time(timestamp, c0)
+        self._check_time(timestamp, c1)
+        return t, c0, c1, self._preprocess(img0, c0), self._preprocess(img1, c1)
+
     def _preprocess(self, img, cam_id):
         """Validate the image (2-D uint8, or BGR converted) and equalize its histogram."""
         img = np.asarray(img)

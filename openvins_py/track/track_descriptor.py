@@ -102,12 +102,7 @@ class TrackDescriptor(TrackBase):
 
     def feed_stereo(self, timestamp, img0, img1, cam_id0, cam_id1):
         """Track a synchronized pair (``cam_id0`` left, ``cam_id1`` right)."""
-        c0, c1 = int(cam_id0), int(cam_id1)
-        if c0 == c1:
-            raise ValueError(f"TrackDescriptor.feed_stereo: the two camera ids must differ, got {c0}")
-        t = self._check_time(timestamp, c0)
-        self._check_time(timestamp, c1)
-        im0, im1 = self._preprocess(img0, c0), self._preprocess(img1, c1)
+        t, c0, c1, im0, im1 = self._stereo_inputs(timestamp, img0, img1, cam_id0, cam_id1)
         uv0, uvn0, desc0 = self._detect_describe(im0, c0)
         uv1, uvn1, desc1 = self._detect_describe(im1, c1)
         s0, s1 = self._robust_match(uvn0, desc0, uvn1, desc1, c0, c1)

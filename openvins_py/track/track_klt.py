@@ -120,12 +120,7 @@ class TrackKLT(TrackBase):
 
     def feed_stereo(self, timestamp, img0, img1, cam_id0, cam_id1):
         """Track a synchronized pair (``cam_id0`` left, ``cam_id1`` right)."""
-        c0, c1 = int(cam_id0), int(cam_id1)
-        if c0 == c1:
-            raise ValueError(f"TrackKLT.feed_stereo: the two camera ids must differ, got {c0}")
-        t = self._check_time(timestamp, c0)
-        self._check_time(timestamp, c1)
-        im0, im1 = self._preprocess(img0, c0), self._preprocess(img1, c1)
+        t, c0, c1, im0, im1 = self._stereo_inputs(timestamp, img0, img1, cam_id0, cam_id1)
         pyr0, pyr1 = self._pyramid(im0), self._pyramid(im1)
         ids0, uv0, uvn0 = self._track_temporal(c0, pyr0)
         ids1, uv1, uvn1 = self._track_temporal(c1, pyr1)
