@@ -27,9 +27,9 @@ from openvins_py.state.options import StateOptions
 from openvins_py.update import representations as rp
 from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, rot_2_quat
-from openvins_py.utils.sensor_calib import CameraCalib, ImuNoises
+from openvins_py.utils.sensor_calib import ImuNoises
 
-from _feature_projection import project_feature
+from _state_test_helpers import project_feature, two_camera_rig
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 # The acceptance case (benchmarks/acceptance_calib.py), first 30 s: udel_gore excites every
@@ -54,15 +54,7 @@ def _calib_state(rng, n_clones=5):
     opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=True,
                         do_calib_camera_intrinsics=True, do_calib_camera_timeoffset=True,
                         num_cameras=2)
-    R0 = _rot([0.02, -0.03, 0.01])
-    cams = [CameraCalib(cam_id=0, model="radtan", intrinsics=np.array([458.0, 457.0, 367.0, 248.0]),
-                        distortion=np.array([-0.28, 0.074, 2e-4, 1.8e-5]),
-                        q_ItoC=rot_2_quat(R0), p_IinC=np.array([0.02, -0.06, 0.01])),
-            CameraCalib(cam_id=1, model="equidistant", resolution=(512, 512),
-                        intrinsics=np.array([190.0, 191.0, 254.0, 256.0]),
-                        distortion=np.array([0.0034, 0.0007, -0.002, 0.0003]),
-                        q_ItoC=rot_2_quat(_rot([-0.03, 0.02, 0.05])),
-                        p_IinC=np.array([-0.09, 0.01, 0.003]))]
+    cams = two_camera_rig()
     st = State(opts, cams, 0.004)
     for k in range(n_clones):
         R = _rot(rng.normal(0, 0.05, 3))

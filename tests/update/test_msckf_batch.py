@@ -18,9 +18,8 @@ from openvins_py.update.options import UpdaterOptions
 from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
 from openvins_py.utils.quat_ops import rot_2_quat
-from openvins_py.utils.sensor_calib import CameraCalib
 
-from _feature_projection import project_feature
+from _state_test_helpers import project_feature, two_camera_rig
 
 
 def _rot(v):
@@ -90,14 +89,7 @@ def test_householder_compression_skips_fat_system_and_rejects_nothing_else():
 def _state(rng, n_clones=6, calib=True, rep="GLOBAL_3D"):
     opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=calib,
                         do_calib_camera_intrinsics=calib, num_cameras=2, feat_rep_msckf=rep)
-    cams = [CameraCalib(cam_id=0, model="radtan", intrinsics=np.array([458.0, 457.0, 367.0, 248.0]),
-                        distortion=np.array([-0.28, 0.074, 2e-4, 1.8e-5]),
-                        q_ItoC=rot_2_quat(_rot([0.02, -0.03, 0.01])), p_IinC=np.array([0.02, -0.06, 0.01])),
-            CameraCalib(cam_id=1, model="equidistant", resolution=(512, 512),
-                        intrinsics=np.array([190.0, 191.0, 254.0, 256.0]),
-                        distortion=np.array([0.0034, 0.0007, -0.002, 0.0003]),
-                        q_ItoC=rot_2_quat(_rot([-0.03, 0.02, 0.05])),
-                        p_IinC=np.array([-0.09, 0.01, 0.003]))]
+    cams = two_camera_rig()
     st = State(opts, cams, 0.0)
     for k in range(n_clones):
         x = np.concatenate([rot_2_quat(_rot(rng.normal(0, 0.05, 3))),

@@ -1,11 +1,29 @@
-"""Shared test helper: a feature track made by projecting a 3D point with a State.
+"""Shared test helpers for States with two cameras: the camera rig and projected tracks.
 
-Importable as ``from _feature_projection import ...`` from any test file: pytest's default
+Importable as ``from _state_test_helpers import ...`` from any test file: pytest's default
 (prepend) import mode puts ``tests/`` on ``sys.path`` when it imports ``tests/conftest.py``.
 """
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from openvins_py.feat.feature import Feature
+from openvins_py.utils.quat_ops import rot_2_quat
+from openvins_py.utils.sensor_calib import CameraCalib
+
+
+def two_camera_rig():
+    """cam0 radtan (EuRoC-like intrinsics) and cam1 equidistant 512x512 (TUM-VI-like), with
+    small extrinsic rotations and offsets."""
+    def rot(v):
+        return Rotation.from_rotvec(v).as_matrix()
+    return [CameraCalib(cam_id=0, model="radtan", intrinsics=np.array([458.0, 457.0, 367.0, 248.0]),
+                        distortion=np.array([-0.28, 0.074, 2e-4, 1.8e-5]),
+                        q_ItoC=rot_2_quat(rot([0.02, -0.03, 0.01])), p_IinC=np.array([0.02, -0.06, 0.01])),
+            CameraCalib(cam_id=1, model="equidistant", resolution=(512, 512),
+                        intrinsics=np.array([190.0, 191.0, 254.0, 256.0]),
+                        distortion=np.array([0.0034, 0.0007, -0.002, 0.0003]),
+                        q_ItoC=rot_2_quat(rot([-0.03, 0.02, 0.05])),
+                        p_IinC=np.array([-0.09, 0.01, 0.003]))]
 
 
 def project_feature(state, feature_id, p_FinG, obs, rng, noise_px=0.5, extra_times_cam0=()):
