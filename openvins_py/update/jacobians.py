@@ -68,6 +68,18 @@ def _num_state_cols(n_clones, n_cams, calib_extrinsics, calib_intrinsics, calib_
 
 
 @njit(cache=True)
+def _point_in_frames(R_GtoI, p_IinG, p_FinG, R_ItoC, p_IinC, d, p_FinI, p_FinC):
+    """Fill ``d = p_FinG - p_IinG``, ``p_FinI = R_GtoI d`` and ``p_FinC = R_ItoC p_FinI + p_IinC``."""
+    for a in range(3):
+        d[a] = p_FinG[a] - p_IinG[a]
+    for a in range(3):
+        p_FinI[a] = R_GtoI[a, 0] * d[0] + R_GtoI[a, 1] * d[1] + R_GtoI[a, 2] * d[2]
+    for a in range(3):
+        p_FinC[a] = R_ItoC[a, 0] * p_FinI[0] + R_ItoC[a, 1] * p_FinI[1] \
+            + R_ItoC[a, 2] * p_FinI[2] + p_IinC[a]
+
+
+@njit(cache=True)
 def feature_jacobian_kernel(rep, lam, bearing, anchor_clone, anchor_cam,
                             R_GtoI, p_IinG, R_GtoI_lin, p_IinG_lin, w_I, v_IinG,
                             obs_clone, obs_cam, uv,
@@ -115,16 +127,9 @@ def feature_jacobian_kernel(rep, lam, bearing, anchor_clone, anchor_cam,
     for i in range(n_obs):
         k = obs_clone[i]
         c = obs_cam[i]
-        Rk = R_GtoI[k]
         Rc = R_ItoC[c]
         # --- residual at the current estimate
-        for a in range(3):
-            d[a] = p_FinG[a] - p_IinG[k, a]
-        for a in range(3):
-            p_FinI[a] = Rk[a, 0] * d[0] + Rk[a, 1] * d[1] + Rk[a, 2] * d[2]
-        for a in range(3):
-            p_FinC[a] = Rc[a, 0] * p_FinI[0] + Rc[a, 1] * p_FinI[1] + Rc[a, 2] * p_FinI[2] \
-                + p_IinC[c, a]
+        _point_in_frames(R_GtoI[k], p_IinG[k], p_FinG, Rc, p_IinC[c], d, p_FinI, p_FinC)
         if not (p_FinC[2] > 0.0):
             all_positive = False
         zn[0] = p_FinC[0] / p_FinC[2]
@@ -136,13 +141,7 @@ def feature_jacobian_kernel(rep, lam, bearing, anchor_clone, anchor_cam,
 
         # --- h_t Jacobians at the linearization (FEJ) pose
         Rk = R_GtoI_lin[k]
-        for a in range(3):
-            d[a] = p_FinG[a] - p_IinG_lin[k, a]
-        for a in range(3):
-            p_FinI[a] = Rk[a, 0] * d[0] + Rk[a, 1] * d[1] + Rk[a, 2] * d[2]
-        for a in range(3):
-            p_FinC[a] = Rc[a, 0] * p_FinI[0] + Rc[a, 1] * p_FinI[1] + Rc[a, 2] * p_FinI[2] \
-                + p_IinC[c, a]
+        _point_in_frames(Rk, p_IinG_lin[k], p_FinG, Rc, p_IinC[c], d, p_FinI, p_FinC)
         iz = 1.0 / p_FinC[2]
         dzn_dpc[0, 0] = iz
         dzn_dpc[0, 2] = -p_FinC[0] * iz * iz
