@@ -2,7 +2,7 @@
 
     python scripts/run_simulation.py CONFIG [--traj FILE] [--seed N] [--out DIR]
                                      [--duration S] [--export DIR] [--set KEY=VALUE ...]
-                                     [--init {groundtruth,static,dynamic}]
+                                     [--init {groundtruth,static,dynamic,oracle}]
 
 Writes the run outputs into ``--out`` (see README "Outputs") and prints one summary line
 ``ATE pos X m ori Y deg | NEES pos A ori B | Z ms/frame``. ``--seed`` replaces
@@ -14,8 +14,10 @@ only the recording is written.
 reading), ``static`` (the static initializer: the platform at rest, then a jerk; use
 ``--set sim_distance_threshold=0`` to keep a stationary start of the trajectory) or ``dynamic``
 (the dynamic initializer while moving, OpenVINS's choice of static/dynamic from the image
-disparity). Default: ``dynamic`` if the config's ``init_dyn_use`` is true, else ``static``.
-The outputs begin at the first initialized image.
+disparity) or ``oracle`` (the config's initializer picks the hand-over time and covariance,
+the filter starts from the true state there: the filter's behaviour after a cold start without
+the initializer's error). Default: ``dynamic`` if the config's ``init_dyn_use`` is true, else
+``static``. The outputs begin at the first initialized image.
 """
 import argparse
 import logging
@@ -41,7 +43,8 @@ def main(argv=None):
     ap.add_argument("--export", help="also write the measurement recording into this folder")
     ap.add_argument("--no-estimate", action="store_true", help="only export the recording")
     ap.add_argument("--init", choices=INIT_MODES, default=None,
-                    help="how the filter starts (default: dynamic if init_dyn_use, else static)")
+                    help="how the filter starts (default: dynamic if init_dyn_use, else static; "
+                         "oracle: the initializer's time and covariance, the true state)")
     add_common_args(ap)
     args = ap.parse_args(argv)
     setup_logging(args.verbose)
@@ -59,7 +62,7 @@ def main(argv=None):
     if args.no_estimate:
         return 0
     init = args.init or ("dynamic" if est_opts.init.init_dyn_use else "static")
-    if init != "groundtruth":  # the saved config says which initializer ran
+    if init in ("static", "dynamic"):  # the saved config says which initializer ran
         est_opts.init.init_dyn_use = init == "dynamic"
     save_config(est_opts, Path(args.out) / "config")
     summary = run_estimator_on_simulation(est_opts, sim, args.out, init=init)

@@ -1,13 +1,18 @@
 """Runs of the estimator on simulated data and on recordings (shared by the command-line
 tools, the experiment sweeps, the benchmarks and the tests)."""
 import copy
+import dataclasses
 from pathlib import Path
+
+import numpy as np
 
 from ..sim.simulator import Simulator
 from .options import ConfigError, load_config, resolve_path, sync_shared_options
-from .runner import interpolated_truth, ns_time, recording_stream, run_stream, simulation_stream
+from .runner import (gauge_transform, interpolated_truth, ns_time, recording_stream, run_stream,
+                     simulation_stream)
+from .vio_manager import VioManager
 
-INIT_MODES = ("groundtruth", "static", "dynamic")
+INIT_MODES = ("groundtruth", "static", "dynamic", "oracle")
 CALIB_SOURCES = ("recording", "config")
 
 
@@ -29,23 +34,59 @@ def build_simulation(config, traj=None, seed=None, duration=None, overrides=None
     return est_opts, sim
 
 
+def true_handover(res, truth_fn):
+    """``res`` with the true IMU state (``truth_fn(t_imu)`` -> 17-vector ``[t, q, p, v, bg, ba]``)
+    at ``res.timestamp`` in place of the estimate. The initializer's covariance is kept but
+    moved into the true frame: its yaw and position gauge is the anchor pose (the oldest clone
+    of a dynamic init), so its position and velocity blocks are rotated by that gauge's yaw
+    (:func:`~openvins_py.core.runner.gauge_transform`); the orientation and bias errors are in
+    the IMU frame and stay. The clone estimates are dropped (the hand-over state is then the
+    exact gauge anchor)."""
+    if res.clone_states:
+        t_a = min(res.clone_states)
+        q_a, p_a = res.clone_states[t_a][0:4], res.clone_states[t_a][4:7]
+    else:
+        t_a, q_a, p_a = res.timestamp, res.imu_state[0:4], res.imu_state[4:7]
+    anchor_true = truth_fn(t_a)
+    Rz, _ = gauge_transform((q_a, p_a), (anchor_true[1:5], anchor_true[5:8]))
+    T = np.eye(15)
+    T[3:6, 3:6] = Rz
+    T[6:9, 6:9] = Rz
+
+    def moved(P):
+        return None if P is None else T @ P @ T.T
+
+    return dataclasses.replace(res, imu_state=np.array(truth_fn(res.timestamp)[1:17], dtype=np.float64),
+                               covariance=moved(res.covariance),
+                               covariance_raw=moved(res.covariance_raw),
+                               clones={}, clone_states={}, clone_covariance=None,
+                               clone_covariance_order=[], method=res.method + "+truth")
+
+
 def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
     """Run the estimator on the simulation; ``init`` is one of :data:`INIT_MODES`
-    (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly)."""
+    (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly). ``oracle``
+    runs the config's initializer (``init_dyn_use`` as given) for the hand-over time and
+    covariance, then starts the filter from the true state at that time with that covariance:
+    it separates the initializer's error from the filter's behaviour after a cold start."""
     if init not in INIT_MODES:
         raise ValueError(f"run_estimator_on_simulation: init must be one of {INIT_MODES}, "
                          f"got {init!r}")
     stream = simulation_stream(sim, est_opts.calib_camimu_dt)
     init_state = None
+    vio = None
     if init == "groundtruth":
         # The true state at the first reading as a recording stores it (evaluated at the exact
         # time, stamped with the ns-rounded one), so recordings start identically.
         init_state = sim.get_state(float(sim.imu_times[0]))
         init_state[0] = float(ns_time(sim.imu_times[0]))
+    elif init == "oracle":
+        vio = VioManager(est_opts)
+        vio.handover_hook = lambda res: true_handover(res, sim.get_state)
     else:
         est_opts.init.init_dyn_use = init == "dynamic"
     return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
-                      out_dir, init_state=init_state)
+                      out_dir, init_state=init_state, vio=vio)
 
 
 def prepare_recording_options(opts, rec, calib="recording"):

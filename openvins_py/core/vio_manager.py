@@ -66,6 +66,9 @@ class VioManager:
         # initializers (used when the run is not started from the true state)
         self.initializer = InertialInitializer(options.init)
         self.init_result = None  # the InitResult the filter started from
+        # callable(InitResult) -> InitResult applied before the hand-over (runs.py's "oracle"
+        # start swaps in the true state there); None: the initializer's result as it is
+        self.handover_hook = None
         self.init_with_clones = INIT_WITH_CLONES
         self._init_log = ("", -np.inf)
         self._init_image_times = []  # camera times of the images seen while waiting
@@ -109,6 +112,8 @@ class VioManager:
                 log.info("initialization waiting at t=%.3f: %s", t, reason)
                 self._init_log = (kind, t)
             return False
+        if self.handover_hook is not None:
+            res = self.handover_hook(res)
         self.initialize_from_result(res)
         v = np.linalg.norm(res.imu_state[7:10])
         log.info("initialized (%s) at t=%.3f (state time %.3f), |v| %.3f m/s, %d clone(s), "

@@ -6,7 +6,7 @@ import pytest
 
 from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
 from openvins_py.core.runner import gauge_transform, simulation_stream
-from openvins_py.core.vio_manager import VioManager
+from openvins_py.core.vio_manager import GT_INIT_STD, VioManager
 from openvins_py.init.inertial_initializer import window_disparity
 from openvins_py.init.metrics import state_errors
 from openvins_py.feat.feature_database import FeatureDatabase
@@ -54,6 +54,27 @@ def test_dynamic_init_starts_the_filter_mid_motion(dynamic_runs):
     assert dyn.ate_pos < max(0.1, 2.0 * gt.ate_pos), (dyn.line(), gt.line())
     assert dyn.ate_ori < 1.0, dyn.line()
     assert 0.1 < dyn.nees_pos < 8.0 and 0.1 < dyn.nees_ori < 8.0, dyn.line()
+
+
+def test_oracle_start_hands_over_the_true_state_with_the_initializers_covariance(tmp_path):
+    est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=2, duration=8.0)
+    summary = run_estimator_on_simulation(est, sim, str(tmp_path), init="oracle")
+    assert summary.error == "" and summary.extra["init_method"] == "dynamic+truth"
+    vio = summary.extra["vio"]
+    res = vio.init_result
+    truth = sim.get_state(res.timestamp)
+    np.testing.assert_allclose(res.imu_state, truth[1:17], atol=1e-12)
+    assert not res.clone_states and res.clone_covariance is None
+    # the hand-over state is its own gauge anchor, and the first output is the truth
+    t_a, q_a, p_a = vio.init_anchor()
+    assert t_a == res.timestamp
+    est_rows = np.loadtxt(tmp_path / "state_estimate.txt")
+    gt_rows = np.loadtxt(tmp_path / "state_groundtruth.txt")
+    np.testing.assert_allclose(est_rows[0, 5:11], gt_rows[0, 5:11], atol=1e-9)
+    # the initializer's (inflated) covariance, not the ground-truth start's small one
+    assert res.covariance[6, 6] > 100 * GT_INIT_STD["vel"] ** 2
+    # a short run from a cold-start covariance: loose bounds
+    assert summary.frames > 20 and summary.ate_pos < 0.2 and summary.ate_ori < 1.0, summary.line()
 
 
 def test_dynamic_init_with_clones_in_the_state(tmp_path, caplog):
