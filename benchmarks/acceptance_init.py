@@ -1,11 +1,15 @@
 #!/usr/bin/env python
 """Acceptance runs of the initializers through the filter (issue "Static and dynamic initialization").
 
-    python benchmarks/acceptance_init.py [--seeds 1 2 3] [--no-static] [--clones] [--out DIR]
+    python benchmarks/acceptance_init.py [--seeds 1 2 3] [--traj FILE] [--config FILE]
+                                         [--no-static] [--clones] [--out DIR] [--set KEY=VALUE ...]
 
-Dynamic: ``udel_gore.txt`` with the workspace's ``rpng_sim`` config, mono, MSCKF only
+Dynamic: ``udel_gore.txt`` (or ``--traj``, e.g. ``tum_corridor1_512_16_okvis.txt``) with the workspace's ``rpng_sim`` config, mono, MSCKF only
 (``max_slam 0``, ``max_msckf_in_update 40``), calibration off; the simulation starts mid-motion
-(``sim_distance_threshold`` 1.1 m). Per seed the same measurements are run twice: from the true
+(``sim_distance_threshold`` 1.1 m). ``--config`` runs another config as it is (no case
+overrides), e.g. the shipped handheld_walk case:
+``--config configs/sim_default/estimator_config.yaml --traj data/trajectories/handheld_walk.txt
+--seeds 0 2 3 --no-static``. Per seed the same measurements are run twice: from the true
 state (``--init groundtruth``) and from the dynamic initializer (``--init dynamic``). Printed:
 ATE (SE(3)-aligned RMSE) and NEES (diagonal, 3 dof, first 5 s after the start skipped; for the
 initializer run the truth is moved onto the initializer's gauge: yaw and position of its first
@@ -50,13 +54,14 @@ CASE = ["max_cameras=1", "use_stereo=false", "max_slam=0", "max_msckf_in_update=
         "calib_imu_intrinsics=false", "calib_imu_g_sensitivity=false"]
 
 
-def run(traj, seed, init, out_dir, duration=None, clones=False, extra=()):
+def run(traj, seed, init, out_dir, duration=None, clones=False, extra=(), config=None):
     from openvins_py.cli.common import parse_overrides
     from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
     import openvins_py.core.vio_manager as vm
     vm.INIT_WITH_CLONES = bool(clones)
-    est, sim = build_simulation(str(CONFIG), str(traj), seed, duration,
-                                parse_overrides(CASE + list(extra)))
+    case = CASE if config is None else []
+    est, sim = build_simulation(str(config or CONFIG), str(traj), seed, duration,
+                                parse_overrides(case + list(extra)))
     summary = run_estimator_on_simulation(est, sim, str(out_dir), init=init)
     return summary, sim
 
@@ -83,6 +88,11 @@ def static_figures(summary, sim):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--traj", default=str(SHARED / "trajectories" / "udel_gore.txt"),
+                    help="trajectory of the dynamic-init runs (default: udel_gore.txt)")
+    ap.add_argument("--config", default=None,
+                    help="estimator config of the dynamic-init runs, used as it is (default: the "
+                         "workspace rpng_sim config with the mono MSCKF case overrides)")
     ap.add_argument("--duration", type=float, default=None, help="shorter runs (debugging)")
     ap.add_argument("--no-static", action="store_true", help="skip the static-init run")
     ap.add_argument("--clones", action="store_true", help="dynamic init adds its clones to the state")
@@ -90,12 +100,16 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="extra config override for the initializer runs (repeatable)")
     args = ap.parse_args(argv)
+    if args.config and not Path(args.config).is_file():
+        sys.exit(f"acceptance_init: --config {args.config}: no such file")
     if not CONFIG.is_file():
         sys.exit(f"acceptance_init: needs the workspace data in {SHARED}")
     warnings.simplefilter("ignore")
     logging.basicConfig(level=logging.WARNING)
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_init_"))
-    traj = SHARED / "trajectories" / "udel_gore.txt"
+    traj = Path(args.traj)
+    if not traj.is_file():
+        sys.exit(f"acceptance_init: --traj {traj}: no such file")
     print(f"# dynamic init on {traj.name} (clones in the state: {args.clones}); outputs in {root}")
     print(f"{'seed':>4} | {'gt ATE m':>8} {'deg':>6} {'NEESp':>6} {'NEESo':>6} | "
           f"{'dyn ATE m':>9} {'deg':>6} {'NEESp':>6} {'NEESo':>6} {'t_init s':>8} | "
@@ -103,9 +117,10 @@ def main(argv=None):
     ok_all = True
     ratios, nees_dyn = [], []
     for seed in args.seeds:
-        gt, _ = run(traj, seed, "groundtruth", root / f"gt_{seed}", args.duration)
+        gt, _ = run(traj, seed, "groundtruth", root / f"gt_{seed}", args.duration,
+                    config=args.config)
         dyn, sim = run(traj, seed, "dynamic", root / f"dyn_{seed}", args.duration, args.clones,
-                       args.set)
+                       args.set, config=args.config)
         t0 = float(sim.imu_times[0])
         t_init = dyn.extra.get("init_time", float("nan")) - t0
         ratio = dyn.ate_pos / gt.ate_pos

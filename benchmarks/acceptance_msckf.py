@@ -1,13 +1,15 @@
 #!/usr/bin/env python
 """Full-length MSCKF acceptance runs (issue "MSCKF visual-inertial odometry on simulated data").
 
-    python benchmarks/acceptance_msckf.py [--seeds 1 2 3] [--fej on off] [--out DIR]
+    python benchmarks/acceptance_msckf.py [--seeds 1 2 3] [--fej on off oc] [--out DIR]
 
 The case: ``udel_gore.txt`` with cam0 of the workspace's ``rpng_sim`` config (mono radtan), its
 noises and rates (IMU 400 Hz, camera 10 Hz, 250 features), ``max_slam 0``,
 ``max_msckf_in_update 40``, ``GLOBAL_3D``, RK4, 11 clones, calibration off. For every FEJ
 setting and seed it runs ``run_simulation`` and prints ATE (SE(3)-aligned RMSE), NEES (diagonal,
-first 5 s skipped) and ms/frame, then the means per FEJ setting. ``--check`` also verifies
+first 5 s skipped) and ms/frame, then the means per FEJ setting (``on``: first-estimate
+Jacobians, ``off``: current ones, ``oc``: ``update_jacobians: oc``, the observability-constrained
+MSCKF update). ``--check`` also verifies
 that ``run_recording`` on an exported recording reproduces the estimate (to 1e-9).
 """
 import argparse
@@ -34,7 +36,8 @@ def run_case(seed, fej, out_dir, export=None, duration=None):
     from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
     cfg = SHARED / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
     traj = SHARED / "trajectories" / "udel_gore.txt"
-    overrides = parse_overrides(CASE + [f"use_fej={'true' if fej else 'false'}"])
+    overrides = parse_overrides(CASE + [f"use_fej={'false' if fej == 'off' else 'true'}",
+                                        f"update_jacobians={'oc' if fej == 'oc' else 'fej'}"])
     est, sim = build_simulation(str(cfg), str(traj), seed, duration, overrides)
     if export:
         from openvins_py.core.options import save_config
@@ -46,7 +49,7 @@ def run_case(seed, fej, out_dir, export=None, duration=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    ap.add_argument("--fej", nargs="+", choices=("on", "off"), default=["on", "off"])
+    ap.add_argument("--fej", nargs="+", choices=("on", "off", "oc"), default=["on", "off"])
     ap.add_argument("--out", default=None, help="keep the run folders here")
     ap.add_argument("--duration", type=float, default=None, help="shorter runs (debugging)")
     ap.add_argument("--check-recording", action="store_true",
@@ -60,7 +63,7 @@ def main(argv=None):
     for fej in args.fej:
         rows = []
         for seed in args.seeds:
-            s = run_case(seed, fej == "on", root / f"fej_{fej}_seed{seed}", duration=args.duration)
+            s = run_case(seed, fej, root / f"fej_{fej}_seed{seed}", duration=args.duration)
             if s.error:
                 print(f"  seed {seed}: stopped early: {s.error}")
             rows.append([s.ate_pos, s.ate_ori, s.nees_pos, s.nees_ori, s.ms_per_frame])
@@ -71,7 +74,7 @@ def main(argv=None):
     if args.check_recording:
         seed = args.seeds[0]
         rec = root / "recording"
-        run_case(seed, True, root / "sim_for_recording", export=str(rec), duration=args.duration)
+        run_case(seed, "on", root / "sim_for_recording", export=str(rec), duration=args.duration)
         cmd = [sys.executable, str(REPO / "scripts" / "run_recording.py"), str(rec / "config" /
                "estimator_config.yaml"), str(rec), "--out", str(root / "from_recording")]
         subprocess.run(cmd, check=True)

@@ -2,13 +2,15 @@
 """Speed benchmark of the estimator on a fixed simulated case: ms/frame per component.
 
     python benchmarks/bench_sim.py [--case rpng_mono|default] [--duration S] [--seed N]
+                                   [--set KEY=VALUE ...]
 
 ``rpng_mono`` is the MSCKF acceptance case (the workspace's rpng_sim cam0, udel_gore.txt, IMU
 400 Hz, camera 10 Hz, 250 features, 11 clones, 40 MSCKF features per update, RK4, FEJ);
 ``default`` is ``configs/sim_default`` on the shipped ``handheld_walk.txt`` (needs nothing
 from outside). The kernels are compiled (or loaded from the cache) in a warm-up run first, so
 the figures are steady-state. Prints mean per-component ms/frame, the 99th percentile of the
-total, the whole-process wall time per frame and the ATE/NEES line.
+total, the whole-process wall time per frame and the ATE/NEES line. ``--set`` overrides
+config keys after the case's own (e.g. ``--set update_jacobians=oc``).
 """
 import argparse
 import os
@@ -49,6 +51,8 @@ def main(argv=None):
     ap.add_argument("--case", choices=("rpng_mono", "default"), default="rpng_mono")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: all)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override after the case's own (repeatable)")
     args = ap.parse_args(argv)
 
     from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
@@ -57,7 +61,7 @@ def main(argv=None):
     from openvins_py.eval.timing import timing_stats
 
     cfg, traj, sets = case_args(args.case)
-    overrides = parse_overrides(sets)
+    overrides = parse_overrides(sets + list(args.set))
     with tempfile.TemporaryDirectory() as tmp:
         # Warm-up: compile or load every kernel once.
         est, sim = build_simulation(cfg, traj, args.seed, 8.0, overrides)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS
+from ..state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, UPDATE_JACOBIANS
 from ..track.options import HISTOGRAM_METHODS
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..utils.sensor_calib import CameraCalib, ImuNoises
@@ -296,6 +296,9 @@ _KEYS = (
     # estimator / state
     _k("verbosity", "verbosity", VERBOSITY_LEVELS, None, "estimator", "log level"),
     _k("use_fej", "state.do_fej", "bool", None, "estimator", "first-estimate Jacobians (consistency)"),
+    _k("update_jacobians", "state.update_jacobians", UPDATE_JACOBIANS, None, "estimator",
+       "with use_fej, MSCKF update Jacobians: fej (at the first estimates) or oc (at the "
+       "current estimates, the first estimates' yaw/position directions projected out)"),
     _k("integration", "state.integration", INTEGRATION_METHODS, None, "estimator",
        "IMU mean integration: discrete, rk4 or analytical"),
     _k("use_stereo", "use_stereo", "bool", None, "estimator",

@@ -10,11 +10,15 @@ FEATURE_REPRESENTATIONS = (
     "ANCHORED_INVERSE_DEPTH_SINGLE",
 )
 INTEGRATION_METHODS = ("discrete", "rk4", "analytical")
+# How the MSCKF update is linearized with use_fej: at the first estimates (OpenVINS), or at the
+# current estimates with the first estimates' unobservable directions projected out ("oc").
+UPDATE_JACOBIANS = ("fej", "oc")
 
 
 @dataclass
 class StateOptions:
     do_fej: bool = True                      # use_fej
+    update_jacobians: str = "fej"            # update_jacobians: fej | oc
     integration: str = "rk4"                 # integration: discrete | rk4 | analytical
     do_calib_camera_pose: bool = False       # calib_cam_extrinsics
     do_calib_camera_intrinsics: bool = False  # calib_cam_intrinsics

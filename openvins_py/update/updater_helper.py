@@ -19,8 +19,40 @@ from .representations import (
 )
 
 
+def unobservable_basis(R_GtoI, p_IinG, num_cols):
+    """``(num_cols, 4)``: the global yaw and the 3 global translations as directions of the
+    error state of the clone columns (``6 k .. 6 k + 5`` = ``[dtheta, dp]`` of clone ``k``;
+    the columns after the clones, calibration, get zeros). With the JPL error
+    ``R = (I - [dtheta]x) R_hat``, a yaw ``d psi`` about the gravity axis ``e_z`` moves a clone by
+    ``dtheta = R_GtoI e_z d psi`` and ``dp = e_z x p d psi``. Scaled arbitrarily per column."""
+    K = R_GtoI.shape[0]
+    N = np.zeros((num_cols, 4))
+    blocks = N[:6 * K].reshape(K, 6, 4)
+    blocks[:, 0:3, 0] = R_GtoI[:, :, 2]          # R_GtoI e_z
+    blocks[:, 3, 0] = -p_IinG[:, 1]              # e_z x p
+    blocks[:, 4, 0] = p_IinG[:, 0]
+    blocks[:, 3:6, 1:4] = np.eye(3)
+    return N
+
+
+def project_out(H, N):
+    """``H (I - N (N^T N)^-1 N^T)``: the smallest change of ``H`` (Frobenius) with ``H N = 0``.
+
+    The observability-constrained update: ``H`` from the current estimates is accurate but
+    sees the yaw of the first estimates (``N``), whose unobservability the FEJ propagation
+    keeps; projecting it out keeps the filter from gaining information along it. The three
+    translations are in ``N`` too (``H`` annihilates them at any linearization point) so that
+    the yaw column is, in effect, taken about the window and not about the global origin: a
+    yaw about a far origin is mostly a translation and the projection would then bend the
+    position columns (and make the scale of the window look observable)."""
+    HN = H @ N
+    return H - HN @ np.linalg.solve(N.T @ N, N.T)
+
+
 class UpdateWindow:
-    def __init__(self, state):
+    def __init__(self, state, current_jacobians=False):
+        """``current_jacobians``: linearize at the current estimates even with FEJ on (the
+        caller then projects out :meth:`unobservable_directions`)."""
         self.state = state
         opts = state.options
         self.times = np.array(list(state.clones_IMU.keys()), dtype=np.float64)
@@ -29,8 +61,12 @@ class UpdateWindow:
         self.R_GtoI = np.ascontiguousarray(np.stack([c.Rot() for c in clones]))
         self.p_IinG = np.ascontiguousarray(np.stack([c.pos() for c in clones]))
         if opts.do_fej:
-            self.R_GtoI_lin = np.ascontiguousarray(np.stack([c.Rot_fej() for c in clones]))
-            self.p_IinG_lin = np.ascontiguousarray(np.stack([c.pos_fej() for c in clones]))
+            self.R_GtoI_fej = np.ascontiguousarray(np.stack([c.Rot_fej() for c in clones]))
+            self.p_IinG_fej = np.ascontiguousarray(np.stack([c.pos_fej() for c in clones]))
+        else:
+            self.R_GtoI_fej, self.p_IinG_fej = self.R_GtoI, self.p_IinG
+        if opts.do_fej and not current_jacobians:
+            self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI_fej, self.p_IinG_fej
         else:
             self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI, self.p_IinG
         self.zeros_K3 = np.zeros((len(clones), 3))
@@ -54,6 +90,11 @@ class UpdateWindow:
                 order.append(state.cam_intrinsics[c])
         self.H_order = order
         self.num_cols = sum(v.size for v in order)
+
+    def unobservable_directions(self):
+        """:func:`unobservable_basis` of the clones' first estimates over the ``H_order``
+        columns (the current estimates with FEJ off)."""
+        return unobservable_basis(self.R_GtoI_fej, self.p_IinG_fej, self.num_cols)
 
     # ------------------------------------------------------------------ geometry
     def clones_cam(self):

@@ -7,7 +7,7 @@ from ..state.state_helper import StateHelper
 from . import kernels as uk
 from .chi2 import CHI2_TABLE_MAX_DOF, chi2_table, chi2_threshold
 from .representations import rep_code
-from .updater_helper import UpdateWindow
+from .updater_helper import UpdateWindow, project_out
 
 
 def chi2_thresholds(max_dof):
@@ -32,6 +32,9 @@ class UpdaterMSCKF:
         All features go through one kernel call (Jacobian, nullspace projection, chi2 gate,
         stacking: ``kernels.msckf_features_stack``); the stacked system is compressed by
         Householder QR, faster than the Givens kernel at every size measured (BENCHMARKS.md).
+        With FEJ and ``update_jacobians: oc`` the Jacobians are taken at the current estimates
+        and the first estimates' yaw/position directions are projected out of the stacked
+        ``H`` (:func:`~openvins_py.update.updater_helper.project_out`).
         """
         stats = {"given": len(features), "triangulated": 0, "chi2_rejected": 0, "used": 0}
         self.last_stats = stats
@@ -47,7 +50,8 @@ class UpdaterMSCKF:
             return
 
         materialize_features(features)  # the triangulation reads the arrays
-        window = UpdateWindow(state)
+        oc = state.options.do_fej and state.options.update_jacobians == "oc"
+        window = UpdateWindow(state, current_jacobians=oc)
         good = [f for f, ok in zip(features, window.triangulate(self.initializer, features)) if ok]
         stats["triangulated"] = len(good)
         if not good:
@@ -71,5 +75,7 @@ class UpdaterMSCKF:
             return
         if H.shape[0] > H.shape[1]:
             H, res = uk.measurement_compress_householder_inplace(H, res)
+        if oc:  # after the compression (Q^T H P = (Q^T H) P), which keeps H's sparsity
+            H = project_out(H, window.unobservable_directions())
         R = sigma2 * np.eye(res.size)
         StateHelper.EKFUpdate(state, window.H_order, H, res, R)

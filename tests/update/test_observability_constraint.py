@@ -1,0 +1,138 @@
+"""The observability-constrained MSCKF update (``update_jacobians: oc``): the unobservable
+directions of the clone window, their projection out of ``H``, and the information the update
+adds along the first estimates' yaw."""
+import numpy as np
+import pytest
+
+from openvins_py.core.options import ConfigError, load_config
+from openvins_py.feat.options import FeatureInitializerOptions
+from openvins_py.update import kernels as kn
+from openvins_py.update import representations as rp
+from openvins_py.update.options import UpdaterOptions
+from openvins_py.update.updater_helper import UpdateWindow, project_out, unobservable_basis
+from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
+from openvins_py.utils.quat_ops import exp_so3, rot_2_quat
+
+from test_msckf_batch import _features, _state
+from pathlib import Path
+
+CONFIG = Path(__file__).resolve().parents[2] / "configs" / "sim_default" / "estimator_config.yaml"
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _moved_estimates(st, rng, dtheta=0.02, dp=0.1):
+    """Clone estimates moved away from their first estimates (as after large updates)."""
+    for c in st.clones_IMU.values():
+        R = exp_so3(rng.normal(0, dtheta, 3)) @ c.Rot()
+        c.set_value(np.concatenate([rot_2_quat(R), c.pos() + rng.normal(0, dp, 3)]))
+
+
+def test_unobservable_basis_is_a_global_yaw_and_translation_of_the_clones():
+    rng = np.random.default_rng(5)
+    R = np.stack([exp_so3(rng.normal(0, 1.0, 3)) for _ in range(4)])
+    p = rng.normal(0, 5.0, (4, 3))
+    N = unobservable_basis(R, p, 4 * 6 + 9)
+    assert N.shape == (33, 4) and np.all(N[24:] == 0.0)
+    # finite yaw of the global frame: p' = Rz p, R_GtoI' = R_GtoI Rz^T
+    a = 1e-6
+    for k in range(4):
+        R2, p2 = R[k] @ _rz(a).T, _rz(a) @ p[k]
+        # JPL error: R2 = (I - [dtheta]x) R  ->  [dtheta]x = I - R2 R^T
+        D = np.eye(3) - R2 @ R[k].T
+        dtheta = np.array([D[2, 1], D[0, 2], D[1, 0]])
+        np.testing.assert_allclose(dtheta / a, N[6 * k:6 * k + 3, 0], atol=1e-6)
+        np.testing.assert_allclose((p2 - p[k]) / a, N[6 * k + 3:6 * k + 6, 0], atol=1e-5)
+        np.testing.assert_array_equal(N[6 * k + 3:6 * k + 6, 1:4], np.eye(3))
+        np.testing.assert_array_equal(N[6 * k:6 * k + 3, 1:4], np.zeros((3, 3)))
+
+
+def test_project_out_is_the_smallest_change_that_annihilates_the_directions():
+    rng = np.random.default_rng(6)
+    H = rng.normal(0, 100.0, (40, 30))
+    N = rng.normal(0, 1.0, (30, 4))
+    Hp = project_out(H, N)
+    assert np.abs(Hp @ N).max() < 1e-10 * np.abs(H).max()
+    # the change lies in the row space of N^T (orthogonal to every vector N annihilates)
+    Q, _ = np.linalg.qr(N, mode="complete")
+    np.testing.assert_allclose((H - Hp) @ Q[:, 4:], 0.0, atol=1e-9)
+    # nothing to do when H N = 0 already
+    H0 = Hp.copy()
+    np.testing.assert_allclose(project_out(H0, N), H0, atol=1e-10)
+
+
+def _stacked_jacobian(st, feats, window):
+    clone_times = np.array(list(st.clones_IMU.keys()))
+    for f in feats:
+        f.clean_old_measurements(clone_times)
+    feats = [f for f in feats if f.num_measurements() >= 2]
+    from openvins_py.feat.feature_initializer import triangulate_features
+    ok = triangulate_features(feats, window.stacked_clones(), FeatureInitializerOptions())
+    good = [f for f, o in zip(feats, ok) if o]
+    code = rp.rep_code(st.options.feat_rep_msckf)
+    offsets, obs_clone, obs_cam, uv = window.observations_batch(good)
+    lam, bearing, a_clone, a_cam = window.representation_batch(good, code)
+    H, _, status = kn.msckf_features_stack(
+        code, lam, bearing, a_clone, a_cam, window.R_GtoI, window.p_IinG, window.R_GtoI_lin,
+        window.p_IinG_lin, window.zeros_K3, offsets, obs_clone, obs_cam, uv, window.R_ItoC,
+        window.p_IinC, window.calib8, window.model_codes, window.calib_ext, window.calib_intr,
+        window.marginal_covariance(), 1.0, 1e9, chi2_thresholds(2 * int(np.diff(offsets).max())))
+    return H
+
+
+@pytest.mark.parametrize("rep", ["GLOBAL_3D", "ANCHORED_MSCKF_INVERSE_DEPTH"])
+def test_jacobians_annihilate_the_directions_of_their_linearization_point(rep):
+    rng = np.random.default_rng(7)
+    st = _state(rng, rep=rep)
+    feats = _features(st, rng)
+    _moved_estimates(st, rng)
+    for current in (False, True):  # at the first estimates / at the current ones
+        window = UpdateWindow(st, current_jacobians=current)
+        H = _stacked_jacobian(st, [f.copy() for f in feats], window)
+        N_lin = unobservable_basis(window.R_GtoI_lin, window.p_IinG_lin, window.num_cols)
+        N_lin /= np.linalg.norm(N_lin, axis=0)
+        assert np.abs(H @ N_lin).max() < 1e-9 * np.abs(H).max()
+        if current:  # the current Jacobians see the first estimates' yaw: it must go
+            N_fej = window.unobservable_directions()
+            N_fej /= np.linalg.norm(N_fej, axis=0)
+            assert np.abs(H @ N_fej[:, 0]).max() > 1e-4 * np.abs(H).max()
+            assert np.abs(project_out(H, N_fej) @ N_fej).max() < 1e-9 * np.abs(H).max()
+
+
+def _yaw_information_gain(mode, do_fej=True):
+    """``n^T (P+^-1 - P^-1) n`` along the first estimates' yaw ``n`` of the clones (zero
+    elsewhere) for one MSCKF update, and ``n^T P^-1 n`` before it."""
+    rng = np.random.default_rng(8)
+    st = _state(rng, calib=False)
+    st.options.do_fej = do_fej
+    st.options.update_jacobians = mode
+    feats = _features(st, rng)
+    _moved_estimates(st, rng)
+    clones = list(st.clones_IMU.values())
+    n = np.zeros(st.Cov.shape[0])
+    N = unobservable_basis(np.stack([c.Rot_fej() for c in clones]),
+                           np.stack([c.pos_fej() for c in clones]), 6 * len(clones))
+    for k, c in enumerate(clones):
+        n[c.id:c.id + 6] = N[6 * k:6 * k + 6, 0]
+    info0 = n @ np.linalg.solve(st.Cov, n)
+    UpdaterMSCKF(UpdaterOptions(chi2_multipler=1e9, sigma_pix=1.0),
+                 FeatureInitializerOptions()).update(st, feats)
+    return n @ np.linalg.solve(st.Cov, n) - info0, info0
+
+
+def test_oc_update_adds_no_information_along_the_first_estimates_yaw():
+    gain_oc, info0 = _yaw_information_gain("oc")
+    gain_fej, _ = _yaw_information_gain("fej")
+    gain_current, _ = _yaw_information_gain("oc", do_fej=False)  # plain EKF
+    assert abs(gain_oc) < 1e-6 * info0 and abs(gain_fej) < 1e-6 * info0
+    assert gain_current > 1e-3 * info0  # without the constraint the yaw looks observable
+
+
+def test_update_jacobians_key_is_checked():
+    opts = load_config(str(CONFIG), overrides={"update_jacobians": "oc"})
+    assert opts.state.update_jacobians == "oc"
+    with pytest.raises(ConfigError, match="update_jacobians"):
+        load_config(str(CONFIG), overrides={"update_jacobians": "first"})
