@@ -23,6 +23,17 @@ stationary stretch followed by motion. Printed: the latency of the initializatio
 true motion start, the roll/pitch error of the initial state, ATE/NEES of the run.
 Pass: latency < 0.5 s, roll/pitch error < 0.5 deg.
 
+EuRoC (``--euroc``, default on when ``../shared/data/euroc_micro`` exists): the static
+initializer (``configs/euroc_mav`` init options) on the real IMU of the V1_01 snippet, fed
+reading by reading until it initializes (the jerk at ~4 s). Printed against the snippet's
+``state_groundtruth_estimate0``: gyroscope bias error, accelerometer bias along gravity, the
+roll/pitch error at the init time, the tilt the ground truth's own horizontal accelerometer
+bias explains (``atan(|b_a,h| / g)``: a static window cannot tell it from tilt), and the angle
+between the estimated gravity direction and the specific force the ground truth predicts at
+rest (``R_GtoI g + b_a``). Pass as the issue words it: roll/pitch error < 0.5 deg, gyro bias
+within 2e-3 rad/s, bias along gravity within 0.02 m/s^2; the specific-force angle is printed as
+the part the initializer is responsible for.
+
 Same runs from the command line, e.g. seed 1:
 
     python scripts/run_simulation.py ../shared/data/openvins_configs/rpng_sim/estimator_config.yaml \\
@@ -85,6 +96,42 @@ def static_figures(summary, sim):
             "tilt_deg": err["grav_deg"]}
 
 
+def euroc_static_figures(mav0):
+    """Figures of the static initializer on the EuRoC snippet ``mav0`` (see the module doc)."""
+    from openvins_py.core.options import load_config
+    from openvins_py.init.static_init import StaticInitializer
+    from openvins_py.utils.quat_ops import quat_2_rot
+    imu = np.loadtxt(mav0 / "imu0" / "data.csv", delimiter=",", skiprows=1)
+    gt = np.loadtxt(mav0 / "state_groundtruth_estimate0" / "data.csv", delimiter=",", skiprows=1)
+    imu[:, 0] *= 1e-9
+    gt[:, 0] *= 1e-9
+    opts = load_config(str(REPO / "configs" / "euroc_mav" / "estimator_config.yaml")).init
+    init = StaticInitializer(opts)
+    rate = 1.0 / np.median(np.diff(imu[:, 0]))
+    res = None
+    for k in range(int(opts.init_window_time * rate), imu.shape[0]):
+        res = init.initialize(imu[:k], wait_for_jerk=True)
+        if res is not None:
+            break
+    if res is None:
+        return None
+    row = gt[np.argmin(np.abs(gt[:, 0] - res.timestamp))]
+    w, x, y, z = row[4:8]
+    R_true = quat_2_rot(np.array([x, y, z, w]))  # Hamilton body->world == JPL q_GtoI
+    R_est = quat_2_rot(res.imu_state[0:4])
+    g_true, g_est = R_true[:, 2], R_est[:, 2]
+    bg_gt, ba_gt = row[11:14], row[14:17]
+    ba_h = ba_gt - g_true * (ba_gt @ g_true)
+    f_pred = 9.81 * g_true + ba_gt  # accelerometer at rest, IMU frame
+    return {"t_init": res.timestamp - imu[0, 0],
+            "tilt_deg": float(np.degrees(np.arccos(np.clip(g_est @ g_true, -1, 1)))),
+            "tilt_from_ba_deg": float(np.degrees(np.arctan(np.linalg.norm(ba_h) / 9.81))),
+            "force_angle_deg": float(np.degrees(np.arccos(np.clip(
+                g_est @ f_pred / np.linalg.norm(f_pred), -1, 1)))),
+            "bg_err": float(np.abs(res.imu_state[10:13] - bg_gt).max()),
+            "ba_along_g_err": float(res.imu_state[13:16] @ g_est - ba_gt @ g_true)}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -94,7 +141,7 @@ def main(argv=None):
                     help="estimator config of the dynamic-init runs, used as it is (default: the "
                          "workspace rpng_sim config with the mono MSCKF case overrides)")
     ap.add_argument("--duration", type=float, default=None, help="shorter runs (debugging)")
-    ap.add_argument("--no-static", action="store_true", help="skip the static-init run")
+    ap.add_argument("--no-static", action="store_true", help="skip the static-init runs")
     ap.add_argument("--clones", action="store_true", help="dynamic init adds its clones to the state")
     ap.add_argument("--out", default=None, help="keep the run folders here")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -154,6 +201,21 @@ def main(argv=None):
             print(f"{seed:>4} | {fig['t_move']:8.2f} {fig['latency']:9.3f} {fig['tilt_deg']:8.3f} | "
                   f"{st.ate_pos:6.3f} {st.ate_ori:6.3f} {st.nees_pos:6.2f} {st.nees_ori:6.2f} | "
                   f"{'yes' if ok else 'NO'}")
+        mav0 = SHARED / "euroc_micro" / "mav0"
+        if mav0.is_dir():
+            e = euroc_static_figures(mav0)
+            print("# static init on the real IMU of euroc_micro (V1_01)")
+            if e is None:
+                print("static init never happened")
+                ok_all = False
+            else:
+                ok = e["tilt_deg"] < 0.5 and e["bg_err"] < 2e-3 and abs(e["ba_along_g_err"]) < 0.02
+                ok_all &= ok
+                print(f"t_init {e['t_init']:.2f} s | roll/pitch error {e['tilt_deg']:.3f} deg "
+                      f"(ground-truth horizontal b_a alone: {e['tilt_from_ba_deg']:.3f} deg) | "
+                      f"vs the ground-truth specific force {e['force_angle_deg']:.3f} deg | "
+                      f"gyro bias error {e['bg_err']:.1e} rad/s | b_a along g error "
+                      f"{e['ba_along_g_err']:+.3f} m/s^2 | pass {'yes' if ok else 'NO'}")
     print(f"# all pass: {ok_all}")
     return 0 if ok_all else 1
 
