@@ -8,7 +8,7 @@
 # ----------------------------------------------------------------------
 verbosity: "INFO"  # log level
 use_fej: true  # first-estimate Jacobians (consistency)
-update_jacobians: oc  # with use_fej, MSCKF update Jacobians: fej (at the first estimates, OpenVINS) or oc (at the current estimates, the first estimates' yaw/position projected out; consistent after a dynamic init)
+update_jacobians: oc  # with use_fej, visual update Jacobians (MSCKF, SLAM): fej (at the first estimates, OpenVINS) or oc (at the current estimates, the first estimates' yaw/position projected out; consistent after a dynamic init)
 integration: "rk4"  # IMU mean integration: discrete, rk4 or analytical
 use_stereo: false  # track stereo constraints between camera pairs (with >= 2 cameras)
 max_cameras: 1  # number of cameras used (cam0..cam{N-1} of the Kalibr file)

@@ -297,8 +297,8 @@ _KEYS = (
     _k("verbosity", "verbosity", VERBOSITY_LEVELS, None, "estimator", "log level"),
     _k("use_fej", "state.do_fej", "bool", None, "estimator", "first-estimate Jacobians (consistency)"),
     _k("update_jacobians", "state.update_jacobians", UPDATE_JACOBIANS, None, "estimator",
-       "with use_fej, MSCKF update Jacobians: fej (at the first estimates) or oc (at the "
-       "current estimates, the first estimates' yaw/position directions projected out)"),
+       "with use_fej, visual update Jacobians (MSCKF, SLAM): fej (at the first estimates) or oc "
+       "(at the current estimates, the first estimates' yaw/position directions projected out)"),
     _k("integration", "state.integration", INTEGRATION_METHODS, None, "estimator",
        "IMU mean integration: discrete, rk4 or analytical"),
     _k("use_stereo", "use_stereo", "bool", None, "estimator",

@@ -10,8 +10,9 @@ FEATURE_REPRESENTATIONS = (
     "ANCHORED_INVERSE_DEPTH_SINGLE",
 )
 INTEGRATION_METHODS = ("discrete", "rk4", "analytical")
-# How the MSCKF update is linearized with use_fej: at the first estimates (OpenVINS), or at the
-# current estimates with the first estimates' unobservable directions projected out ("oc").
+# How the visual updates (MSCKF, SLAM, SLAM delayed init) are linearized with use_fej: at the
+# first estimates (OpenVINS), or at the current estimates with the first estimates' unobservable
+# directions projected out ("oc").
 UPDATE_JACOBIANS = ("fej", "oc")
 
 

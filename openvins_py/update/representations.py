@@ -160,6 +160,13 @@ def _local_point_and_jac(rep, lam, bearing):
     return p, J
 
 
+def local_point_and_jacobian(rep, lam, bearing):
+    """Public :func:`_local_point_and_jac`: the point in the representation's frame (the
+    global frame for the global representations) and ``d p / d lambda``."""
+    return _local_point_and_jac(rep, np.asarray(lam, dtype=np.float64),
+                                np.asarray(bearing, dtype=np.float64))
+
+
 @njit(cache=True)
 def _local_point_to_lambda(rep, p, bearing):
     """Inverse of :func:`_local_point_and_jac` (value only)."""

@@ -13,9 +13,11 @@ from .jacobians import feature_jacobian_kernel
 from .representations import (
     ANCHORED_INVERSE_DEPTH_SINGLE,
     GLOBAL_3D,
+    REP_SIZES,
     bearing_from_global,
     is_anchored,
     lambda_from_global,
+    local_point_and_jacobian,
 )
 
 
@@ -47,6 +49,21 @@ def project_out(H, N):
     position columns (and make the scale of the window look observable)."""
     HN = H @ N
     return H - HN @ np.linalg.solve(N.T @ N, N.T)
+
+
+def landmark_unobservable_rows(rep, lam_fej):
+    """``(rep_size, 4)`` rows of :func:`unobservable_basis` for a SLAM landmark of
+    representation code ``rep`` at its first estimate ``lam_fej``: a global yaw moves a global
+    point by ``e_z x p`` and a translation by ``I`` (mapped through ``d lambda / d p`` for the
+    global inverse depth); an anchored landmark moves with its anchor (zero rows)."""
+    if is_anchored(rep):
+        return np.zeros((REP_SIZES[rep], 4))
+    lam = np.asarray(lam_fej, dtype=np.float64)
+    p, J = local_point_and_jacobian(rep, lam, np.zeros(3))
+    D = np.zeros((3, 4))
+    D[:, 0] = [-p[1], p[0], 0.0]
+    D[:, 1:4] = np.eye(3)
+    return np.linalg.solve(J, D)
 
 
 class UpdateWindow:

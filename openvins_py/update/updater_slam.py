@@ -45,10 +45,24 @@ from .representations import (
     rep_code,
     representation_jacobians,
 )
-from .updater_helper import UpdateWindow
+from .updater_helper import UpdateWindow, landmark_unobservable_rows, project_out
 
 # Smallest anchor-camera depth [m] accepted when re-anchoring a depth-parametrized landmark.
 MIN_ANCHOR_DEPTH = 0.05
+
+
+def _use_oc(state):
+    """The observability-constrained update (``update_jacobians: oc`` with FEJ)."""
+    return state.options.do_fej and state.options.update_jacobians == "oc"
+
+
+def _unobservable(window, landmarks):
+    """:func:`~.updater_helper.unobservable_basis` over ``[window columns | landmarks]`` at the
+    first estimates."""
+    rows = [window.unobservable_directions()]
+    rows += [landmark_unobservable_rows(rep_code(lm.feat_representation), lm.fej)
+             for lm in landmarks]
+    return np.vstack(rows)
 
 
 def _single_to_msckf_lambda(bearing, rho):
@@ -205,7 +219,8 @@ class UpdaterSLAM:
                  and f.featid not in state.features_SLAM]
         if not feats:
             return []
-        window = UpdateWindow(state)
+        oc = _use_oc(state)
+        window = UpdateWindow(state, current_jacobians=oc)
         ok = window.triangulate(self.initializer, feats)
         rep_slam = rep_code(state.options.feat_rep_slam)
         rep_aruco = rep_code(state.options.feat_rep_aruco)
@@ -220,6 +235,9 @@ class UpdaterSLAM:
                 stats["rejected"] += 1
                 continue
             lm, r, H_x, H_f = system
+            if oc:
+                H = project_out(np.hstack([H_x, H_f]), _unobservable(window, [lm]))
+                H_x, H_f = H[:, :H_x.shape[1]], H[:, H_x.shape[1]:]
             opts = self._opts(state, feat.featid)
             R = opts.sigma_pix_sq * np.eye(r.size)
             if StateHelper.initialize(state, lm, window.H_order, H_x, H_f, R, r,
@@ -227,7 +245,7 @@ class UpdaterSLAM:
                 state.features_SLAM[feat.featid] = lm
                 added.append(lm)
                 # The state moved: relinearize the next features at the new estimate.
-                window = UpdateWindow(state)
+                window = UpdateWindow(state, current_jacobians=oc)
             else:
                 stats["rejected"] += 1
         stats["initialized"] = len(added)
@@ -271,8 +289,10 @@ class UpdaterSLAM:
 
     @staticmethod
     def _linearize(window, rep, lam, lam_fej, anchor_clone, anchor_cam, obs_clone, obs_cam, uv):
-        """``(r, H_f, H_x)`` of a landmark: residual at the estimate, Jacobians at the first
-        estimates (FEJ), so that global yaw and translation stay unobservable.
+        """``(r, H_f, H_x)`` of a landmark: residual at the estimate, Jacobians at the
+        window's linearization points: the first estimates (FEJ), so that global yaw and
+        translation stay unobservable, or the current ones (FEJ off, or ``oc``: the caller
+        then projects those directions out).
 
         Clones use their first-estimate poses (as in the MSCKF). A global landmark enters
         the unobservable directions itself, so its Jacobians use its first estimate
@@ -328,7 +348,8 @@ class UpdaterSLAM:
             return
         for f, _ in cand:
             f.to_delete = True
-        window = UpdateWindow(state)
+        oc = _use_oc(state)
+        window = UpdateWindow(state, current_jacobians=oc)
         H, res, R_diag, status = self._stack_landmarks(state, window, cand)
         for (f, lm), st in zip(cand, status.tolist()):
             if st == uk.FEATURE_USED:
@@ -344,6 +365,8 @@ class UpdaterSLAM:
         if H.shape[0] > H.shape[1] and np.all(R_diag == R_diag[0]):
             H, res = uk.measurement_compress_householder_inplace(H, res)
             R_diag = R_diag[:res.size]
+        if oc:  # after the compression, as the MSCKF update
+            H = project_out(H, _unobservable(window, used))
         StateHelper.EKFUpdate(state, order, H, res, np.diag(R_diag))
 
     def landmark_observations(self, window, features):

@@ -136,3 +136,93 @@ def test_update_jacobians_key_is_checked():
     assert opts.state.update_jacobians == "oc"
     with pytest.raises(ConfigError, match="update_jacobians"):
         load_config(str(CONFIG), overrides={"update_jacobians": "first"})
+
+
+# ------------------------------------------------------------------ SLAM landmarks
+from openvins_py.state import StateHelper  # noqa: E402
+from openvins_py.update.updater_helper import landmark_unobservable_rows  # noqa: E402
+
+from test_updater_slam import _feature, _make_state, _updater  # noqa: E402
+
+
+@pytest.mark.parametrize("rep", [rp.GLOBAL_3D, rp.GLOBAL_FULL_INVERSE_DEPTH])
+def test_landmark_rows_are_a_global_yaw_and_translation_of_the_point(rep):
+    p = np.array([1.2, -0.7, 4.0])
+    lam = rp.lambda_from_global(rep, p, np.eye(3), np.zeros(3), np.eye(3), np.zeros(3),
+                                np.zeros(3))
+    N = landmark_unobservable_rows(rep, lam)
+    a = 1e-6
+    moved = [_rz(a) @ p] + [p + a * e for e in np.eye(3)]
+    for j, q in enumerate(moved):
+        lam2 = rp.lambda_from_global(rep, q, np.eye(3), np.zeros(3), np.eye(3), np.zeros(3),
+                                     np.zeros(3))
+        np.testing.assert_allclose((lam2 - lam) / a, N[:, j], atol=1e-5)
+    for anchored in (rp.ANCHORED_3D, rp.ANCHORED_INVERSE_DEPTH_SINGLE):
+        assert not np.any(landmark_unobservable_rows(anchored, np.ones(rp.REP_SIZES[anchored])))
+
+
+def _slam_state(rep, mode, do_fej=True):
+    rng = np.random.default_rng(40 + rep)
+    st = _make_state(rng)
+    st.options.feat_rep_slam = rp.REP_NAMES[rep]
+    st.options.do_fej = do_fej
+    st.options.update_jacobians = mode
+    upd = _updater()
+    pts = [np.array([0.4, -0.2, 4.0]), np.array([-0.5, 0.3, 5.0]), np.array([0.1, 0.5, 3.5])]
+    assert len(upd.delayed_init(st, [_feature(st, rng, 10 + i, p) for i, p in enumerate(pts)])) == 3
+    _moved_estimates(st, rng, dtheta=0.01, dp=0.05)
+    for lm in st.features_SLAM.values():
+        lm.set_value(np.asarray(lm.value) * (1.0 + 0.05 * rng.normal(size=lm.size)))
+    return st, upd, pts, rng
+
+
+def _yaw_vector(st):
+    """The first estimates' yaw over the whole state (clones and landmarks, zero elsewhere)."""
+    n = np.zeros(st.Cov.shape[0])
+    for c in st.clones_IMU.values():
+        n[c.id:c.id + 6] = unobservable_basis(c.Rot_fej()[None], c.pos_fej()[None], 6)[:, 0]
+    for lm in st.features_SLAM.values():
+        n[lm.id:lm.id + lm.size] = landmark_unobservable_rows(
+            rp.rep_code(lm.feat_representation), lm.fej)[:, 0]
+    return n
+
+
+@pytest.mark.parametrize("rep", [rp.GLOBAL_3D, rp.GLOBAL_FULL_INVERSE_DEPTH,
+                                 rp.ANCHORED_MSCKF_INVERSE_DEPTH])
+def test_oc_slam_update_adds_no_information_along_the_first_estimates_yaw(rep):
+    gains = {}
+    for mode, do_fej in (("oc", True), ("fej", True), ("oc", False)):
+        st, upd, pts, rng = _slam_state(rep, mode, do_fej)
+        n = _yaw_vector(st)
+        info0 = n @ np.linalg.solve(st.Cov, n)
+        feats = [_feature(st, rng, 10 + i, p) for i, p in enumerate(pts)]
+        upd.options.chi2_multipler = 1e9  # the moved estimates leave large residuals
+        upd.update(st, feats)
+        assert upd.last_stats["used"] == 3
+        gains[(mode, do_fej)] = (n @ np.linalg.solve(st.Cov, n) - info0) / info0
+    assert abs(gains[("oc", True)]) < 1e-6 and abs(gains[("fej", True)]) < 1e-6
+    assert gains[("oc", False)] > 1e-4  # plain EKF: the yaw looks observable
+
+
+@pytest.mark.parametrize("rep", [rp.GLOBAL_3D, rp.ANCHORED_INVERSE_DEPTH_SINGLE])
+def test_oc_delayed_init_system_annihilates_the_first_estimates_yaw(rep, monkeypatch):
+    seen = []
+    real = StateHelper.initialize
+
+    def spy(state, lm, H_order, H_x, H_f, R, r, mult):
+        seen.append((state, lm, list(H_order), np.hstack([H_x, H_f])))
+        return real(state, lm, H_order, H_x, H_f, R, r, mult)
+
+    monkeypatch.setattr(StateHelper, "initialize", staticmethod(spy))
+    rng = np.random.default_rng(50)
+    st = _make_state(rng)
+    st.options.feat_rep_slam = rp.REP_NAMES[rep]
+    st.options.update_jacobians = "oc"
+    _moved_estimates(st, rng, dtheta=0.01, dp=0.05)
+    assert len(_updater().delayed_init(st, [_feature(st, rng, 3, [0.3, 0.1, 4.5])])) == 1
+    state, lm, order, H = seen[0]
+    n = np.concatenate([unobservable_basis(c.Rot_fej()[None], c.pos_fej()[None], 6)[:, 0]
+                        for c in order] +
+                       [landmark_unobservable_rows(rp.rep_code(lm.feat_representation),
+                                                   lm.fej)[:, 0]])
+    assert np.abs(H @ n).max() < 1e-9 * np.abs(H).max()
