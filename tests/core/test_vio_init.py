@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
-from openvins_py.core.runner import gauge_transform, simulation_stream
+from openvins_py.core.runner import gauge_transform, run_stream, simulation_stream
+from openvins_py.core.runs import true_handover
 from openvins_py.core.vio_manager import GT_INIT_STD, VioManager
 from openvins_py.init.inertial_initializer import window_disparity
 from openvins_py.init.metrics import state_errors
@@ -75,6 +76,32 @@ def test_oracle_start_hands_over_the_true_state_with_the_initializers_covariance
     assert res.covariance[6, 6] > 100 * GT_INIT_STD["vel"] ** 2
     # a short run from a cold-start covariance: loose bounds
     assert summary.frames > 20 and summary.ate_pos < 0.2 and summary.ate_ori < 1.0, summary.line()
+
+
+def test_oracle_start_after_a_static_init_rotates_the_covariance_into_the_true_frame(tmp_path):
+    traj = _rest_then_walk(tmp_path)
+    est, sim = build_simulation(str(CONFIG), str(traj), seed=4, duration=8.0,
+                                overrides={"sim_distance_threshold": 1e-9,
+                                           "init_imu_thresh": 0.12, "init_dyn_use": False})
+    seen = {}
+
+    def hook(res):
+        seen["res"] = res
+        return true_handover(res, sim.get_state)
+
+    vio = VioManager(est)
+    vio.handover_hook = hook
+    summary = run_stream(est, simulation_stream(sim, est.calib_camimu_dt), sim.get_state,
+                         (sim.true_calib_dt, sim.true_cameras), str(tmp_path / "out"), vio=vio)
+    assert summary.error == "" and summary.extra["init_method"] == "static+truth"
+    res, moved = seen["res"], vio.init_result
+    # the static init fixes yaw 0: the true frame is that yaw away; p/v blocks turn with it
+    truth = sim.get_state(res.timestamp)
+    Rz, _ = gauge_transform((res.imu_state[0:4], res.imu_state[4:7]), (truth[1:5], truth[5:8]))
+    np.testing.assert_allclose(moved.covariance[6:9, 6:9], Rz @ res.covariance[6:9, 6:9] @ Rz.T,
+                               atol=1e-15)
+    np.testing.assert_allclose(moved.covariance[0:3, 0:3], res.covariance[0:3, 0:3])
+    np.testing.assert_allclose(moved.imu_state, truth[1:17])
 
 
 def test_dynamic_init_with_clones_in_the_state(tmp_path, caplog):
