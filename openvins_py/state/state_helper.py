@@ -150,8 +150,10 @@ class StateHelper:
 
     @staticmethod
     def _apply_correction(state, dx):
+        if not np.all(np.isfinite(dx)):
+            raise ValueError("EKFUpdate: the state correction is not finite")
         for var in state.variables:
-            var.update(dx[var.id:var.id + var.size])
+            var.update_trusted(dx[var.id:var.id + var.size])
         if state.options.do_calib_camera_intrinsics:
             for cid, intr in state.cam_intrinsics.items():
                 state.cam_intrinsics_cameras[cid].set_value(intr.value)

@@ -68,6 +68,12 @@ class Type:
         """Apply an error-state correction ``dx`` (length ``size``)."""
         raise NotImplementedError
 
+    def update_trusted(self, dx):
+        """:meth:`update` for a correction the filter computed itself (a finite float64 slice
+        of the right length, e.g. from ``StateHelper.EKFUpdate``); subclasses may skip the
+        checks."""
+        self.update(dx)
+
     def _checked(self, new_value, what):
         """``new_value`` as a 1-D float64 array of this variable's value length."""
         return _as_vector(new_value, self._value_len, type(self).__name__, what)

@@ -12,6 +12,12 @@ class Vec(Type):
         dx = self._check_dx(dx)
         self.set_value(self._value + dx)
 
+    def update_trusted(self, dx):
+        # the checked path costs ~10 us per call; an EKF update touches every landmark
+        value = self._value + dx
+        value.setflags(write=False)
+        self._value = value
+
     def clone(self):
         out = Vec(self._size)
         out.set_value(self._value)
