@@ -21,6 +21,13 @@ from .representations import (
 )
 
 
+def uses_oc_update(state):
+    """True for the observability-constrained visual update (``update_jacobians: oc`` with
+    ``use_fej``): Jacobians at the current estimates, :func:`project_out` of the first
+    estimates' unobservable directions."""
+    return bool(state.options.do_fej) and state.options.update_jacobians == "oc"
+
+
 def unobservable_basis(R_GtoI, p_IinG, num_cols):
     """``(num_cols, 4)``: the global yaw and the 3 global translations as directions of the
     error state of the clone columns (``6 k .. 6 k + 5`` = ``[dtheta, dp]`` of clone ``k``;

@@ -7,7 +7,7 @@ from ..state.state_helper import StateHelper
 from . import kernels as uk
 from .chi2 import CHI2_TABLE_MAX_DOF, chi2_table, chi2_threshold
 from .representations import rep_code
-from .updater_helper import UpdateWindow, project_out
+from .updater_helper import UpdateWindow, project_out, uses_oc_update
 
 
 def chi2_thresholds(max_dof):
@@ -50,7 +50,7 @@ class UpdaterMSCKF:
             return
 
         materialize_features(features)  # the triangulation reads the arrays
-        oc = state.options.do_fej and state.options.update_jacobians == "oc"
+        oc = uses_oc_update(state)
         window = UpdateWindow(state, current_jacobians=oc)
         good = [f for f, ok in zip(features, window.triangulate(self.initializer, features)) if ok]
         stats["triangulated"] = len(good)

@@ -45,15 +45,11 @@ from .representations import (
     rep_code,
     representation_jacobians,
 )
-from .updater_helper import UpdateWindow, landmark_unobservable_rows, project_out
+from .updater_helper import (UpdateWindow, landmark_unobservable_rows, project_out,
+                             uses_oc_update)
 
 # Smallest anchor-camera depth [m] accepted when re-anchoring a depth-parametrized landmark.
 MIN_ANCHOR_DEPTH = 0.05
-
-
-def _use_oc(state):
-    """The observability-constrained update (``update_jacobians: oc`` with FEJ)."""
-    return state.options.do_fej and state.options.update_jacobians == "oc"
 
 
 def _unobservable(window, landmarks):
@@ -219,7 +215,7 @@ class UpdaterSLAM:
                  and f.featid not in state.features_SLAM]
         if not feats:
             return []
-        oc = _use_oc(state)
+        oc = uses_oc_update(state)
         window = UpdateWindow(state, current_jacobians=oc)
         ok = window.triangulate(self.initializer, feats)
         rep_slam = rep_code(state.options.feat_rep_slam)
@@ -348,7 +344,7 @@ class UpdaterSLAM:
             return
         for f, _ in cand:
             f.to_delete = True
-        oc = _use_oc(state)
+        oc = uses_oc_update(state)
         window = UpdateWindow(state, current_jacobians=oc)
         H, res, R_diag, status = self._stack_landmarks(state, window, cand)
         for (f, lm), st in zip(cand, status.tolist()):
