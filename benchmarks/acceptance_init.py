@@ -99,12 +99,11 @@ def static_figures(summary, sim):
 def euroc_static_figures(mav0):
     """Figures of the static initializer on the EuRoC snippet ``mav0`` (see the module doc)."""
     from openvins_py.core.options import load_config
+    from openvins_py.datasets.euroc import EurocDataset
     from openvins_py.init.static_init import StaticInitializer
     from openvins_py.utils.quat_ops import quat_2_rot
-    imu = np.loadtxt(mav0 / "imu0" / "data.csv", delimiter=",", skiprows=1)
-    gt = np.loadtxt(mav0 / "state_groundtruth_estimate0" / "data.csv", delimiter=",", skiprows=1)
-    imu[:, 0] *= 1e-9
-    gt[:, 0] *= 1e-9
+    data = EurocDataset(mav0, cameras=[0])
+    imu, gt = data.imu, data.groundtruth
     opts = load_config(str(REPO / "configs" / "euroc_mav" / "estimator_config.yaml")).init
     init = StaticInitializer(opts)
     rate = 1.0 / np.median(np.diff(imu[:, 0]))
@@ -115,12 +114,11 @@ def euroc_static_figures(mav0):
             break
     if res is None:
         return None
-    row = gt[np.argmin(np.abs(gt[:, 0] - res.timestamp))]
-    w, x, y, z = row[4:8]
-    R_true = quat_2_rot(np.array([x, y, z, w]))  # Hamilton body->world == JPL q_GtoI
+    i = int(np.argmin(np.abs(gt.t - res.timestamp)))
+    R_true = quat_2_rot(gt.q_xyzw[i])  # Hamilton body->world == JPL q_GtoI
     R_est = quat_2_rot(res.imu_state[0:4])
     g_true, g_est = R_true[:, 2], R_est[:, 2]
-    bg_gt, ba_gt = row[11:14], row[14:17]
+    bg_gt, ba_gt = gt.bg[i], gt.ba[i]
     ba_h = ba_gt - g_true * (ba_gt @ g_true)
     f_pred = 9.81 * g_true + ba_gt  # accelerometer at rest, IMU frame
     return {"t_init": res.timestamp - imu[0, 0],

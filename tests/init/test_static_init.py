@@ -4,6 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from openvins_py.datasets.euroc import EurocDataset
 from openvins_py.init.options import InitializerOptions
 from openvins_py.init.static_init import StaticInitializer
 from openvins_py.init.synthetic import AnalyticTrajectory, make_scenario
@@ -83,12 +84,9 @@ def test_static_init_without_jerk_and_the_reasons():
 
 
 def _load_euroc():
-    imu = np.loadtxt(EUROC / "imu0" / "data.csv", delimiter=",", skiprows=1, max_rows=3000)
-    gt = np.loadtxt(EUROC / "state_groundtruth_estimate0" / "data.csv", delimiter=",",
-                    skiprows=1, max_rows=300)
-    imu[:, 0] *= 1e-9
-    gt[:, 0] *= 1e-9
-    return imu, gt
+    """The first 15 s of IMU and the ground truth of the snippet (package reader, cam0 only)."""
+    d = EurocDataset(EUROC, cameras=[0])
+    return d.imu[:3000], d.groundtruth
 
 
 @pytest.mark.skipif(not EUROC.exists(), reason="workspace EuRoC snippet not available")
@@ -107,12 +105,10 @@ def test_static_init_on_real_euroc_imu():
         if res is not None:
             break
     assert res is not None, init.reason
-    row = gt[np.argmin(np.abs(gt[:, 0] - res.timestamp))]
-    w, x, y, z = row[4:8]
-    q_GtoI = np.array([x, y, z, w])  # Hamilton body->world == JPL q_GtoI
-    R_true = quat_2_rot(q_GtoI)
+    i = int(np.argmin(np.abs(gt.t - res.timestamp)))
+    R_true = quat_2_rot(gt.q_xyzw[i])  # Hamilton body->world == JPL q_GtoI
     R_est = quat_2_rot(res.imu_state[:4])
-    bw_gt, ba_gt = row[11:14], row[14:17]
+    bw_gt, ba_gt = gt.bg[i], gt.ba[i]
     g_dir = R_true[:, 2]
     ba_h = ba_gt - g_dir * (ba_gt @ g_dir)
     tilt = _tilt_deg(R_est, R_true)
