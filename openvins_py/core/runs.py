@@ -42,11 +42,7 @@ def true_handover(res, truth_fn):
     (:func:`~openvins_py.core.runner.gauge_transform`); the orientation and bias errors are in
     the IMU frame and stay. The clone estimates are dropped (the hand-over state is then the
     exact gauge anchor)."""
-    if res.clone_states:
-        t_a = min(res.clone_states)
-        q_a, p_a = res.clone_states[t_a][0:4], res.clone_states[t_a][4:7]
-    else:
-        t_a, q_a, p_a = res.timestamp, res.imu_state[0:4], res.imu_state[4:7]
+    t_a, q_a, p_a = res.gauge_anchor()
     anchor_true = truth_fn(t_a)
     Rz, _ = gauge_transform((q_a, p_a), (anchor_true[1:5], anchor_true[5:8]))
     T = np.eye(15)

@@ -203,14 +203,7 @@ class VioManager:
         filter was started from the true state. Errors against the truth are taken after
         moving the truth so that this state's yaw and position match (the 4 unobservable
         dofs)."""
-        res = self.init_result
-        if res is None:
-            return None
-        if res.clone_states:
-            t0 = min(res.clone_states)
-            x = res.clone_states[t0]
-            return float(t0), x[0:4].copy(), x[4:7].copy()
-        return float(res.timestamp), res.imu_state[0:4].copy(), res.imu_state[4:7].copy()
+        return None if self.init_result is None else self.init_result.gauge_anchor()
 
     # ------------------------------------------------------------------ measurements
     def _imu_keep_after(self, t):

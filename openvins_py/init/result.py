@@ -36,6 +36,15 @@ class InitResult:
     clone_states: dict = field(default_factory=dict)
     method: str = ""
 
+    def gauge_anchor(self):
+        """``(t_imu, q_GtoI, p_IinG)`` of the state whose yaw and position the initializer
+        fixed: the oldest clone of a dynamic init, else the state itself (static init)."""
+        if self.clone_states:
+            t0 = min(self.clone_states)
+            x = self.clone_states[t0]
+            return float(t0), x[0:4].copy(), x[4:7].copy()
+        return float(self.timestamp), self.imu_state[0:4].copy(), self.imu_state[4:7].copy()
+
     @property
     def q_GtoI(self):
         return self.imu_state[0:4]
