@@ -51,7 +51,7 @@ def true_stretches(sim, still_speed, min_len=1.0):
 def run_variant(est_opts, sim, variant):
     """Run one variant; per-frame arrays ``t`` (true IMU time), ``p`` (estimated position),
     ``zupt`` (ZUPT applied), ``imu_det`` (IMU detector said rest; -1 when not evaluated)."""
-    from openvins_py.core.runner import simulation_stream
+    from openvins_py.runs.streams import simulation_stream
     from openvins_py.core.vio_manager import VioManager
     import copy
 

@@ -28,7 +28,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from ..core.euroc_runner import (INIT_MODES, EurocRunError, open_euroc, prepare_options,
+from ..runs.dataset_run import (INIT_MODES, EurocRunError, open_euroc, prepare_options,
                                  run_euroc)
 from ..core.options import ConfigError, load_config, save_config
 from ..datasets.euroc import EurocError
@@ -107,7 +107,7 @@ def main(argv=None):
 def open_bag(args, opts):
     """The :class:`RosbagDataset` of ``--bag`` with the cameras ``opts`` uses (topics from the
     config, sizes checked against it) and the ``--gt`` ground truth."""
-    from ..core.euroc_runner import num_used_cameras
+    from ..runs.dataset_run import num_used_cameras
     from ..datasets.rosbag import RosbagDataset, camera_topics
     cams = opts.cameras[:num_used_cameras(opts)]
     cam_topics = None

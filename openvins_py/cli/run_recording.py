@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from ..core.options import ConfigError, load_config, save_config
-from ..core.runs import CALIB_SOURCES, prepare_recording_options, run_on_recording
+from ..runs.recording_run import CALIB_SOURCES, prepare_recording_options, run_on_recording
 from ..datasets.recording import RecordingError, load_recording
 from .common import add_common_args, parse_overrides, setup_logging, write_json
 

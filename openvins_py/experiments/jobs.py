@@ -4,7 +4,7 @@
 estimator into the job's run folder (outputs as described in README "Outputs", plus
 ``log.txt`` with everything the run printed and ``job.json`` with its status) and returns the
 job record. It never raises for a failing run: the error text is in the record. The runs
-themselves are ``core.runs`` (simulation, recording) and ``core.euroc_runner``.
+themselves are ``runs.simulation_run``, ``runs.recording_run`` and ``runs.dataset_run``.
 """
 from __future__ import annotations
 
@@ -100,7 +100,7 @@ def _summary_dict(summary):
 
 def _run_simulation(job: Job, out: Path):
     from ..core.options import save_config
-    from ..core.runs import build_simulation, run_estimator_on_simulation
+    from ..runs.simulation_run import build_simulation, run_estimator_on_simulation
     alg, ds = job.algorithm, job.dataset
     est_opts, sim = build_simulation(alg.config, ds.traj, job.seed, ds.duration, alg.overrides)
     kwargs = {}
@@ -115,7 +115,7 @@ def _run_simulation(job: Job, out: Path):
 
 def _run_euroc(job: Job, out: Path):
     import warnings
-    from ..core.euroc_runner import open_euroc, prepare_options, run_euroc
+    from ..runs.dataset_run import open_euroc, prepare_options, run_euroc
     from ..core.options import load_config, save_config
     alg, ds = job.algorithm, job.dataset
     opts = load_config(alg.config, overrides=alg.overrides)
@@ -129,7 +129,7 @@ def _run_euroc(job: Job, out: Path):
 
 def _run_recording(job: Job, out: Path):
     from ..core.options import load_config, save_config
-    from ..core.runs import prepare_recording_options, run_on_recording
+    from ..runs.recording_run import prepare_recording_options, run_on_recording
     from ..datasets.recording import load_recording
     alg, ds = job.algorithm, job.dataset
     opts = load_config(alg.config, overrides=alg.overrides)

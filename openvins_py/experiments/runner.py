@@ -7,7 +7,7 @@ from pathlib import Path
 
 import yaml
 
-from ..core.runner import ate_alignment_mode
+from ..runs.run_loop import ate_alignment_mode
 from ..eval.loaders import EvalInputError, load_trajectory
 from . import backends
 from .evaluate import build_layout, evaluate_errors, timing_latex, timing_summary

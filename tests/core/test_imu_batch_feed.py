@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 
 from openvins_py.cli.run_simulation import build_simulation
-from openvins_py.core.runner import frames_after_imu, ns_time, run_stream, simulation_stream
+from openvins_py.runs.streams import frames_after_imu, ns_time, simulation_stream
+from openvins_py.runs.run_loop import run_stream
 from openvins_py.core.vio_manager import VioManager
 
 REPO = Path(__file__).resolve().parents[2]

@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from openvins_py.cli.common import parse_overrides
 from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
-from openvins_py.core.runner import frames_after_imu
+from openvins_py.runs.streams import frames_after_imu
 from openvins_py.state import Propagator, State, StateHelper
 from openvins_py.state.options import StateOptions
 from openvins_py.update import representations as rp

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
-from openvins_py.core.runner import gauge_transform, run_stream, simulation_stream
-from openvins_py.core.runs import true_handover
+from openvins_py.runs.streams import simulation_stream
+from openvins_py.runs.run_loop import gauge_transform, run_stream
+from openvins_py.runs.simulation_run import true_handover
 from openvins_py.core.vio_manager import GT_INIT_STD, VioManager
 from openvins_py.init.inertial_initializer import window_disparity
 from openvins_py.init.metrics import state_errors

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
-from openvins_py.core.runner import merge_stream, ns_time, run_stream
+from openvins_py.runs.streams import merge_stream, ns_time
+from openvins_py.runs.run_loop import run_stream
 from openvins_py.eval.loaders import load_state, load_state_std, load_timing, load_tum
 
 REPO = Path(__file__).resolve().parents[2]

@@ -375,7 +375,7 @@ def test_options_are_validated():
 # ---------------------------------------------------------------------------- simulation
 def _run_crop(tmp_path, try_zupt, t_from=20.0, t_to=45.0):
     from openvins_py.cli.run_simulation import build_simulation
-    from openvins_py.core.runner import simulation_stream
+    from openvins_py.runs.streams import simulation_stream
     from openvins_py.core.vio_manager import VioManager
 
     rows = np.loadtxt(DATA / "trajectories" / "udel_gore_zupt.txt")

@@ -1,6 +1,6 @@
 """Run the estimator on a EuRoC sequence (ASL folder): images -> tracker -> VioManager.
 
-The loop reuses :func:`openvins_py.core.runner.run_stream` (same outputs, same summary as the
+The loop reuses :func:`openvins_py.runs.run_loop.run_stream` (same outputs, same summary as the
 simulation runs); this module only builds the measurement stream from the dataset (IMU readings
 and front-end tracks, with the tracking time of every frame) and the ground truth.
 
@@ -18,8 +18,9 @@ import numpy as np
 from ..datasets.euroc import EurocDataset, EurocError, read_sensor_yaml
 from ..track import make_tracker
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
-from .runner import interpolated_truth, merge_stream, run_stream
-from .vio_manager import VioManager
+from ..core.vio_manager import VioManager
+from .run_loop import interpolated_truth, run_stream
+from .streams import merge_stream
 
 __all__ = ["EurocRunError", "INIT_MODES", "open_euroc", "euroc_truth", "euroc_frames",
            "euroc_stream", "prepare_options", "run_euroc", "auto_init_available"]

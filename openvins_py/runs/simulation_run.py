@@ -1,19 +1,18 @@
-"""Runs of the estimator on simulated data and on recordings (shared by the command-line
-tools, the experiment sweeps, the benchmarks and the tests)."""
+"""Runs of the estimator on the simulator (shared by the command-line tools, the experiment
+sweeps, the benchmarks and the tests)."""
 import copy
 import dataclasses
 from pathlib import Path
 
 import numpy as np
 
+from ..core.options import load_config, resolve_path, sync_shared_options
+from ..core.vio_manager import VioManager
 from ..sim.simulator import Simulator
-from .options import ConfigError, load_config, resolve_path, sync_shared_options
-from .runner import (gauge_transform, interpolated_truth, ns_time, recording_stream, run_stream,
-                     simulation_stream)
-from .vio_manager import VioManager
+from .run_loop import gauge_transform, run_stream
+from .streams import ns_time, simulation_stream
 
 INIT_MODES = ("groundtruth", "static", "dynamic", "oracle")
-CALIB_SOURCES = ("recording", "config")
 
 
 def build_simulation(config, traj=None, seed=None, duration=None, overrides=None):
@@ -39,7 +38,7 @@ def true_handover(res, truth_fn):
     at ``res.timestamp`` in place of the estimate. The initializer's covariance is kept but
     moved into the true frame: its yaw and position gauge is the anchor pose (the oldest clone
     of a dynamic init), so its position and velocity blocks are rotated by that gauge's yaw
-    (:func:`~openvins_py.core.runner.gauge_transform`); the orientation and bias errors are in
+    (:func:`~openvins_py.runs.run_loop.gauge_transform`); the orientation and bias errors are in
     the IMU frame and stay. The clone estimates are dropped (the hand-over state is then the
     exact gauge anchor)."""
     t_a, q_a, p_a = res.gauge_anchor()
@@ -83,33 +82,3 @@ def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
         est_opts.init.init_dyn_use = init == "dynamic"
     return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
                       out_dir, init_state=init_state, vio=vio)
-
-
-def prepare_recording_options(opts, rec, calib="recording"):
-    """Options for a run on recording ``rec``: its number of cameras and, with
-    ``calib="recording"``, its ``calibration_perturbed.yaml`` as the initial calibration
-    (``"config"`` keeps the config's). Raises ``ConfigError`` when the config has too few
-    cameras."""
-    if calib not in CALIB_SOURCES:
-        raise ValueError(f"prepare_recording_options: calib must be one of {CALIB_SOURCES}")
-    if calib == "recording":
-        opts.cameras = [c.copy() for c in rec.calib_perturbed]
-        for c in opts.cameras:
-            c.timeshift_cam_imu = rec.calib_perturbed_dt
-        opts.calib_camimu_dt = rec.calib_perturbed_dt
-    if len(opts.cameras) < rec.num_cameras:
-        raise ConfigError(f"{rec.path}: the recording has {rec.num_cameras} cameras, the config "
-                          f"{len(opts.cameras)}")
-    opts.cameras = opts.cameras[:rec.num_cameras]
-    opts.max_cameras = rec.num_cameras
-    opts.state.num_cameras = rec.num_cameras
-    sync_shared_options(opts)
-    return opts
-
-
-def run_on_recording(opts, rec, out_dir):
-    """Run the estimator on recording ``rec``, started from its first ground-truth state."""
-    truth = interpolated_truth(rec.gt_states)
-    stream = recording_stream(rec, opts.calib_camimu_dt)
-    return run_stream(opts, stream, truth, (rec.calib_true_dt, rec.calib_true), out_dir,
-                      init_state=truth(float(rec.imu_t[0])))

@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from openvins_py.cli.run_euroc import main
-from openvins_py.core.euroc_runner import (EurocRunError, auto_init_available, euroc_truth,
+from openvins_py.runs.dataset_run import (EurocRunError, auto_init_available, euroc_truth,
                                            open_euroc)
 from openvins_py.core.options import load_config
 from openvins_py.datasets.euroc import EurocError, EurocGroundTruth
@@ -90,7 +90,7 @@ def test_stereo_klt_from_groundtruth_stays_at_rest(tmp_path, capsys):
 
 @needs_data
 def test_mono_window_and_downsampling(tmp_path, capsys, monkeypatch):
-    import openvins_py.core.euroc_runner as euroc_runner
+    import openvins_py.runs.dataset_run as euroc_runner
     make_tracker = euroc_runner.make_tracker
     slow_s = 0.02
 
