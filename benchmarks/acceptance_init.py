@@ -98,7 +98,7 @@ def static_figures(summary, sim):
 
 def euroc_static_figures(mav0):
     """Figures of the static initializer on the EuRoC snippet ``mav0`` (see the module doc)."""
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     from openvins_py.datasets.euroc import EurocDataset
     from openvins_py.init.static_init import StaticInitializer
     from openvins_py.utils.quat_ops import quat_2_rot

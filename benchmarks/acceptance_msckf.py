@@ -40,7 +40,7 @@ def run_case(seed, fej, out_dir, export=None, duration=None):
                                         f"update_jacobians={'oc' if fej == 'oc' else 'fej'}"])
     est, sim = build_simulation(str(cfg), str(traj), seed, duration, overrides)
     if export:
-        from openvins_py.core.options import save_config
+        from openvins_py.core.config import save_config
         sim.write_recording(export)
         save_config(est, Path(export) / "config")
     return run_estimator_on_simulation(est, sim, str(out_dir))

@@ -55,7 +55,7 @@ def _resolve(path, config):
 
 
 def _load(args):
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

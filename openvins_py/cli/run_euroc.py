@@ -30,7 +30,7 @@ from pathlib import Path
 
 from ..runs.dataset_run import (INIT_MODES, EurocRunError, open_euroc, prepare_options,
                                  run_euroc)
-from ..core.options import ConfigError, load_config, save_config
+from ..core.config import ConfigError, load_config, save_config
 from ..datasets.euroc import EurocError
 from ..datasets.rosbag import DEFAULT_IMU_TOPIC
 from .common import add_common_args, parse_overrides, setup_logging, write_json

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.options import ConfigError, load_config, save_config
+from ..core.config import ConfigError, load_config, save_config
 from ..runs.recording_run import CALIB_SOURCES, prepare_recording_options, run_on_recording
 from ..datasets.recording import RecordingError, load_recording
 from .common import add_common_args, parse_overrides, setup_logging, write_json

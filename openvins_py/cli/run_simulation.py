@@ -24,7 +24,7 @@ import logging
 import sys
 from pathlib import Path
 
-from ..core.options import ConfigError, save_config
+from ..core.config import ConfigError, save_config
 from ..runs.simulation_run import INIT_MODES, build_simulation, run_estimator_on_simulation  # noqa: F401
 from ..sim.simulator import SimulationError
 from .common import add_common_args, parse_overrides, setup_logging, write_json

@@ -1,66 +1,8 @@
-"""All estimator options, composed from each layer's option record, and the YAML loader."""
-from dataclasses import dataclass, field
+"""The estimator's options and the config API, re-exported from :mod:`openvins_py.core.config`.
 
-from ..feat.options import FeatureInitializerOptions
-from ..init.options import InitializerOptions
-from ..sim.options import SimOptions
-from ..state.options import StateOptions
-from ..track.options import TrackerOptions
-from ..update.options import UpdaterOptions, ZuptOptions
-from ..utils.sensor_calib import CameraCalib, ImuNoises  # noqa: F401  (CameraCalib re-exported)
-
-
-VERBOSITY_LEVELS = ("ALL", "DEBUG", "INFO", "WARNING", "ERROR", "SILENT")
-
-
-class ConfigError(ValueError):
-    """A configuration problem; the message names the file, the key and (if known) the line."""
-
-
-class ConfigWarning(UserWarning):
-    """A configuration oddity that does not stop loading (unknown key, unsupported option)."""
-
-
-@dataclass
-class VioManagerOptions:
-    verbosity: str = "INFO"                  # verbosity: ALL, DEBUG, INFO, WARNING, ERROR, SILENT
-    state: StateOptions = field(default_factory=StateOptions)
-    imu_noises: ImuNoises = field(default_factory=ImuNoises)
-    cameras: list = field(default_factory=list)  # list[CameraCalib], index = cam id
-    calib_camimu_dt: float = 0.0             # cam0's timeshift_cam_imu (t_imu = t_cam + dt)
-    gravity_mag: float = 9.81                # gravity_mag
-    use_stereo: bool = True                  # use_stereo
-    max_cameras: int = 1                     # max_cameras
-    dt_slam_delay: float = 2.0               # dt_slam_delay [s]
-    calib_imu_intrinsics: bool = False       # calib_imu_intrinsics (accepted, not supported)
-    calib_imu_g_sensitivity: bool = False    # calib_imu_g_sensitivity (accepted, not supported)
-    msckf: UpdaterOptions = field(default_factory=UpdaterOptions)  # up_msckf_*
-    slam: UpdaterOptions = field(default_factory=UpdaterOptions)   # up_slam_*
-    aruco: UpdaterOptions = field(default_factory=UpdaterOptions)  # up_aruco_*
-    zupt: ZuptOptions = field(default_factory=ZuptOptions)
-    init: InitializerOptions = field(default_factory=InitializerOptions)
-    tracker: TrackerOptions = field(default_factory=TrackerOptions)
-    featinit: FeatureInitializerOptions = field(default_factory=FeatureInitializerOptions)
-    sim: SimOptions = field(default_factory=SimOptions)
-    record_timing_information: bool = False  # record_timing_information
-    record_timing_filepath: str = "/tmp/traj_timing.txt"  # record_timing_filepath
-    save_total_state: bool = False           # save_total_state
-    filepath_est: str = "/tmp/ov_estimate.txt"  # filepath_est
-    filepath_std: str = "/tmp/ov_estimate_std.txt"  # filepath_std
-    filepath_gt: str = "/tmp/ov_groundtruth.txt"  # filepath_gt
-    config_path: str = ""                    # the estimator_config.yaml this was loaded from
-
-
-
-# The loader (config_loader.py) imports this module; re-export its API lazily to avoid a cycle.
-_LOADER_API = ("load_config", "save_config", "options_to_dict", "resolve_path", "diff_options",
-               "calibration_to_yaml_dict", "imu_to_yaml_dict", "sync_shared_options", "write_yaml",
-               "config_key_table")
-__all__ = ["VERBOSITY_LEVELS", "ConfigError", "ConfigWarning", "VioManagerOptions", *_LOADER_API]
-
-
-def __getattr__(name):
-    if name in _LOADER_API:
-        from . import config_loader
-        return getattr(config_loader, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+Kept so that ``from openvins_py.core.options import load_config, VioManagerOptions`` keeps
+working; new code imports from ``openvins_py.core.config``. This module only imports the
+package (no cycle: the package never imports this module).
+"""
+from .config import *  # noqa: F401,F403
+from .config import __all__  # noqa: F401

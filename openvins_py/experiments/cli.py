@@ -11,7 +11,7 @@ or the evaluation failed, 2 for a bad experiment file.
 import argparse
 import sys
 
-from ..core.options import ConfigError
+from ..core.config import ConfigError
 from .runner import run_experiment
 from .spec import load_experiment
 

@@ -99,7 +99,7 @@ def _summary_dict(summary):
 
 
 def _run_simulation(job: Job, out: Path):
-    from ..core.options import save_config
+    from ..core.config import save_config
     from ..runs.simulation_run import build_simulation, run_estimator_on_simulation
     alg, ds = job.algorithm, job.dataset
     est_opts, sim = build_simulation(alg.config, ds.traj, job.seed, ds.duration, alg.overrides)
@@ -116,7 +116,7 @@ def _run_simulation(job: Job, out: Path):
 def _run_euroc(job: Job, out: Path):
     import warnings
     from ..runs.dataset_run import open_euroc, prepare_options, run_euroc
-    from ..core.options import load_config, save_config
+    from ..core.config import load_config, save_config
     alg, ds = job.algorithm, job.dataset
     opts = load_config(alg.config, overrides=alg.overrides)
     with warnings.catch_warnings():
@@ -128,7 +128,7 @@ def _run_euroc(job: Job, out: Path):
 
 
 def _run_recording(job: Job, out: Path):
-    from ..core.options import load_config, save_config
+    from ..core.config import load_config, save_config
     from ..runs.recording_run import prepare_recording_options, run_on_recording
     from ..datasets.recording import load_recording
     alg, ds = job.algorithm, job.dataset

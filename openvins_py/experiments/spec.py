@@ -27,8 +27,8 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..core.config_loader import KNOWN_KEYS, MASK_KEY_PATTERN, YamlMapping, describe_value, read_yaml
-from ..core.options import ConfigError
+from ..core.config import KNOWN_KEYS, MASK_KEY_PATTERN, YamlMapping, describe_value, read_yaml
+from ..core.config import ConfigError
 from ..eval.alignment import ALIGN_MODES
 
 DATASET_TYPES = ("simulation", "recording", "euroc")

@@ -1,5 +1,5 @@
 """Runs of the estimator on a recording on disk (``run_recording.py``, experiments)."""
-from ..core.options import ConfigError, sync_shared_options
+from ..core.config import ConfigError, sync_shared_options
 from .run_loop import interpolated_truth, run_stream
 from .streams import recording_stream
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.options import load_config, resolve_path, sync_shared_options
+from ..core.config import load_config, resolve_path, sync_shared_options
 from ..core.vio_manager import VioManager
 from ..sim.simulator import Simulator
 from .run_loop import gauge_transform, run_stream

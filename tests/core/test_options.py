@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from openvins_py.core.options import (
+from openvins_py.core.config import (
     ConfigError, ConfigWarning, VioManagerOptions, calibration_to_yaml_dict, diff_options, load_config,
     options_to_dict, resolve_path, save_config, sync_shared_options,
 )

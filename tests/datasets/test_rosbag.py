@@ -339,7 +339,7 @@ def test_topics_and_sizes_from_the_config(tmp_path):
 
 
 def test_euroc_config_rostopics():
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         opts = load_config(CONFIG)

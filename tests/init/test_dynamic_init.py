@@ -197,7 +197,7 @@ def test_bias_prior_keys_load_from_yaml(tmp_path):
     import re
     import shutil
     from pathlib import Path
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     folder = tmp_path / "cfg"
     shutil.copytree(Path(__file__).resolve().parents[2] / "configs" / "sim_default", folder)
     cfg = folder / "estimator_config.yaml"

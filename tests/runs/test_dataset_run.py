@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from openvins_py.cli.run_euroc import main
 from openvins_py.runs.dataset_run import (EurocRunError, auto_init_available, euroc_truth,
                                            open_euroc)
-from openvins_py.core.options import load_config
+from openvins_py.core.config import load_config
 from openvins_py.datasets.euroc import EurocError, EurocGroundTruth
 
 REPO = Path(__file__).resolve().parents[2]

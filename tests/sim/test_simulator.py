@@ -220,7 +220,7 @@ def test_pixel_noise_has_configured_std():
 
 
 def test_each_camera_sees_num_pts_with_shipped_defaults():
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     opts = load_config(SIM_DEFAULT).sim
     assert opts.num_pts > 0 and opts.cameras
     sim = Simulator(opts, traj_path=HANDHELD, duration=25.0)

@@ -4,7 +4,7 @@ adds along the first estimates' yaw."""
 import numpy as np
 import pytest
 
-from openvins_py.core.options import ConfigError, load_config
+from openvins_py.core.config import ConfigError, load_config
 from openvins_py.feat.options import FeatureInitializerOptions
 from openvins_py.update import kernels as kn
 from openvins_py.update import representations as rp

@@ -1,0 +1,356 @@
+"""The key schema: the single place that knows every configuration key.
+
+For each ``estimator_config.yaml`` key: its type, its range (numbers are always finite), the
+option field(s) it sets (the default is that field's default in :class:`VioManagerOptions`),
+a doc line, and the component that consumes it. The Kalibr file keys are listed here too
+(:data:`KALIBR_IMU_KEYS`, :data:`KALIBR_CAM_KEYS`) with their ranges. ``docs/configuration.md``
+is generated from this module (:mod:`.docs`).
+"""
+import re
+from dataclasses import dataclass
+
+from ...state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, UPDATE_JACOBIANS
+from ...track.options import HISTOGRAM_METHODS
+from .options import VERBOSITY_LEVELS, VioManagerOptions
+from .values import FINITE, Range, ge, gt
+
+IMU_FILE_NAME = "kalibr_imu_chain.yaml"
+IMUCAM_FILE_NAME = "kalibr_imucam_chain.yaml"
+CONFIG_FILE_NAME = "estimator_config.yaml"
+
+# Component consuming the option fields under each prefix of VioManagerOptions.
+_CONSUMERS = {
+    "state": "state/ (State, Propagator, updaters)",
+    "zupt": "update/updater_zupt.py",
+    "init": "init/ (static and dynamic initializers)",
+    "tracker": "track/ (front-end)",
+    "msckf": "update/updater_msckf.py",
+    "slam": "update/updater_slam.py",
+    "aruco": "update/updater_slam.py (ArUco tags)",
+    "featinit": "feat/feature_initializer.py",
+    "sim": "sim/simulator.py",
+}
+
+
+@dataclass(frozen=True)
+class Key:
+    """One ``estimator_config.yaml`` key."""
+    name: str
+    targets: tuple   # attribute paths inside VioManagerOptions, e.g. "state.max_clone_size"
+    kind: object     # "bool" | "int" | "float" | "str" | "vec3" | tuple of allowed strings
+    range: Range     # for numbers (int, float, vec3 elements); None for other kinds
+    group: str
+    doc: str
+    consumer: str
+
+    @property
+    def default(self):
+        """The value an absent key keeps (the option field's default)."""
+        return get_attr(VioManagerOptions(), self.targets[0])
+
+
+def _k(name, targets, kind, rng, group, doc, consumer=None):
+    targets = (targets,) if isinstance(targets, str) else tuple(targets)
+    if kind in ("int", "float", "vec3") and rng is None:
+        rng = FINITE
+    if consumer is None:
+        head = targets[0].split(".")[0]
+        consumer = _CONSUMERS.get(head, "core/vio_manager.py")
+    return Key(name, targets, kind, rng, group, doc, consumer)
+
+
+_POS, _NONNEG = gt(0), ge(0)
+_OUTPUT = "runs/ (output writers)"
+_LOADERS = "datasets/ loaders (recording, EuRoC/TUM-VI, ROS bag)"
+
+KEYS = (
+    # estimator / state
+    _k("verbosity", "verbosity", VERBOSITY_LEVELS, None, "estimator", "log level"),
+    _k("use_fej", "state.do_fej", "bool", None, "estimator", "first-estimate Jacobians (consistency)"),
+    _k("update_jacobians", "state.update_jacobians", UPDATE_JACOBIANS, None, "estimator",
+       "with use_fej, how the visual updates (MSCKF, SLAM landmarks, their delayed initialization) are "
+       "linearized: fej at the first estimates (OpenVINS), oc at the current estimates with the first "
+       "estimates' unobservable directions (global yaw, position) projected out of H "
+       "(observability-constrained update; the shipped simulation configs use it)"),
+    _k("integration", "state.integration", INTEGRATION_METHODS, None, "estimator",
+       "IMU mean integration: discrete, rk4 or analytical"),
+    _k("use_stereo", "use_stereo", "bool", None, "estimator",
+       "track stereo constraints between camera pairs (with >= 2 cameras)",
+       consumer="core/vio_manager.py, track/, sim/"),
+    _k("max_cameras", ("max_cameras", "state.num_cameras"), "int", ge(1, 16), "estimator",
+       "number of cameras used (cam0..cam{N-1} of the Kalibr file)", consumer="core/vio_manager.py, state/, sim/"),
+    _k("calib_cam_extrinsics", "state.do_calib_camera_pose", "bool", None, "estimator",
+       "estimate camera-IMU extrinsics online"),
+    _k("calib_cam_intrinsics", "state.do_calib_camera_intrinsics", "bool", None, "estimator",
+       "estimate focal, center and distortion online"),
+    _k("calib_cam_timeoffset", "state.do_calib_camera_timeoffset", "bool", None, "estimator",
+       "estimate the camera-IMU time offset online"),
+    _k("calib_imu_intrinsics", "calib_imu_intrinsics", "bool", None, "estimator",
+       "IMU intrinsics calibration (accepted, not supported: ignored)", consumer="(ignored)"),
+    _k("calib_imu_g_sensitivity", "calib_imu_g_sensitivity", "bool", None, "estimator",
+       "gyroscope g-sensitivity calibration (accepted, not supported: ignored)", consumer="(ignored)"),
+    _k("max_clones", "state.max_clone_size", "int", ge(2), "estimator",
+       "clones in the sliding window"),
+    _k("max_slam", "state.max_slam_features", "int", _NONNEG, "estimator",
+       "SLAM landmarks kept in the state (0: MSCKF only)"),
+    _k("max_slam_in_update", "state.max_slam_in_update", "int", ge(1), "estimator",
+       "SLAM features per update batch"),
+    _k("max_msckf_in_update", "state.max_msckf_in_update", "int", ge(1), "estimator",
+       "MSCKF features used per update"),
+    _k("dt_slam_delay", "dt_slam_delay", "float", _NONNEG, "estimator",
+       "seconds after initialization before SLAM features are added"),
+    _k("gravity_mag", "gravity_mag", "float", _POS, "estimator", "gravity magnitude [m/s^2]",
+       consumer="core/vio_manager.py, init/, sim/"),
+    _k("feat_rep_msckf", "state.feat_rep_msckf", FEATURE_REPRESENTATIONS, None, "estimator",
+       "MSCKF feature representation"),
+    _k("feat_rep_slam", "state.feat_rep_slam", FEATURE_REPRESENTATIONS, None, "estimator",
+       "SLAM feature representation"),
+    _k("feat_rep_aruco", "state.feat_rep_aruco", FEATURE_REPRESENTATIONS, None, "estimator",
+       "ArUco feature representation"),
+    # IMU reading ranges (input validation)
+    _k("imu_max_gyro", "imu_max_gyro", "float", gt(0, 1000.0), "inputs",
+       "largest credible angular rate on any axis [rad/s]; an IMU reading beyond it (or not finite) is "
+       "refused with its file and line (35 rad/s = 2000 deg/s covers consumer and tactical IMUs)",
+       consumer=_LOADERS),
+    _k("imu_max_accel", "imu_max_accel", "float", gt(0, 10000.0), "inputs",
+       "largest credible specific force on any axis [m/s^2]; an IMU reading beyond it (or not finite) is "
+       "refused with its file and line (160 m/s^2 = 16 g covers consumer and tactical IMUs)",
+       consumer=_LOADERS),
+    # priors of the calibration states
+    _k("prior_std_ext_ori", "state.prior_std_ext_ori", "float", gt(0, 3.2), "priors",
+       "initial std of the camera-IMU rotation [rad]"),
+    _k("prior_std_ext_pos", "state.prior_std_ext_pos", "float", _POS, "priors",
+       "initial std of the camera-IMU position [m]"),
+    _k("prior_std_focal_center", "state.prior_std_focal_center", "float", _POS, "priors",
+       "initial std of focal lengths and center [px]"),
+    _k("prior_std_distortion", "state.prior_std_distortion", "float", _POS, "priors",
+       "initial std of the distortion coefficients"),
+    _k("prior_std_timeoffset", "state.prior_std_timeoffset", "float", _POS, "priors",
+       "initial std of the camera-IMU time offset [s]"),
+    # zero-velocity update
+    _k("try_zupt", "zupt.try_zupt", "bool", None, "zupt", "try zero-velocity updates"),
+    _k("zupt_chi2_multipler", "zupt.zupt_chi2_multipler", "float", _NONNEG, "zupt",
+       "chi2 multiplier of the IMU-based test (0: disparity only)"),
+    _k("zupt_max_velocity", "zupt.zupt_max_velocity", "float", _POS, "zupt",
+       "max estimated speed for a ZUPT [m/s]"),
+    _k("zupt_noise_multiplier", "zupt.zupt_noise_multiplier", "float", _POS, "zupt",
+       "IMU noise inflation in the ZUPT"),
+    _k("zupt_max_disparity", "zupt.zupt_max_disparity", "float", _NONNEG, "zupt",
+       "max mean disparity for a ZUPT [px] (0: IMU only)"),
+    _k("zupt_only_at_beginning", "zupt.zupt_only_at_beginning", "bool", None, "zupt",
+       "only ZUPT before the platform first moves"),
+    # initialization
+    _k("init_window_time", "init.init_window_time", "float", _POS, "init", "window of IMU/camera data [s]"),
+    _k("init_imu_thresh", "init.init_imu_thresh", "float", _NONNEG, "init",
+       "accelerometer std that marks excitation (a jerk)"),
+    _k("init_max_disparity", "init.init_max_disparity", "float", _NONNEG, "init",
+       "max disparity to call the platform stationary [px]"),
+    _k("init_max_features", "init.init_max_features", "int", _POS, "init", "features tracked for init"),
+    _k("init_dyn_use", "init.init_dyn_use", "bool", None, "init", "use the dynamic initializer"),
+    _k("init_dyn_mle_opt_calib", "init.init_dyn_mle_opt_calib", "bool", None, "init",
+       "optimize calibration in the MLE"),
+    _k("init_dyn_mle_max_iter", "init.init_dyn_mle_max_iter", "int", _NONNEG, "init",
+       "MLE iterations (0: skip the MLE)"),
+    _k("init_dyn_mle_max_time", "init.init_dyn_mle_max_time", "float", _NONNEG, "init", "MLE time budget [s]"),
+    _k("init_dyn_mle_max_threads", "init.init_dyn_mle_max_threads", "int", ge(1), "init", "MLE threads"),
+    _k("init_dyn_num_pose", "init.init_dyn_num_pose", "int", ge(3), "init",
+       "poses in the window (evenly spaced)"),
+    _k("init_dyn_min_deg", "init.init_dyn_min_deg", "float", ge(0, 180.0), "init",
+       "orientation change needed to try [deg]"),
+    _k("init_dyn_inflation_ori", "init.init_dyn_inflation_ori", "float", _POS, "init",
+       "inflation of the recovered orientation covariance"),
+    _k("init_dyn_inflation_vel", "init.init_dyn_inflation_vel", "float", _POS, "init",
+       "inflation of the recovered velocity covariance"),
+    _k("init_dyn_inflation_bg", "init.init_dyn_inflation_bg", "float", _POS, "init",
+       "inflation of the recovered gyro-bias covariance"),
+    _k("init_dyn_inflation_ba", "init.init_dyn_inflation_ba", "float", _POS, "init",
+       "inflation of the recovered accel-bias covariance"),
+    _k("init_dyn_min_rec_cond", "init.init_dyn_min_rec_cond", "float", ge(0, 1.0), "init",
+       "min reciprocal condition number of the information"),
+    _k("init_dyn_bias_g", "init.init_dyn_bias_g", "vec3", Range(-1.0, 1.0), "init",
+       "initial gyro bias guess [rad/s] (each axis)"),
+    _k("init_dyn_bias_a", "init.init_dyn_bias_a", "vec3", Range(-10.0, 10.0), "init",
+       "initial accel bias guess [m/s^2] (each axis)"),
+    _k("init_dyn_prior_sigma_bg", "init.init_dyn_prior_sigma_bg", "float", _POS, "init",
+       "MLE prior std of the gyro bias around init_dyn_bias_g [rad/s] (not an OpenVINS key: OpenVINS "
+       "hard-codes 0.05)"),
+    _k("init_dyn_prior_sigma_ba", "init.init_dyn_prior_sigma_ba", "float", _POS, "init",
+       "MLE prior std of the accel bias around init_dyn_bias_a [m/s^2] (not an OpenVINS key: OpenVINS "
+       "hard-codes 0.10)"),
+    # output
+    _k("record_timing_information", "record_timing_information", "bool", None, "output",
+       "record per-frame timing", consumer=_OUTPUT),
+    _k("record_timing_filepath", "record_timing_filepath", "str", None, "output", "timing file",
+       consumer=_OUTPUT),
+    _k("save_total_state", "save_total_state", "bool", None, "output",
+       "save the full state, its std and the ground truth", consumer=_OUTPUT),
+    _k("filepath_est", "filepath_est", "str", None, "output", "estimated state file", consumer=_OUTPUT),
+    _k("filepath_std", "filepath_std", "str", None, "output", "state standard deviation file",
+       consumer=_OUTPUT),
+    _k("filepath_gt", "filepath_gt", "str", None, "output", "ground-truth state file", consumer=_OUTPUT),
+    # tracker
+    _k("use_klt", "tracker.use_klt", "bool", None, "tracker", "KLT tracking (false: ORB descriptors)"),
+    _k("num_pts", "tracker.num_pts", "int", _POS, "tracker", "features per camera"),
+    _k("fast_threshold", "tracker.fast_threshold", "int", _POS, "tracker", "FAST detector threshold"),
+    _k("grid_x", "tracker.grid_x", "int", ge(1), "tracker", "extraction grid columns"),
+    _k("grid_y", "tracker.grid_y", "int", ge(1), "tracker", "extraction grid rows"),
+    _k("min_px_dist", "tracker.min_px_dist", "int", _NONNEG, "tracker", "min distance between features [px]"),
+    _k("knn_ratio", "tracker.knn_ratio", "float", gt(0, 1.0), "tracker", "descriptor ratio test threshold"),
+    _k("track_frequency", "tracker.track_frequency", "float", _POS, "tracker", "max tracking rate [Hz]"),
+    _k("downsample_cameras", "tracker.downsample_cameras", "bool", None, "tracker", "halve the images"),
+    _k("num_opencv_threads", "tracker.num_opencv_threads", "int", ge(-1), "tracker",
+       "OpenCV threads (-1 auto, 0-1 serial)"),
+    _k("histogram_method", "tracker.histogram_method", HISTOGRAM_METHODS, None, "tracker",
+       "image equalization: NONE, HISTOGRAM or CLAHE"),
+    _k("use_mask", "tracker.use_mask", "bool", None, "tracker",
+       "apply mask images (mask0, mask1, ... one per camera, required when true; maskK: the mask image of "
+       "camera K, relative to the config folder)"),
+    _k("use_aruco", "tracker.use_aruco", "bool", None, "tracker", "track ArUco tags"),
+    _k("num_aruco", ("tracker.num_aruco", "state.max_aruco_features"), "int", _NONNEG, "tracker",
+       "max ArUco tag id"),
+    _k("downsize_aruco", "tracker.downsize_aruco", "bool", None, "tracker", "detect tags on half images"),
+    # updaters
+    _k("up_msckf_sigma_px", "msckf.sigma_pix", "float", _POS, "updaters", "MSCKF pixel noise std [px]",
+       consumer="update/updater_msckf.py, init/, sim/"),
+    _k("up_msckf_chi2_multipler", "msckf.chi2_multipler", "float", _POS, "updaters",
+       "MSCKF chi2 threshold multiplier"),
+    _k("up_slam_sigma_px", "slam.sigma_pix", "float", _POS, "updaters", "SLAM pixel noise std [px]"),
+    _k("up_slam_chi2_multipler", "slam.chi2_multipler", "float", _POS, "updaters",
+       "SLAM chi2 threshold multiplier"),
+    _k("up_aruco_sigma_px", "aruco.sigma_pix", "float", _POS, "updaters", "ArUco pixel noise std [px]"),
+    _k("up_aruco_chi2_multipler", "aruco.chi2_multipler", "float", _POS, "updaters",
+       "ArUco chi2 threshold multiplier"),
+    # feature triangulation
+    _k("fi_triangulate_1d", "featinit.triangulate_1d", "bool", None, "featinit",
+       "depth-only triangulation along the anchor bearing"),
+    _k("fi_refine_features", "featinit.refine_features", "bool", None, "featinit",
+       "Levenberg-Marquardt refinement after triangulation"),
+    _k("fi_max_runs", "featinit.max_runs", "int", _NONNEG, "featinit", "max refinement iterations"),
+    _k("fi_init_lamda", "featinit.init_lamda", "float", _POS, "featinit", "initial LM damping"),
+    _k("fi_max_lamda", "featinit.max_lamda", "float", _POS, "featinit", "max LM damping"),
+    _k("fi_min_dx", "featinit.min_dx", "float", _POS, "featinit", "stop when the step is smaller"),
+    _k("fi_min_dcost", "featinit.min_dcost", "float", _POS, "featinit", "stop when the cost drops less"),
+    _k("fi_lam_mult", "featinit.lam_mult", "float", gt(1), "featinit", "LM damping multiplier"),
+    _k("fi_min_dist", "featinit.min_dist", "float", _POS, "featinit", "min feature depth [m]"),
+    _k("fi_max_dist", "featinit.max_dist", "float", _POS, "featinit", "max feature depth [m]"),
+    _k("fi_max_baseline", "featinit.max_baseline", "float", _POS, "featinit", "max depth/baseline ratio"),
+    _k("fi_max_cond_number", "featinit.max_cond_number", "float", _POS, "featinit",
+       "max condition number of the triangulation"),
+    # simulator
+    _k("sim_traj_path", "sim.sim_traj_path", "str", None, "sim",
+       "trajectory to simulate on (relative to the config folder)"),
+    _k("sim_seed_state_init", "sim.sim_seed_state_init", "int", _NONNEG, "sim", "seed of the initial state"),
+    _k("sim_seed_preturb", "sim.sim_seed_preturb", "int", _NONNEG, "sim", "seed of the calibration perturbation"),
+    _k("sim_seed_measurements", "sim.sim_seed_measurements", "int", _NONNEG, "sim",
+       "seed of the measurement noise"),
+    _k("sim_do_perturbation", "sim.sim_do_perturbation", "bool", None, "sim",
+       "perturb the calibration given to the estimator"),
+    _k("sim_distance_threshold", "sim.sim_distance_threshold", "float", _POS, "sim",
+       "distance travelled before the simulation starts [m]"),
+    _k("sim_freq_cam", "sim.sim_freq_cam", "float", _POS, "sim", "camera rate [Hz]"),
+    _k("sim_freq_imu", "sim.sim_freq_imu", "float", _POS, "sim", "IMU rate [Hz]"),
+    _k("sim_min_feature_gen_dist", "sim.sim_min_feature_gen_dist", "float", _POS, "sim",
+       "min distance of generated features [m]"),
+    _k("sim_max_feature_gen_dist", "sim.sim_max_feature_gen_dist", "float", _POS, "sim",
+       "max distance of generated features [m]"),
+    _k("sim_spline_interpolate", "sim.sim_spline_interpolate", "bool", None, "sim",
+       "B-spline through the trajectory poses (false: OpenVINS's approximating spline, control points = the "
+       "resampled poses, so runs compare with OpenVINS's)"),
+)
+KEY_BY_NAME = {k.name: k for k in KEYS}
+FILE_KEYS = ("relative_config_imu", "relative_config_imucam")
+FILE_KEY_DEFAULTS = {"relative_config_imu": IMU_FILE_NAME, "relative_config_imucam": IMUCAM_FILE_NAME}
+FILE_KEY_DOCS = {"relative_config_imu": "IMU noise file, relative to the config folder",
+                 "relative_config_imucam": "camera file, relative to the config folder"}
+# ``mask<cam id>``: the mask image file of a camera (any camera id).
+MASK_KEY_PATTERN = re.compile(r"mask(\d+)")
+# Every key an estimator config may hold (the mask keys listed for cameras 0 and 1, for hints).
+KNOWN_KEYS = tuple(k.name for k in KEYS) + FILE_KEYS + ("mask0", "mask1")
+# Input paths that save_config may make absolute (outputs are left as written).
+INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath")
+# Pairs (lower key, upper key, strict) whose values must be ordered.
+CROSS_CHECKS = (("sim_min_feature_gen_dist", "sim_max_feature_gen_dist", False),
+                ("fi_min_dist", "fi_max_dist", True))
+
+
+# ----------------------------------------------------------------------------------------------
+# Kalibr file keys
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FileKey:
+    """One key of a Kalibr file (``imu0: ...`` or ``camK: ...``)."""
+    name: str
+    kind: str        # "float" | "int" | "str" | "matrix" | "list" | a tuple of allowed strings
+    range: Range     # numbers (each element of a list); None when not a number
+    required: str    # "yes", "no (default ...)" or "one of the two"
+    doc: str
+
+
+# ``T_imu_cam`` / ``T_cam_imu`` translation bound: a camera further than this from its IMU is not
+# mounted on the same rigid body in any real rig (cars: ~2 m).
+MAX_EXTRINSIC_TRANSLATION = 10.0
+# Focal lengths relative to the image size (max of width and height): 0.05 is a > 170 deg fisheye
+# on an equidistant model, 100 a 0.6 deg telescope.
+FOCAL_RANGE_REL = Range(0.05, 100.0)
+
+KALIBR_IMU_KEYS = (
+    FileKey("gyroscope_noise_density", "float", ge(0, 1.0), "yes",
+            "gyro white noise sigma_w [rad/s/sqrt(Hz)]"),
+    FileKey("gyroscope_random_walk", "float", ge(0, 1.0), "yes",
+            "gyro bias random walk sigma_wb [rad/s^2/sqrt(Hz)]"),
+    FileKey("accelerometer_noise_density", "float", ge(0, 10.0), "yes",
+            "accel white noise sigma_a [m/s^2/sqrt(Hz)]"),
+    FileKey("accelerometer_random_walk", "float", ge(0, 10.0), "yes",
+            "accel bias random walk sigma_ab [m/s^3/sqrt(Hz)]"),
+    FileKey("update_rate", "float", gt(0, 100000.0), "no (200)", "IMU rate [Hz]"),
+    FileKey("model", ("kalibr", "calibrated", "rpng"), None, "no", "IMU model (checked, not used)"),
+    FileKey("rostopic", "str", None, "no", "checked, not used"),
+    FileKey("time_offset", "float", Range(-1.0, 1.0), "no", "[s] (checked, not used)"),
+    FileKey("T_i_b", "matrix", FINITE, "no", "4x4 rigid transform (checked, not used)"),
+    FileKey("Tw", "matrix", FINITE, "no", "gyro intrinsics 3x3: not supported, a warning unless identity"),
+    FileKey("Ta", "matrix", FINITE, "no", "accel intrinsics 3x3: not supported, a warning unless identity"),
+    FileKey("Tg", "matrix", FINITE, "no", "g-sensitivity 3x3: not supported, a warning unless zero"),
+    FileKey("R_IMUtoGYRO", "matrix", FINITE, "no", "rotation (orthonormal): not supported, a warning unless identity"),
+    FileKey("R_IMUtoACC", "matrix", FINITE, "no", "rotation (orthonormal): not supported, a warning unless identity"),
+)
+KALIBR_CAM_KEYS = (
+    FileKey("T_imu_cam", "matrix", FINITE, "one of the two",
+            "camera to IMU, 4x4 [R_CtoI, p_CinI] (OpenVINS convention); rotation orthonormal, last row "
+            f"[0, 0, 0, 1], |p_CinI| <= {MAX_EXTRINSIC_TRANSLATION:g} m"),
+    FileKey("T_cam_imu", "matrix", FINITE, "one of the two",
+            "IMU to camera, 4x4 [R_ItoC, p_IinC] (Kalibr camchain output); used directly; same checks"),
+    FileKey("intrinsics", "list", FINITE, "yes",
+            "[fx, fy, cx, cy] [px]: fx, fy in [0.05, 100] x max(width, height); cx in [0, width], "
+            "cy in [0, height]"),
+    FileKey("distortion_model", ("radtan", "equidistant", "fisheye"), None, "yes",
+            "radtan (k1, k2, p1, p2) or equidistant (k1..k4; fisheye is an alias)"),
+    FileKey("distortion_coeffs", "list", Range(-10.0, 10.0), "yes", "4 numbers"),
+    FileKey("resolution", "list", Range(1, 100000), "yes", "[width, height] integers [px]"),
+    FileKey("camera_model", ("pinhole",), None, "no", "must be pinhole (omni and others are rejected)"),
+    FileKey("timeshift_cam_imu", "float", Range(-1.0, 1.0), "no (0)",
+            "[s] t_imu = t_cam + timeshift; cam0's value is the estimator's calib_camimu_dt"),
+    FileKey("rostopic", "str", None, "no", "kept, not used"),
+    FileKey("cam_overlaps", "list", None, "no", "not used"),
+    FileKey("T_cn_cnm1", "matrix", FINITE, "no", "4x4 (checked, not used)"),
+)
+KALIBR_IMU_KEY_BY_NAME = {k.name: k for k in KALIBR_IMU_KEYS}
+KALIBR_CAM_KEY_BY_NAME = {k.name: k for k in KALIBR_CAM_KEYS}
+
+
+def get_attr(obj, path):
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def set_attr(obj, path, value):
+    *head, last = path.split(".")
+    for part in head:
+        obj = getattr(obj, part)
+    setattr(obj, last, value)
+
+
+def config_key_table():
+    """``(group, key, default, doc)`` for every estimator_config.yaml key (for docs and help)."""
+    from .yaml_io import plain
+    return [(k.group, k.name, plain(k.default), k.doc) for k in KEYS]
