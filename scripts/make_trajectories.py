@@ -36,6 +36,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(REPO / "data" / "trajectories"), help="output folder")
     ap.add_argument("--duration", type=float, default=100.0, help="seconds per trajectory")
     ap.add_argument("--rate", type=float, default=20.0, help="pose rate [Hz]")
+    ap.add_argument("--debug", action="store_true", help="show the traceback of an error")
     args = ap.parse_args(argv)
     out = Path(args.out)
     for name, (gen, seed, what) in PROFILES.items():
@@ -52,4 +53,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from openvins_py.utils.cli_guard import run_guarded  # noqa: E402
+    sys.exit(run_guarded("make_trajectories", main, None, (OSError, ValueError)))

@@ -322,6 +322,7 @@ def main(argv=None):
     ap.add_argument("--prior-ba", type=_prior_arg, default=None,
                     help="MLE prior std of the accel bias [m/s^2]: a number or 'sim'; "
                          "default: the config's init_dyn_prior_sigma_ba")
+    ap.add_argument("--debug", action="store_true", help="show the traceback of an error")
     args = ap.parse_args(argv)
     opts, traj = _load(args)
     summary = run_static(args, opts, traj) if args.static else run_dynamic(args, opts, traj)
@@ -331,4 +332,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from openvins_py.cli.common import input_error_types
+    from openvins_py.utils.cli_guard import run_guarded
+    sys.exit(run_guarded("test_dynamic_init", main, None, input_error_types()))

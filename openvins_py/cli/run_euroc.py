@@ -30,13 +30,14 @@ from pathlib import Path
 
 from ..runs.dataset_run import (INIT_MODES, EurocRunError, open_euroc, prepare_options,
                                  run_euroc)
-from ..core.config import ConfigError, load_config, save_config
-from ..datasets.euroc import EurocError
+from ..core.config import load_config, save_config
 from ..datasets.rosbag import DEFAULT_IMU_TOPIC
-from .common import add_common_args, parse_overrides, setup_logging, write_json
+from .common import add_common_args, parse_overrides, run_cli, setup_logging, start_run_folder, summary_numbers
+
+PROG = "run_euroc"
 
 
-def main(argv=None):
+def _body(argv, report):
     ap = argparse.ArgumentParser(prog="run_euroc.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it), e.g. configs/euroc_mav/")
@@ -60,6 +61,7 @@ def main(argv=None):
     config = Path(args.config)
     if config.is_dir():
         config = config / "estimator_config.yaml"
+    start_run_folder(report, args.out, args.json)
     ds = None
     try:
         if args.start is not None and args.end is not None and args.end <= args.start:
@@ -77,12 +79,10 @@ def main(argv=None):
         save_config(opts, Path(args.out) / "config")
         opts = prepare_options(opts)
         summary = run_euroc(opts, ds, args.out, args.start, args.end, args.init)
-    except (ConfigError, EurocError, EurocRunError, FileNotFoundError) as exc:
-        print(f"run_euroc: {exc}", file=sys.stderr)
-        return 2
     finally:
         if args.bag is not None and ds is not None:
             ds.close()
+    report.summary = summary_numbers(summary)
     comps = summary.extra.get("ms_components", {})
     track_ms = comps.get("tracking", float("nan"))
     if summary.extra.get("has_groundtruth") and summary.frames >= 3:
@@ -95,13 +95,16 @@ def main(argv=None):
           f"{summary.extra['cameras']} camera(s)): "
           f"tracking {track_ms:.1f} + filter {summary.ms_per_frame - track_ms:.1f} ms/frame "
           f"(image reading {summary.extra['image_read_ms']:.1f} ms/frame not counted) -> {args.out}")
-    if args.json:
-        write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
     if summary.error:
         print(f"run_euroc: stopped early: {summary.error} (outputs up to then are in {args.out})",
               file=sys.stderr)
         return 1
     return 0
+
+
+def main(argv=None):
+    """Exit status as run_simulation: 0, 1 (stopped at an error), 2 (bad input), 130 / 143."""
+    return run_cli(PROG, _body, argv)
 
 
 def open_bag(args, opts):
@@ -120,7 +123,8 @@ def open_bag(args, opts):
                                     f"got {item!r}")
             cam_topics[int(key)] = topic.strip()
     ds = RosbagDataset(args.bag, args.imu_topic or DEFAULT_IMU_TOPIC, cam_topics,
-                       cameras=cams, groundtruth=args.gt)
+                       cameras=cams, groundtruth=args.gt, imu_max_gyro=opts.imu_max_gyro,
+                       imu_max_accel=opts.imu_max_accel)
     if ds.groundtruth is None and args.init == "groundtruth":
         ds.close()
         raise EurocRunError(f"{args.bag}: a bag has no ground truth: --init groundtruth needs "

@@ -11,13 +11,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.config import ConfigError, load_config, save_config
+from ..core.config import load_config, save_config
+from ..datasets.recording import load_recording
 from ..runs.recording_run import CALIB_SOURCES, prepare_recording_options, run_on_recording
-from ..datasets.recording import RecordingError, load_recording
-from .common import add_common_args, parse_overrides, setup_logging, write_json
+from .common import add_common_args, parse_overrides, run_cli, setup_logging, start_run_folder, summary_numbers
+
+PROG = "run_recording"
 
 
-def main(argv=None):
+def _body(argv, report):
     ap = argparse.ArgumentParser(prog="run_recording.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it)")
@@ -28,26 +30,23 @@ def main(argv=None):
     add_common_args(ap)
     args = ap.parse_args(argv)
     setup_logging(args.verbose)
-    try:
-        opts = load_config(args.config, overrides=parse_overrides(args.set))
-        rec = load_recording(args.recording)
-    except (ConfigError, RecordingError, FileNotFoundError) as exc:
-        print(f"run_recording: {exc}", file=sys.stderr)
-        return 2
-    try:
-        prepare_recording_options(opts, rec, args.calib)
-    except ConfigError as exc:
-        print(f"run_recording: {exc}", file=sys.stderr)
-        return 2
+    start_run_folder(report, args.out, args.json)
+    opts = load_config(args.config, overrides=parse_overrides(args.set))
+    rec = load_recording(args.recording, imu_max_gyro=opts.imu_max_gyro, imu_max_accel=opts.imu_max_accel)
+    prepare_recording_options(opts, rec, args.calib)
     save_config(opts, Path(args.out) / "config")
     summary = run_on_recording(opts, rec, args.out)
+    report.summary = summary_numbers(summary)
     print(summary.line())
-    if args.json:
-        write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
     if summary.error:
         print(f"run_recording: stopped early: {summary.error}", file=sys.stderr)
         return 1
     return 0
+
+
+def main(argv=None):
+    """Exit status as run_simulation: 0, 1 (stopped at an error), 2 (bad input), 130 / 143."""
+    return run_cli(PROG, _body, argv)
 
 
 if __name__ == "__main__":

@@ -24,15 +24,15 @@ import logging
 import sys
 from pathlib import Path
 
-from ..core.config import ConfigError, save_config
+from ..core.config import save_config
 from ..runs.simulation_run import INIT_MODES, build_simulation, run_estimator_on_simulation  # noqa: F401
-from ..sim.simulator import SimulationError
-from .common import add_common_args, parse_overrides, setup_logging, write_json
+from .common import add_common_args, parse_overrides, run_cli, setup_logging, start_run_folder, summary_numbers
 
 log = logging.getLogger("openvins_py")
+PROG = "run_simulation"
 
 
-def main(argv=None):
+def _body(argv, report):
     ap = argparse.ArgumentParser(prog="run_simulation.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help="estimator_config.yaml (Kalibr files beside it)")
@@ -48,12 +48,11 @@ def main(argv=None):
     add_common_args(ap)
     args = ap.parse_args(argv)
     setup_logging(args.verbose)
-    try:
-        est_opts, sim = build_simulation(args.config, args.traj, args.seed, args.duration,
-                                         parse_overrides(args.set))
-    except (ConfigError, SimulationError, FileNotFoundError) as exc:
-        print(f"run_simulation: {exc}", file=sys.stderr)
-        return 2
+    report.json = args.json
+    if not args.no_estimate:
+        start_run_folder(report, args.out, args.json)
+    est_opts, sim = build_simulation(args.config, args.traj, args.seed, args.duration,
+                                     parse_overrides(args.set))
     if args.export:
         sim.write_recording(args.export, info={"config": str(Path(args.config).resolve())})
         save_config(est_opts, Path(args.export) / "config")
@@ -66,17 +65,23 @@ def main(argv=None):
         est_opts.init.init_dyn_use = init == "dynamic"
     save_config(est_opts, Path(args.out) / "config")
     summary = run_estimator_on_simulation(est_opts, sim, args.out, init=init)
+    report.summary = summary_numbers(summary)
     if summary.frames == 0 and init != "groundtruth":
         print(f"run_simulation: the {init} initializer never initialized (see the "
               f"'initialization waiting' log lines)", file=sys.stderr)
     print(summary.line())
-    if args.json:
-        write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
     if summary.error:
         print(f"run_simulation: stopped early: {summary.error} (outputs up to then are in "
               f"{args.out})", file=sys.stderr)
         return 1
     return 0
+
+
+def main(argv=None):
+    """Exit status: 0 done, 1 the run stopped at an error (outputs up to then kept), 2 bad input,
+    130 / 143 interrupted by SIGINT / SIGTERM. ``<out>/summary.json`` and ``--json`` are written
+    on every exit path (with ``status`` and ``error``)."""
+    return run_cli(PROG, _body, argv)
 
 
 if __name__ == "__main__":

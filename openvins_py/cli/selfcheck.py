@@ -5,6 +5,9 @@ import sys
 
 import numpy as np
 
+from ..utils.cli_guard import run_guarded
+from .common import add_debug_arg
+
 
 def check_quaternions(rng, n=200):
     from scipy.spatial.transform import Rotation
@@ -51,9 +54,10 @@ def check_cameras(rng, n=2000):
     return worst
 
 
-def main(argv=None):
+def _body(argv):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seed", type=int, default=0, help="seed of the random test points")
+    add_debug_arg(ap)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     ok = True
@@ -65,6 +69,10 @@ def main(argv=None):
         ok &= e_proj < 1e-6 and e_round < 1e-6
     print("self-check", "passed" if ok else "FAILED")
     return 0 if ok else 1
+
+
+def main(argv=None):
+    return run_guarded("ov_selfcheck", _body, argv)
 
 
 if __name__ == "__main__":

@@ -233,7 +233,9 @@ class VioManager:
         """Feed one synchronized image time ``t`` (camera clock).
 
         ``feats[i]`` holds camera ``cam_ids[i]``'s tracks as an ``(N, 3)`` array or a list of
-        ``(feature_id, u, v)`` in raw pixels.
+        ``(feature_id, u, v)`` in raw pixels. Returns True when the state is now at this image
+        (an output for it is valid); False while not initialized or for an image not newer than
+        the state (skipped).
         """
         t0 = time.perf_counter()
         for cam_id, fl in zip(cam_ids, feats):
@@ -256,9 +258,9 @@ class VioManager:
                 # a dynamic init is at this image already: it is the first output
                 self.last_timing = timing
                 return ok
-        self._propagate_and_update(t, timing)
+        processed = self._propagate_and_update(t, timing) is not False
         self.last_timing = timing
-        return True
+        return processed
 
     # ------------------------------------------------------------------ core step
     def _propagate_and_update(self, t, timing):
@@ -269,7 +271,7 @@ class VioManager:
                 log.debug("first image at the initial state time %.6f: nothing to propagate", t)
                 return
             log.warning("image at %.6f is not newer than the state (%.6f); skipped", t, st.timestamp)
-            return
+            return False  # the state is not at this image's time: nothing to output for it
         if self.updater_zupt is not None and len(st.clones_IMU) >= ZUPT_MIN_CLONES:
             # At rest: propagated without a clone and updated; no feature update this image.
             t0 = time.perf_counter()

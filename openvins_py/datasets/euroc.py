@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 import yaml
 
+from ..utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, imu_reading_problem, intrinsics_problem
+
 __all__ = ["EurocDataset", "EurocError", "EurocCamera", "EurocGroundTruth", "read_sensor_yaml"]
 
 GAP_FACTOR = 5.0   # an IMU gap larger than this many nominal periods is an error
@@ -191,13 +193,16 @@ class EurocDataset:
         drops with a warning. Messages name the csv line and the first missing path.
     gap_factor : IMU samples further apart than ``gap_factor`` nominal periods
         (``1 / rate_hz`` of ``imu0/sensor.yaml``) are an error.
+    imu_max_gyro, imu_max_accel : an IMU sample beyond these [rad/s], [m/s^2] on any axis is an
+        error naming its csv line (the config keys of the same names).
 
     Attributes: ``imu`` (N,7) ``[t_s, wx, wy, wz, ax, ay, az]``, ``imu_timestamps_ns``,
     ``imu_sensor`` (the yaml dict), ``cameras`` ({cam_id: :class:`EurocCamera`}),
     ``groundtruth`` (:class:`EurocGroundTruth` or None when the folder is absent).
     """
 
-    def __init__(self, root, cameras=None, missing_images="trailing", gap_factor=GAP_FACTOR):
+    def __init__(self, root, cameras=None, missing_images="trailing", gap_factor=GAP_FACTOR,
+                 imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL):
         root = Path(root)
         mav0 = root if root.name == "mav0" else root / "mav0"
         if not mav0.is_dir():
@@ -205,6 +210,7 @@ class EurocDataset:
         if missing_images not in ("trailing", "error", "drop"):
             raise EurocError(f"missing_images must be 'trailing', 'error' or 'drop', got {missing_images!r}")
         self.root = mav0
+        self._imu_limits = (float(imu_max_gyro), float(imu_max_accel))
         self._load_imu(mav0 / "imu0", float(gap_factor))
         if cameras is None:
             cameras = sorted(int(p.name[3:]) for p in mav0.glob("cam*")
@@ -226,6 +232,9 @@ class EurocDataset:
         self.imu_rate_hz = float(rate)
         if t_ns.size < 2:
             raise EurocError(f"{csv}: need at least two IMU samples, got {t_ns.size}")
+        bad = imu_reading_problem(vals[:, 0:3], vals[:, 3:6], *self._imu_limits)
+        if bad is not None:
+            raise EurocError(f"{csv}:{lines[bad[0]]}: {bad[1]}")
         max_gap_ns = gap_factor * 1e9 / self.imu_rate_hz
         dt = np.diff(t_ns)
         gaps = np.flatnonzero(dt > max_gap_ns)
@@ -267,6 +276,9 @@ class EurocDataset:
         if np.any(res <= 0) or np.any(res != np.round(res)):
             raise EurocError(f"{ypath}: key 'resolution' must be two positive integers, got {res.tolist()}")
         intr = _yaml_numbers(y, "intrinsics", 4, ypath)
+        problem = intrinsics_problem(intr, res)
+        if problem:
+            raise EurocError(f"{ypath}: key 'intrinsics': {problem}")
         dist = _yaml_numbers(y, "distortion_coefficients", 4, ypath)
         model = str(y.get("distortion_model", "")).strip().lower()
         if model not in ("radial-tangential", "radtan", "equidistant", "fisheye"):

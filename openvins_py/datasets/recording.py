@@ -22,14 +22,18 @@ Layout (all timestamps are integer nanoseconds, rounded from float64 seconds):
 Every CSV file starts with one ``#`` header line. :func:`load_recording` validates everything
 and raises :class:`RecordingError` naming the file and line.
 """
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from ..utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, camera_problem, imu_reading_problem
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..utils.sensor_calib import CameraCalib
+
+log = logging.getLogger("openvins_py")
 
 __all__ = ["Recording", "CameraTracks", "RecordingError", "load_recording", "write_recording",
            "calibration_yaml_dict", "parse_calibration_yaml", "IMU_HEADER", "TRACKS_HEADER",
@@ -205,12 +209,18 @@ def parse_calibration_yaml(path):
             dt = float(e.get("timeshift_cam_imu", 0.0))
         except (TypeError, ValueError):
             raise RecordingError(f"{where}: 'timeshift_cam_imu' must be a number") from None
-        cams.append(CameraCalib(
+        cam = CameraCalib(
             cam_id=k, model="equidistant" if model == "fisheye" else model,
             intrinsics=_number_list(e, "intrinsics", 4, where),
             distortion=_number_list(e, "distortion_coeffs", 4, where),
             resolution=(int(res[0]), int(res[1])), q_ItoC=rot_2_quat(R_ItoC),
-            p_IinC=-R_ItoC @ T[0:3, 3], timeshift_cam_imu=dt, rostopic=str(e.get("rostopic", ""))))
+            p_IinC=-R_ItoC @ T[0:3, 3], timeshift_cam_imu=dt, rostopic=str(e.get("rostopic", "")))
+        if np.any(res < 1) or np.any(res != np.round(res)):
+            raise RecordingError(f"{where}: key 'resolution' must be two positive integers, got {res.tolist()}")
+        problem = camera_problem(cam)
+        if problem:
+            raise RecordingError(f"{where}: {problem}")
+        cams.append(cam)
         k += 1
     if not cams:
         raise RecordingError(f"{path}: no 'cam0' entry")
@@ -234,9 +244,28 @@ def _write_rows(path, header, ns, values):
     Path(path).write_text("\n".join(lines) + "\n")
 
 
+RECORDING_FILES = ("imu.csv", "map.csv", "groundtruth.csv", "calibration_true.yaml",
+                   "calibration_perturbed.yaml", "info.yaml")
+
+
+def clear_recording(out_dir):
+    """Remove the files a recording owns from ``out_dir`` (``tracks_cam*.csv`` included; other
+    files stay), so that no file of an earlier export (e.g. a second camera's tracks) is left."""
+    out = Path(out_dir)
+    if not out.is_dir():
+        return []
+    paths = [out / n for n in RECORDING_FILES] + sorted(out.glob("tracks_cam*.csv"))
+    removed = []
+    for p in paths:
+        if p.is_file() or p.is_symlink():
+            p.unlink()
+            removed.append(p)
+    return removed
+
+
 def write_recording(out_dir, imu_t, imu_w, imu_a, tracks, map_ids, map_points, gt_states,
                     calib_true, calib_perturbed, info=None):
-    """Write a recording folder.
+    """Write a recording folder (the files of an earlier recording there are removed first).
 
     ``tracks``: per camera ``(frame_times_cam (F,), ids_per_frame [F arrays], uv_per_frame
     [F (n,2) arrays])``; ``gt_states``: ``(G,17)`` ``[t, q_GtoI, p, v, bg, ba]``;
@@ -244,6 +273,7 @@ def write_recording(out_dir, imu_t, imu_w, imu_a, tracks, map_ids, map_points, g
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    clear_recording(out)
     imu_ns = _to_ns(imu_t)
     _write_rows(out / "imu.csv", IMU_HEADER, imu_ns, np.column_stack([imu_w, imu_a]))
     for k, (frame_t, ids_list, uv_list) in enumerate(tracks):
@@ -345,6 +375,9 @@ def _check_imu_gaps(path, ns, lines, factor=IMU_GAP_FACTOR):
 
 def _load_tracks(path, cam_id):
     ints, floats, lines = _read_table(path, 4, int_cols=(0, 1))
+    if ints.shape[0] == 0:
+        raise RecordingError(f"{path}: no track rows (an empty or header-only file): camera {cam_id} "
+                             "has no measurements")
     ns = ints[:, 0]
     ids = ints[:, 1]
     _check_increasing(path, ns, lines, strict=False)
@@ -368,8 +401,49 @@ def _load_tracks(path, cam_id):
                         np.ascontiguousarray(floats))
 
 
-def load_recording(directory):
-    """Read and validate a recording folder written by :func:`write_recording`."""
+def _trim_tracks(tr, keep):
+    """``tr`` with only the frames where ``keep (F,)`` is true."""
+    rows = np.concatenate([np.arange(tr.offsets[f], tr.offsets[f + 1]) for f in np.flatnonzero(keep)]
+                          or [np.zeros(0, np.int64)]).astype(np.int64)
+    counts = np.diff(tr.offsets)[keep]
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return CameraTracks(tr.cam_id, tr.timestamps_ns[keep].copy(), offsets, tr.feature_ids[rows].copy(),
+                        np.ascontiguousarray(tr.uv[rows]))
+
+
+def trim_to_imu(path, tracks, imu_ns, timeshift_cam_imu):
+    """``tracks`` without the frames whose IMU time ``t_cam + timeshift_cam_imu`` lies outside the
+    IMU readings ``[imu_ns[0], imu_ns[-1]]``: the estimator cannot place them. A WARNING says how
+    many frames and how many seconds were dropped at each end; raises :class:`RecordingError`
+    when no frame is left."""
+    lo, hi = int(imu_ns[0]), int(imu_ns[-1])
+    shift = int(round(float(timeshift_cam_imu) * 1e9))
+    out = []
+    for tr in tracks:
+        t_imu = tr.timestamps_ns + shift
+        keep = (t_imu >= lo) & (t_imu <= hi)
+        name = f"{Path(path) / f'tracks_cam{tr.cam_id}.csv'}"
+        if not keep.any():
+            raise RecordingError(f"{name}: no frame lies within the IMU readings ({lo * 1e-9:.3f} .. "
+                                 f"{hi * 1e-9:.3f} s, IMU clock); frames span {t_imu[0] * 1e-9:.3f} .. "
+                                 f"{t_imu[-1] * 1e-9:.3f} s")
+        before, after = t_imu < lo, t_imu > hi
+        if before.any():
+            log.warning("%s: %d frame(s) (%.3f s) before the first IMU reading at %.3f s dropped",
+                        name, int(before.sum()), (lo - t_imu[0]) * 1e-9, lo * 1e-9)
+        if after.any():
+            log.warning("%s: %d frame(s) (%.3f s) after the last IMU reading at %.3f s dropped",
+                        name, int(after.sum()), (t_imu[-1] - hi) * 1e-9, hi * 1e-9)
+        out.append(tr if keep.all() else _trim_tracks(tr, keep))
+    return out
+
+
+def load_recording(directory, imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL):
+    """Read and validate a recording folder written by :func:`write_recording`.
+
+    IMU readings beyond ``imu_max_gyro`` [rad/s] / ``imu_max_accel`` [m/s^2] on any axis are
+    refused (file and line). Frames outside the IMU readings are dropped with a WARNING
+    (:func:`trim_to_imu`)."""
     d = Path(directory)
     if not d.is_dir():
         raise RecordingError(f"{d}: recording folder not found")
@@ -377,6 +451,9 @@ def load_recording(directory):
     imu_ns = ints[:, 0]
     if imu_ns.size < 2:
         raise RecordingError(f"{d / 'imu.csv'}: needs at least 2 IMU readings, got {imu_ns.size}")
+    bad = imu_reading_problem(imu[:, 0:3], imu[:, 3:6], imu_max_gyro, imu_max_accel)
+    if bad is not None:
+        raise RecordingError(f"{d / 'imu.csv'}:{lines[bad[0]]}: {bad[1]}")
     _check_increasing(d / "imu.csv", imu_ns, lines)
     _check_imu_gaps(d / "imu.csv", imu_ns, lines)
 
@@ -408,6 +485,8 @@ def load_recording(directory):
 
     ints, gt, lines = _read_table(d / "groundtruth.csv", 17)
     gt_ns = ints[:, 0]
+    if gt_ns.size < 2:
+        raise RecordingError(f"{d / 'groundtruth.csv'}: needs at least 2 ground-truth states, got {gt_ns.size}")
     _check_increasing(d / "groundtruth.csv", gt_ns, lines)
     qn = np.linalg.norm(gt[:, 3:7], axis=1)
     if np.any(np.abs(qn - 1.0) > 1e-6):
@@ -421,6 +500,7 @@ def load_recording(directory):
                        ("calibration_perturbed.yaml", calib_pert)):
         if len(cams) != len(tracks):
             raise RecordingError(f"{d / name}: {len(cams)} cameras but {len(tracks)} track files")
+    tracks = trim_to_imu(d, tracks, imu_ns, dt_true)
     info = {}
     if (d / "info.yaml").is_file():
         try:

@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, imu_reading_problem
 from .euroc import GAP_FACTOR, EurocDataset, EurocError, EurocGroundTruth, _read_csv
 
 __all__ = ["RosbagDataset", "RosbagError", "BagCamera", "camera_topics", "load_groundtruth", "DEFAULT_IMU_TOPIC",
@@ -179,8 +180,10 @@ class RosbagDataset(EurocDataset):
     """
 
     def __init__(self, path, imu_topic=DEFAULT_IMU_TOPIC, cam_topics=None, *, cameras=None,
-                 groundtruth=None, gap_factor=GAP_FACTOR, imu_rate_hz=None):
+                 groundtruth=None, gap_factor=GAP_FACTOR, imu_rate_hz=None,
+                 imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL):
         self.path = Path(path)
+        self._imu_limits = (float(imu_max_gyro), float(imu_max_accel))
         self.root = self.path           # what EurocDataset-based messages name
         self.imu_source = f"{self.path} topic {imu_topic}"
         self.imu_topic = str(imu_topic)
@@ -326,6 +329,10 @@ class RosbagDataset(EurocDataset):
             raise RosbagError(f"{where} message {k} (stamp {int(t_ns[k])} ns): NaN or infinite value "
                               f"in angular_velocity/linear_acceleration {values[k].tolist()} "
                               f"({bad.size} such message(s))")
+        bad = imu_reading_problem(values[:, 0:3], values[:, 3:6], *self._imu_limits)
+        if bad is not None:
+            k = int(bad[0])
+            raise RosbagError(f"{where} message {k} (stamp {int(t_ns[k])} ns): {bad[1]}")
         _check_stamps(t_ns, where)
         dt = np.diff(t_ns)
         if imu_rate_hz is None:

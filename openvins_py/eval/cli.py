@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from openvins_py.utils import quat_ops
+from openvins_py.utils.cli_guard import DEBUG_FLAG, run_guarded
 
 from . import metrics as M
 from . import plotting as P
@@ -60,14 +61,12 @@ def _jsonable(x):
 
 
 def _script(func):
-    """Turn input errors into a clear message on stderr and exit code 2."""
+    """Exit rules of :mod:`openvins_py.utils.cli_guard`: input errors one line and exit code 2,
+    SIGINT 130, SIGTERM 143, any other error one line and 1; ``--debug`` shows the traceback."""
     @functools.wraps(func)
     def wrapper(argv=None):
-        try:
-            return func(argv)
-        except (EvalInputError, FileNotFoundError, ProcessLookupError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        return run_guarded(f"ov_{func.__name__}", func, argv,
+                           (EvalInputError, OSError, ProcessLookupError))
     return wrapper
 
 
@@ -86,6 +85,7 @@ def _parser(prog, desc):
     ap.add_argument("--json", metavar="FILE", help="write every printed number to FILE")
     ap.add_argument("--plot-dir", metavar="DIR", help="save figures into DIR")
     ap.add_argument("--plot-format", choices=("png", "pdf"), default="png")
+    ap.add_argument(DEBUG_FLAG, action="store_true", help="show the traceback of an error")
     return ap
 
 
@@ -636,6 +636,7 @@ def timing_percentages(argv=None):
 def format_convert(argv=None):
     """``format_convert <file.csv | folder>``: EuRoC ground-truth CSV -> TUM ``.txt``."""
     ap = argparse.ArgumentParser(prog="format_convert", description=format_convert.__doc__)
+    ap.add_argument(DEBUG_FLAG, action="store_true", help="show the traceback of an error")
     ap.add_argument("path")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
@@ -656,6 +657,7 @@ def record_resources(argv=None):
     (psutil) until the processes exit or ``--duration`` passes."""
     from .resources import record_resources as _record
     ap = argparse.ArgumentParser(prog="record_resources", description=record_resources.__doc__)
+    ap.add_argument(DEBUG_FLAG, action="store_true", help="show the traceback of an error")
     ap.add_argument("--pid", required=True, help="process id(s), comma separated")
     ap.add_argument("--out", required=True)
     ap.add_argument("--rate", type=float, default=10.0, help="samples per second")

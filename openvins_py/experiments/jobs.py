@@ -133,7 +133,7 @@ def _run_recording(job: Job, out: Path):
     from ..datasets.recording import load_recording
     alg, ds = job.algorithm, job.dataset
     opts = load_config(alg.config, overrides=alg.overrides)
-    rec = load_recording(ds.path)
+    rec = load_recording(ds.path, imu_max_gyro=opts.imu_max_gyro, imu_max_accel=opts.imu_max_accel)
     prepare_recording_options(opts, rec, "recording")
     save_config(opts, out / "config")
     return _summary_dict(run_on_recording(opts, rec, str(out)))

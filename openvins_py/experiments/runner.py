@@ -114,10 +114,21 @@ def run_experiment(spec, force=False, workers=None, only_eval=False, log=print):
         records[job.key] = record
         log(f"[EXP] [{done[0]}/{len(to_run)}] {job.key}: {_job_line(record)}")
 
-    if to_run and backend == "dask":
-        backends.run_dask(to_run, n_workers, spec.parallel.scheduler, on_done, spec.source)
-    elif to_run:
-        backends.run_local(to_run, n_workers, on_done)
+    try:
+        if to_run and backend == "dask":
+            backends.run_dask(to_run, n_workers, spec.parallel.scheduler, on_done, spec.source)
+        elif to_run:
+            backends.run_local(to_run, n_workers, on_done)
+    except BaseException as exc:  # interrupted (SIGINT / SIGTERM) or a backend failure
+        # summary.json says so, with the jobs finished until then (their records are on disk)
+        what = "interrupted" if not isinstance(exc, Exception) else f"{type(exc).__name__}: {exc}"
+        partial = {"name": spec.name, "source": spec.source, "output": str(out), "error": what,
+                   "counts": {"jobs": len(jobs), "done": done[0], "to_run": len(to_run),
+                              "reused": len(reused)},
+                   "jobs": [{"key": k, "status": (r or {}).get("status")} for k, r in records.items()]}
+        with open(out / SUMMARY_FILE, "w", encoding="utf-8") as fh:
+            json.dump(_clean(partial), fh, indent=2)
+        raise
 
     # ---- evaluation
     truths = build_layout(out, jobs, records)

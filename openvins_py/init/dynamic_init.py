@@ -295,8 +295,9 @@ class DynamicInitializer:
         x0 = {"R": R_lin.copy(), "p": p_lin.copy(), "v": v_lin.copy(),
               "bg": np.tile(bg0, (P, 1)), "ba": np.tile(ba0, (P, 1)),
               "pf": pf_lin[keep_feat].copy()}
-        x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter),
-                                                float(opt.init_dyn_mle_max_time))
+        # deterministic by default: a wall-clock budget only when asked for (load-dependent)
+        budget = float(opt.init_dyn_mle_max_time) if opt.init_dyn_mle_time_budget else float("inf")
+        x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter), budget)
         timing["mle"] = time.perf_counter() - t_mle
         if not np.all(np.isfinite(r)):
             return self._fail("MLE diverged (non-finite residuals)")

@@ -15,7 +15,11 @@ class InitializerOptions:
     init_dyn_use: bool = False           # init_dyn_use
     init_dyn_mle_opt_calib: bool = False  # init_dyn_mle_opt_calib
     init_dyn_mle_max_iter: int = 20      # init_dyn_mle_max_iter
-    init_dyn_mle_max_time: float = 0.05  # init_dyn_mle_max_time [s]
+    init_dyn_mle_max_time: float = 0.05  # init_dyn_mle_max_time [s]: used only with the opt-in below
+    # Not an OpenVINS key: False (default) bounds the MLE by init_dyn_mle_max_iter alone, so a run
+    # depends only on its settings and seed; True also stops it after init_dyn_mle_max_time of
+    # wall-clock time (OpenVINS's behaviour), which makes the result depend on the machine load.
+    init_dyn_mle_time_budget: bool = False  # init_dyn_mle_time_budget
     init_dyn_mle_max_threads: int = 20   # init_dyn_mle_max_threads
     init_dyn_num_pose: int = 6           # init_dyn_num_pose
     init_dyn_min_deg: float = 10.0       # init_dyn_min_deg

@@ -60,7 +60,8 @@ def open_euroc(root, opts):
     """The :class:`EurocDataset` at ``root`` with the cameras ``opts`` uses, checked against
     the config (resolution). Raises :class:`EurocError` / :class:`EurocRunError`."""
     n = num_used_cameras(opts)
-    ds = EurocDataset(root, cameras=list(range(n)))
+    ds = EurocDataset(root, cameras=list(range(n)), imu_max_gyro=opts.imu_max_gyro,
+                      imu_max_accel=opts.imu_max_accel)
     for c in range(n):
         have, want = tuple(ds.cameras[c].resolution), tuple(int(v) for v in opts.cameras[c].resolution)
         if have != want:

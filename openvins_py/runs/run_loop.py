@@ -23,6 +23,9 @@ log = logging.getLogger("openvins_py")
 # rotation of an SE(3) fit is undetermined (a platform at rest, a straight line): the ATE is then
 # aligned on the first pose (``se3single``) instead.
 ATE_MIN_SPREAD_M = 0.1
+# A frame is estimated only when an IMU reading at or past its IMU time has been fed (no
+# extrapolation); this tolerance [s] absorbs the ns rounding of recorded stamps.
+IMU_COVER_TOL_S = 1e-9
 
 
 def ate_alignment_mode(gt_positions):
@@ -139,18 +142,24 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                                                [m[2] for m in imu_pending],
                                                [m[3] for m in imu_pending])
                 imu_pending.clear()
+        last_imu_t = -np.inf
+        uncovered = []  # frames past the last IMU reading: not estimated, not written
         try:
             for msg in frames_after_imu(stream, lambda: float(vio.state.calib_dt_CAMtoIMU.value[0])):
                 if msg[0] == "imu":
                     imu_pending.append(msg)
+                    last_imu_t = msg[1]
                     continue
                 feed_pending_imu()
                 t_cam, cam_ids, feats = msg[1:4]
                 extra = msg[4] if len(msg) > 4 else {}
+                if t_cam + float(vio.state.calib_dt_CAMtoIMU.value[0]) > last_imu_t + IMU_COVER_TOL_S:
+                    uncovered.append(t_cam)
+                    continue
                 tf0 = time.perf_counter()
                 updated = vio.feed_measurement_simulation(t_cam, cam_ids, feats)
                 dt_frame = time.perf_counter() - tf0
-                if not updated:
+                if not updated:  # not initialized yet, or skipped (not newer than the state)
                     continue
                 timing = dict(vio.last_timing)
                 for key, sec in extra.items():
@@ -196,6 +205,11 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                     nees_ori.append(float(np.sum((e_th / std[0:3]) ** 2)))
                     nees_pos.append(float(np.sum((e_p / std[3:6]) ** 2)))
             feed_pending_imu()  # readings after the last frame
+            if uncovered:
+                log.warning("%d frame(s) (%.3f .. %.3f s, camera clock) after the last IMU reading at "
+                            "%.3f s: not estimated, not written", len(uncovered), uncovered[0],
+                            uncovered[-1], last_imu_t)
+                summary.extra["frames_without_imu"] = len(uncovered)
         except Exception as exc:  # keep what was estimated; report and let the caller decide
             summary.error = f"{type(exc).__name__}: {exc}"
             log.error("run stopped at an error: %s", summary.error)

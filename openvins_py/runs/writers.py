@@ -2,12 +2,38 @@
 
 Every writer flushes after each row so a run that fails part-way leaves valid files with
 everything estimated up to the failure.
+
+A run owns the files named in :data:`RUN_FILES`, :data:`SUMMARY_FILE` and the
+:data:`CONFIG_FOLDER` copy of its configuration: :func:`clear_run_outputs` removes them (and
+only them) before a run writes into a folder, so no file of an earlier run is left beside the
+new ones (e.g. a ``groundtruth.txt`` that a later evaluation would use).
 """
 import os
 
 import numpy as np
 
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw\n"
+RUN_FILES = ("estimate.txt", "groundtruth.txt", "state_estimate.txt", "state_groundtruth.txt",
+             "state_std.txt", "timing.csv")
+SUMMARY_FILE = "summary.json"
+CONFIG_FOLDER = "config"
+CONFIG_FILES = ("estimator_config.yaml", "kalibr_imu_chain.yaml", "kalibr_imucam_chain.yaml")
+
+
+def clear_run_outputs(out_dir, estimator_files_only=False):
+    """Remove the files a run owns from ``out_dir`` (other files stay); returns the removed paths.
+
+    ``estimator_files_only``: just :data:`RUN_FILES` (what :class:`RunWriter` writes)."""
+    removed = []
+    names = list(RUN_FILES)
+    if not estimator_files_only:
+        names += [SUMMARY_FILE] + [os.path.join(CONFIG_FOLDER, n) for n in CONFIG_FILES]
+    for name in names:
+        path = os.path.join(out_dir, name)
+        if os.path.isfile(path) or os.path.islink(path):
+            os.remove(path)
+            removed.append(path)
+    return removed
 
 
 def full_state_header(num_cams):
@@ -44,6 +70,8 @@ class RunWriter:
 
     def __init__(self, out_dir, num_cams, timing_components, with_groundtruth=True):
         os.makedirs(out_dir, exist_ok=True)
+        # no file of an earlier run stays (e.g. its groundtruth.txt beside a run without truth)
+        clear_run_outputs(out_dir, estimator_files_only=True)
         self.out_dir = out_dir
         self.num_cams = num_cams
         self.timing_components = list(timing_components)

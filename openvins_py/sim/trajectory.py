@@ -16,6 +16,11 @@ __all__ = ["Trajectory", "TrajectoryError", "load_tum", "write_tum", "MIN_POSES"
 
 # A cubic B-spline segment needs four control poses.
 MIN_POSES = 4
+# Physical ranges of a trajectory: positions within 1000 km of the origin, quaternions of unit
+# norm to 1 % (files store 6-12 digits; a norm off by more is a wrong column, not rounding),
+# timestamps >= 0.
+MAX_POSITION_M = 1e6
+QUAT_NORM_TOL = 1e-2
 
 
 class TrajectoryError(ValueError):
@@ -45,8 +50,9 @@ def load_tum(path, min_poses=MIN_POSES):
     """Read and validate a TUM trajectory file.
 
     Raises :class:`TrajectoryError` naming the file and line for: fewer than 8 columns, a value
-    that is not a number, NaN/inf, a zero quaternion, a timestamp not strictly greater than the
-    previous one, or fewer than ``min_poses`` poses.
+    that is not a number, NaN/inf, a zero or non-unit quaternion (norm off by more than
+    ``QUAT_NORM_TOL``), a negative timestamp, a position beyond ``MAX_POSITION_M``, a timestamp
+    not strictly greater than the previous one, or fewer than ``min_poses`` poses.
     """
     path = Path(path)
     try:
@@ -73,6 +79,14 @@ def load_tum(path, min_poses=MIN_POSES):
         qnorm = float(np.linalg.norm(values[4:8]))
         if qnorm < 1e-6:
             raise TrajectoryError(f"{path}:{lineno}: zero quaternion in {line!r}")
+        if abs(qnorm - 1.0) > QUAT_NORM_TOL:
+            raise TrajectoryError(f"{path}:{lineno}: quaternion norm {qnorm:.6g} is not 1 (tolerance "
+                                  f"{QUAT_NORM_TOL:g}) in {line!r}")
+        if values[0] < 0.0:
+            raise TrajectoryError(f"{path}:{lineno}: negative timestamp {values[0]!r}")
+        if max(abs(v) for v in values[1:4]) > MAX_POSITION_M:
+            raise TrajectoryError(f"{path}:{lineno}: position {values[1:4]} is more than "
+                                  f"{MAX_POSITION_M:g} m from the origin")
         if rows and values[0] <= rows[-1][0]:
             what = "duplicated" if values[0] == rows[-1][0] else "non-monotonic"
             raise TrajectoryError(

@@ -20,7 +20,7 @@ def _camera(k, model="radtan"):
                        q_ItoC=q, p_IinC=np.array([0.05 * k, -0.01, 0.02]))
 
 
-def _write_small(folder, n_imu=50, n_frames=6, t0=1403715273.262142):
+def _write_small(folder, n_imu=60, n_frames=6, t0=1403715273.262142):
     rng = np.random.default_rng(4)
     imu_t = t0 + np.arange(n_imu) / 200.0
     w = rng.normal(size=(n_imu, 3))

@@ -167,8 +167,12 @@ def test_mle_budget_and_condition_check(exact):
     sc = exact
     res = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=1)).initialize(sc.imu, sc.features)
     assert res is not None and res.linear_result["mle"]["iterations"] <= 1
+    # the wall-clock budget applies only as an explicit opt-in (it makes runs load-dependent)
     res = DynamicInitializer(_options(sc, init_dyn_mle_max_time=0.0)).initialize(
         sc.imu, sc.features)
+    assert res is not None and res.linear_result["mle"]["status"] != "max_time"
+    res = DynamicInitializer(_options(sc, init_dyn_mle_max_time=0.0, init_dyn_mle_time_budget=True)
+                             ).initialize(sc.imu, sc.features)
     assert res is not None and res.linear_result["mle"]["status"] == "max_time"
     init = DynamicInitializer(_options(sc, init_dyn_min_rec_cond=0.5))
     assert init.initialize(sc.imu, sc.features) is None and "bad condition" in init.reason

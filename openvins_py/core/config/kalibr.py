@@ -10,7 +10,8 @@ import numpy as np
 from ...utils.quat_ops import quat_2_rot, rot_2_quat
 from ...utils.sensor_calib import CameraCalib, ImuNoises
 from .errors import ConfigError, warn, warn_unknown
-from .schema import (FOCAL_RANGE_REL, KALIBR_CAM_KEY_BY_NAME, KALIBR_CAM_KEYS, KALIBR_IMU_KEY_BY_NAME,
+from ...utils.input_checks import intrinsics_problem
+from .schema import (KALIBR_CAM_KEY_BY_NAME, KALIBR_CAM_KEYS, KALIBR_IMU_KEY_BY_NAME,
                      KALIBR_IMU_KEYS, MAX_EXTRINSIC_TRANSLATION)
 from .values import check_range, check_rotation, check_transform, checked, describe_value, matrix, numbers
 from .yaml_io import YamlMapping, plain, read_yaml
@@ -79,23 +80,6 @@ def load_imu_chain(path):
     return noises
 
 
-def _check_intrinsics(intrinsics, resolution, e, key):
-    """Focal lengths relative to the image size, principal point inside the image."""
-    width, height = int(resolution[0]), int(resolution[1])
-    size = max(width, height)
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    lo, hi = FOCAL_RANGE_REL.lo * size, FOCAL_RANGE_REL.hi * size
-    for name, f in (("fx", fx), ("fy", fy)):
-        if not (lo <= f <= hi):
-            raise ConfigError(f"{e.where(key)}: focal length {name} = {f:g} px is out of range for a "
-                              f"{width}x{height} image (must be in [{lo:g}, {hi:g}] px, "
-                              f"{FOCAL_RANGE_REL.lo:g} to {FOCAL_RANGE_REL.hi:g} x {size})")
-    for name, c, n in (("cx", cx, width), ("cy", cy, height)):
-        if not (0.0 <= c <= n):
-            raise ConfigError(f"{e.where(key)}: principal point {name} = {c:g} px is outside the "
-                              f"{width}x{height} image (must be in [0, {n}])")
-
-
 def _cam_range(key):
     return KALIBR_CAM_KEY_BY_NAME[key].range
 
@@ -139,7 +123,9 @@ def parse_camera(path, cam_id, entry):
         raise ConfigError(f"{e.where(name + ': resolution')}: width and height must be > 0, got "
                           f"{resolution.tolist()}")
     check_range(resolution, _cam_range("resolution"), e.where(name + ": resolution"))
-    _check_intrinsics(intrinsics, resolution, e_intr, f"{name}: intrinsics")
+    problem = intrinsics_problem(intrinsics, resolution)
+    if problem:
+        raise ConfigError(f"{e_intr.where(name + ': intrinsics')}: {problem}")
 
     if "T_imu_cam" in m:
         e = m["T_imu_cam"]

@@ -7,6 +7,7 @@ from ...sim.options import SimOptions
 from ...state.options import StateOptions
 from ...track.options import TrackerOptions
 from ...update.options import UpdaterOptions, ZuptOptions
+from ...utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO
 from ...utils.sensor_calib import ImuNoises
 
 VERBOSITY_LEVELS = ("ALL", "DEBUG", "INFO", "WARNING", "ERROR", "SILENT")
@@ -26,8 +27,8 @@ class VioManagerOptions:
     dt_slam_delay: float = 2.0               # dt_slam_delay [s]
     calib_imu_intrinsics: bool = False       # calib_imu_intrinsics (accepted, not supported)
     calib_imu_g_sensitivity: bool = False    # calib_imu_g_sensitivity (accepted, not supported)
-    imu_max_gyro: float = 35.0               # imu_max_gyro [rad/s]: largest credible |gyro| axis reading
-    imu_max_accel: float = 160.0             # imu_max_accel [m/s^2]: largest credible |accel| axis reading
+    imu_max_gyro: float = DEFAULT_MAX_GYRO     # imu_max_gyro [rad/s]: largest credible |gyro| axis reading
+    imu_max_accel: float = DEFAULT_MAX_ACCEL   # imu_max_accel [m/s^2]: largest credible |accel| axis reading
     msckf: UpdaterOptions = field(default_factory=UpdaterOptions)  # up_msckf_*
     slam: UpdaterOptions = field(default_factory=UpdaterOptions)   # up_slam_*
     aruco: UpdaterOptions = field(default_factory=UpdaterOptions)  # up_aruco_*

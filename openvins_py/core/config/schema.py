@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from ...state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, UPDATE_JACOBIANS
 from ...track.options import HISTOGRAM_METHODS
+from ...utils.input_checks import (FOCAL_MAX_REL, FOCAL_MIN_REL, MAX_DISTORTION, MAX_EXTRINSIC_TRANSLATION,
+                                   MAX_TIMESHIFT)
 from .options import VERBOSITY_LEVELS, VioManagerOptions
 from .values import FINITE, Range, ge, gt
 
@@ -151,7 +153,12 @@ KEYS = (
        "optimize calibration in the MLE"),
     _k("init_dyn_mle_max_iter", "init.init_dyn_mle_max_iter", "int", _NONNEG, "init",
        "MLE iterations (0: skip the MLE)"),
-    _k("init_dyn_mle_max_time", "init.init_dyn_mle_max_time", "float", _NONNEG, "init", "MLE time budget [s]"),
+    _k("init_dyn_mle_max_time", "init.init_dyn_mle_max_time", "float", _NONNEG, "init",
+       "MLE wall-clock budget [s]; applied only with init_dyn_mle_time_budget: true"),
+    _k("init_dyn_mle_time_budget", "init.init_dyn_mle_time_budget", "bool", None, "init",
+       "also stop the MLE after init_dyn_mle_max_time seconds of wall-clock time (OpenVINS's behaviour). "
+       "Off by default: the MLE is bounded by init_dyn_mle_max_iter alone, so a run depends only on its "
+       "settings and seed; on, the result depends on the machine load (not an OpenVINS key)"),
     _k("init_dyn_mle_max_threads", "init.init_dyn_mle_max_threads", "int", ge(1), "init", "MLE threads"),
     _k("init_dyn_num_pose", "init.init_dyn_num_pose", "int", ge(3), "init",
        "poses in the window (evenly spaced)"),
@@ -286,12 +293,10 @@ class FileKey:
     doc: str
 
 
-# ``T_imu_cam`` / ``T_cam_imu`` translation bound: a camera further than this from its IMU is not
-# mounted on the same rigid body in any real rig (cars: ~2 m).
-MAX_EXTRINSIC_TRANSLATION = 10.0
-# Focal lengths relative to the image size (max of width and height): 0.05 is a > 170 deg fisheye
-# on an equidistant model, 100 a 0.6 deg telescope.
-FOCAL_RANGE_REL = Range(0.05, 100.0)
+# The physical ranges of calibration values live in utils/input_checks.py (the dataset loaders
+# use them too): a camera further than MAX_EXTRINSIC_TRANSLATION from its IMU is not mounted on
+# the same rigid body in any real rig (cars: ~2 m); focal lengths relative to the image size.
+FOCAL_RANGE_REL = Range(FOCAL_MIN_REL, FOCAL_MAX_REL)
 
 KALIBR_IMU_KEYS = (
     FileKey("gyroscope_noise_density", "float", ge(0, 1.0), "yes",
@@ -320,14 +325,15 @@ KALIBR_CAM_KEYS = (
     FileKey("T_cam_imu", "matrix", FINITE, "one of the two",
             "IMU to camera, 4x4 [R_ItoC, p_IinC] (Kalibr camchain output); used directly; same checks"),
     FileKey("intrinsics", "list", FINITE, "yes",
-            "[fx, fy, cx, cy] [px]: fx, fy in [0.05, 100] x max(width, height); cx in [0, width], "
+            f"[fx, fy, cx, cy] [px]: fx, fy in [{FOCAL_MIN_REL:g}, {FOCAL_MAX_REL:g}] x max(width, height); "
+            "cx in [0, width], "
             "cy in [0, height]"),
     FileKey("distortion_model", ("radtan", "equidistant", "fisheye"), None, "yes",
             "radtan (k1, k2, p1, p2) or equidistant (k1..k4; fisheye is an alias)"),
-    FileKey("distortion_coeffs", "list", Range(-10.0, 10.0), "yes", "4 numbers"),
+    FileKey("distortion_coeffs", "list", Range(-MAX_DISTORTION, MAX_DISTORTION), "yes", "4 numbers"),
     FileKey("resolution", "list", Range(1, 100000), "yes", "[width, height] integers [px]"),
     FileKey("camera_model", ("pinhole",), None, "no", "must be pinhole (omni and others are rejected)"),
-    FileKey("timeshift_cam_imu", "float", Range(-1.0, 1.0), "no (0)",
+    FileKey("timeshift_cam_imu", "float", Range(-MAX_TIMESHIFT, MAX_TIMESHIFT), "no (0)",
             "[s] t_imu = t_cam + timeshift; cam0's value is the estimator's calib_camimu_dt"),
     FileKey("rostopic", "str", None, "no", "kept, not used"),
     FileKey("cam_overlaps", "list", None, "no", "not used"),
