@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 
@@ -55,13 +57,16 @@ def _read_numeric_rows(path, delimiter=None, comment="#"):
                 if parts and parts[-1] == "":
                     parts = parts[:-1]
             try:
-                rows.append([float(p) for p in parts])
+                values = [float(p) for p in parts]
             except ValueError:
                 if not rows and not headers:
                     # An uncommented header line at the top (e.g. CSV with names).
                     headers.append(text)
                     continue
                 raise EvalInputError(f"{path}:{lineno}: non-numeric value in line {text[:80]!r}")
+            if not all(math.isfinite(v) for v in values):
+                raise EvalInputError(f"{path}:{lineno}: NaN or infinite value in line {text[:80]!r}")
+            rows.append(values)
             lines.append(lineno)
     return rows, lines, headers
 

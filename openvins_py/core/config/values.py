@@ -145,7 +145,7 @@ def matrix(entry, key, rows, cols):
     M = np.array(v, dtype=float)
     if not np.isfinite(M).all():
         r, c = np.argwhere(~np.isfinite(M))[0]
-        raise ConfigError(f"{entry.where(key)}: element [{r}][{c}] is {M[r, c]!r}, not a finite number")
+        raise ConfigError(f"{entry.where(key)}: element [{r}][{c}] is {float(M[r, c])!r}, not a finite number")
     return M
 
 
