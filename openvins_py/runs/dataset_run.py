@@ -60,7 +60,8 @@ def open_euroc(root, opts):
     """The :class:`EurocDataset` at ``root`` with the cameras ``opts`` uses, checked against
     the config (resolution). Raises :class:`EurocError` / :class:`EurocRunError`."""
     n = num_used_cameras(opts)
-    ds = EurocDataset(root, cameras=list(range(n)))
+    ds = EurocDataset(root, cameras=list(range(n)), imu_max_gyro=opts.imu_max_gyro,
+                      imu_max_accel=opts.imu_max_accel)
     for c in range(n):
         have, want = tuple(ds.cameras[c].resolution), tuple(int(v) for v in opts.cameras[c].resolution)
         if have != want:
@@ -73,7 +74,7 @@ def prepare_options(opts):
     """Options as the filter needs them for this run: cameras cut to ``max_cameras`` and, with
     ``downsample_cameras``, intrinsics and resolution halved (the images are ``cv2.pyrDown``-ed).
     Changes ``opts`` in place and returns it."""
-    from ..core.options import sync_shared_options
+    from ..core.config import sync_shared_options
     n = num_used_cameras(opts)
     opts.cameras = [c.copy() for c in opts.cameras[:n]]
     opts.max_cameras = n

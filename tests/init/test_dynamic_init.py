@@ -167,8 +167,12 @@ def test_mle_budget_and_condition_check(exact):
     sc = exact
     res = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=1)).initialize(sc.imu, sc.features)
     assert res is not None and res.linear_result["mle"]["iterations"] <= 1
+    # the wall-clock budget applies only as an explicit opt-in (it makes runs load-dependent)
     res = DynamicInitializer(_options(sc, init_dyn_mle_max_time=0.0)).initialize(
         sc.imu, sc.features)
+    assert res is not None and res.linear_result["mle"]["status"] != "max_time"
+    res = DynamicInitializer(_options(sc, init_dyn_mle_max_time=0.0, init_dyn_mle_time_budget=True)
+                             ).initialize(sc.imu, sc.features)
     assert res is not None and res.linear_result["mle"]["status"] == "max_time"
     init = DynamicInitializer(_options(sc, init_dyn_min_rec_cond=0.5))
     assert init.initialize(sc.imu, sc.features) is None and "bad condition" in init.reason
@@ -197,7 +201,7 @@ def test_bias_prior_keys_load_from_yaml(tmp_path):
     import re
     import shutil
     from pathlib import Path
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     folder = tmp_path / "cfg"
     shutil.copytree(Path(__file__).resolve().parents[2] / "configs" / "sim_default", folder)
     cfg = folder / "estimator_config.yaml"
