@@ -1,37 +1,16 @@
 """EKF operations on a :class:`State`: propagation, update, marginalization, cloning and
 delayed initialization, with covariance health checks."""
-import functools
 
 import numpy as np
 import scipy.linalg
 
 from ..types import Type
+from ..utils.chi2 import chi2_threshold
 from . import kernels
 from .errors import CovarianceError
 
 _CHECK_NAMES = {1: "non-finite", 2: "non-symmetric", 3: "negative diagonal"}
 SYMMETRY_REL_TOL = 1e-6
-
-
-@functools.lru_cache(maxsize=1)
-def chi2_table():
-    """95th percentiles of the chi-squared distribution for 1..1000 dof (index = dof)."""
-    from scipy.stats import chi2
-    table = np.empty(1001)
-    table[0] = 0.0
-    table[1:] = chi2.ppf(0.95, np.arange(1, 1001))
-    return table
-
-
-def chi2_95(dof):
-    """95th percentile of chi2(dof) (table up to 1000 dof)."""
-    dof = int(dof)
-    if dof <= 0:
-        return 0.0
-    if dof <= 1000:
-        return float(chi2_table()[dof])
-    from scipy.stats import chi2
-    return float(chi2.ppf(0.95, dof))
 
 
 def _indices(variables, what):
@@ -253,7 +232,7 @@ class StateHelper:
             P_small = state.Cov[np.ix_(idx, idx)]
             S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
             chi2 = float(res_up @ np.linalg.solve(S, res_up))
-            if chi2 > chi_2_mult * chi2_95(H_up.shape[0]):
+            if chi2 > chi_2_mult * chi2_threshold(H_up.shape[0]):
                 return False
         StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
                                           sigma2 * np.eye(nf), res_init)

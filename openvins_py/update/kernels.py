@@ -12,8 +12,8 @@
   features in one call; stacks the accepted rows.
 - :func:`slam_landmarks_stack`: the same for SLAM landmarks in the state (Jacobians at
   FEJ, single-depth bearing projection, chi2 gate, columns ``[window | landmarks]``).
-- :func:`chi2_distance` / :func:`chi2_test_ok`: Mahalanobis gate
-  ``r^T (H P H^T + sigma^2 I)^-1 r < mult * chi2_95(dof)``.
+- :func:`chi2_distance`: the Mahalanobis distance ``r^T (H P H^T + sigma^2 I)^-1 r`` of the
+  chi2 gate (compared with ``mult * chi2_threshold(dof)``).
 - :func:`zupt_jacobian_kernel`: the synthetic zero-acceleration / zero-angular-velocity
   measurement (seed: "Zero Velocity Update"), optionally with velocity rows.
 
@@ -252,18 +252,6 @@ def chi2_distance(res, H_x, P_marg, sigma_px_sq):
             S[j, i] = s
         S[i, i] += sigma_px_sq
     return _mahalanobis_inplace(S, res)
-
-
-@njit(cache=True)
-def chi2_test_ok(res, H_x, P_marg, sigma_px_sq, chi2_mult, chi2_table):
-    """True if ``chi2_distance(...) < chi2_mult * chi2_table[dof]`` with ``dof = len(res)``.
-
-    ``chi2_table`` is indexed by the degrees of freedom (``update.chi2.chi2_table()``).
-    """
-    dof = res.shape[0]
-    if dof < 1 or dof >= chi2_table.shape[0]:
-        raise ValueError("update.kernels.chi2_test_ok: residual size outside the chi2 table")
-    return chi2_distance(res, H_x, P_marg, sigma_px_sq) < chi2_mult * chi2_table[dof]
 
 
 @njit(cache=True)

@@ -5,17 +5,9 @@ from ..feat.feature import materialize_features
 from ..feat.feature_initializer import FeatureInitializer
 from ..state.state_helper import StateHelper
 from . import kernels as uk
-from .chi2 import CHI2_TABLE_MAX_DOF, chi2_table, chi2_threshold
+from .chi2 import chi2_thresholds
 from .representations import rep_code
 from .updater_helper import UpdateWindow, project_out, uses_oc_update
-
-
-def chi2_thresholds(max_dof):
-    """``t[dof] = chi2_threshold(dof)`` for ``dof <= max_dof`` (``t[0]`` NaN)."""
-    if max_dof <= CHI2_TABLE_MAX_DOF:
-        return chi2_table()
-    extra = [chi2_threshold(d) for d in range(CHI2_TABLE_MAX_DOF + 1, max_dof + 1)]
-    return np.concatenate([chi2_table(), extra])
 
 
 class UpdaterMSCKF:

@@ -28,7 +28,7 @@ from ..state.state_helper import StateHelper
 from ..utils.quat_ops import quat_2_rot
 from ..utils.sensor_calib import ImuNoises
 from . import kernels
-from .chi2 import chi2_threshold
+from .chi2 import chi2_table, chi2_threshold
 from .options import ZuptOptions
 
 # Velocity constraint std [m/s] while detected stationary (see module docstring).
@@ -37,7 +37,7 @@ DEFAULT_VELOCITY_SIGMA = 1e-3
 # of the 95th), so that 1 in 20 images at rest is not taken for motion; the start of real
 # motion gives chi2 values orders of magnitude above either threshold.
 REST_CONTINUE_PERCENTILE = 0.9999
-_rest_thresholds = {}
+chi2_table(REST_CONTINUE_PERCENTILE)  # the shared table, filled at import
 # Onset: right after motion, an image whose window still holds the end of the deceleration can
 # be at rest over its trailing part; these trailing fractions of the window are tested (longest
 # first) so that the ZUPT starts at the first image at rest instead of one image later.
@@ -46,10 +46,7 @@ ONSET_MIN_READINGS = 8
 
 
 def _rest_threshold(dof):
-    if dof not in _rest_thresholds:
-        from scipy.stats import chi2
-        _rest_thresholds[dof] = float(chi2.ppf(REST_CONTINUE_PERCENTILE, dof))
-    return _rest_thresholds[dof]
+    return chi2_threshold(dof, REST_CONTINUE_PERCENTILE)
 
 
 @dataclass

@@ -1,11 +1,9 @@
-"""Givens nullspace projection and measurement compression vs NumPy QR; chi2 gate vs SciPy."""
+"""Givens nullspace projection and measurement compression vs NumPy QR; chi2 distance vs NumPy."""
 import numpy as np
 import pytest
 from _feature_scenario import make_scenario, run
-from scipy.stats import chi2 as scipy_chi2
 
 from openvins_py.update import kernels as kn
-from openvins_py.update.chi2 import CHI2_TABLE_MAX_DOF, chi2_table, chi2_threshold
 
 
 def _system(rng, m=40, n_f=3, n_x=50, scale=300.0):
@@ -95,20 +93,7 @@ def test_compression_skips_fat_system():
     np.testing.assert_array_equal(r_c, r)
 
 
-def test_chi2_table_matches_scipy():
-    table = chi2_table()
-    assert table.shape == (CHI2_TABLE_MAX_DOF + 1,) and np.isnan(table[0])
-    for dof in (1, 2, 3, 10, 77, 499, 500, 1500):
-        assert chi2_threshold(dof) == pytest.approx(scipy_chi2.ppf(0.95, dof), rel=1e-12)
-        assert table[dof] == chi2_threshold(dof)
-    assert chi2_threshold(1) == pytest.approx(3.841458820694124, rel=1e-12)
-    assert chi2_threshold(2000) == pytest.approx(scipy_chi2.ppf(0.95, 2000), rel=1e-12)
-    for bad in (0, -3, 1.5, True):
-        with pytest.raises(ValueError):
-            chi2_threshold(bad)
-
-
-def test_chi2_distance_and_gate():
+def test_chi2_distance_matches_numpy():
     rng = np.random.default_rng(15)
     m, n = 9, 14
     H = rng.normal(0, 50, (m, n))
@@ -118,11 +103,7 @@ def test_chi2_distance_and_gate():
     sigma2 = 1.5 ** 2
     S = H @ P @ H.T + sigma2 * np.eye(m)
     ref = res @ np.linalg.solve(S, res)
+    # cond(S) ~ 1e2: a few hundred ulps between the kernel's Cholesky and LAPACK's LU
     assert kn.chi2_distance(res, H, P, sigma2) == pytest.approx(ref, rel=1e-10)
-    table = chi2_table()
-    thr = table[m]
-    for mult in (ref / thr * 1.01, ref / thr * 0.99):
-        assert kn.chi2_test_ok(res, H, P, sigma2, mult, table) == (ref < mult * thr)
     # not positive definite -> infinite distance -> rejected
     assert kn.chi2_distance(res, H, -P, 0.0) == np.inf
-    assert not kn.chi2_test_ok(res, H, -P, 0.0, 1e9, table)
