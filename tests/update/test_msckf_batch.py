@@ -1,6 +1,6 @@
-"""Batched MSCKF path: Householder compression vs NumPy QR and the Givens kernel, the
-one-call feature stack vs the per-feature Python path, and the whole MSCKF update vs the
-per-feature reference update (Givens compression)."""
+"""Batched MSCKF path: Householder compression vs NumPy QR, the window observations vs a
+plain lookup, and the whole MSCKF update vs a dense NumPy EKF (finite-difference Jacobians,
+SVD nullspace, textbook update: ``tests/_dense_reference.py``)."""
 import copy
 
 import numpy as np
@@ -12,13 +12,12 @@ from openvins_py.feat.options import FeatureInitializerOptions
 from openvins_py.state import State, StateHelper
 from openvins_py.state.options import StateOptions
 from openvins_py.update import kernels as kn
-from openvins_py.update import representations as rp
-from openvins_py.update.chi2 import chi2_threshold
 from openvins_py.update.options import UpdaterOptions
 from openvins_py.update.updater_helper import UpdateWindow
-from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
+from openvins_py.update.updater_msckf import UpdaterMSCKF
 from openvins_py.utils.quat_ops import rot_2_quat
 
+import _dense_reference as dense
 from _state_test_helpers import project_feature, two_camera_rig
 
 
@@ -128,110 +127,71 @@ def _features(st, rng, n_good=12):
     return feats
 
 
-def _reference_update(state, features, options, featinit):
-    """The per-feature MSCKF update (Python loop, NumPy chi2, Givens compression)."""
+def _dense_reference_update(state, features, options, featinit):
+    """The MSCKF update built densely in NumPy (``_dense_reference``): per feature the full
+    finite-difference ``H`` and the SVD nullspace of its point columns, a scipy chi2 gate,
+    then one textbook EKF update of the stacked rows on the full covariance."""
     clone_times = np.array(list(state.clones_IMU.keys()))
     for feat in features:
         feat.clean_old_measurements(clone_times)
     features = [f for f in features if f.num_measurements() >= 2]
-    window = UpdateWindow(state)
-    ok = triangulate_features(features, window.clones_cam(), featinit)
-    good = [f for f, o in zip(features, ok) if o]
-    rep = rp.rep_code(state.options.feat_rep_msckf)
-    P_win = window.marginal_covariance()
+    ok = triangulate_features(features, dense.clones_cam(state), featinit)
     Hs, rs, used, rejected = [], [], [], []
-    for feat in good:
-        out = window.feature_jacobian(feat, rep)
-        if out is None:
-            continue
-        r, H_f, H_x = out
-        H_x, r = kn.nullspace_project_inplace(H_f, H_x, r)
-        if r.size == 0:
-            continue
-        S = H_x @ P_win @ H_x.T + options.sigma_pix_sq * np.eye(r.size)
-        if r @ np.linalg.solve(S, r) > options.chi2_multipler * chi2_threshold(r.size):
+    for feat in [f for f, o in zip(features, ok) if o]:
+        r, H = dense.msckf_feature_system(state, feat, np.asarray(feat.p_FinG))
+        if not dense.gate(state, r, H, options.sigma_pix_sq, options.chi2_multipler):
             rejected.append(feat.featid)
             continue
         used.append(feat.featid)
-        Hs.append(H_x)
+        Hs.append(H)
         rs.append(r)
-    H, res = np.vstack(Hs), np.concatenate(rs)
-    H, res = kn.measurement_compress_inplace(H, res)
-    StateHelper.EKFUpdate(state, window.H_order, H, res, options.sigma_pix_sq * np.eye(res.size))
-    return used, rejected
+    dx, P = dense.ekf_update(state.Cov, np.vstack(Hs), np.concatenate(rs), options.sigma_pix_sq)
+    return used, rejected, dx, P
 
 
-@pytest.mark.parametrize("rep", ["GLOBAL_3D", "ANCHORED_MSCKF_INVERSE_DEPTH"])
-def test_feature_stack_matches_per_feature_path(rep):
+def test_observations_batch_matches_plain_lookup():
+    """The stacked window observations are those found by a plain search of the clone times."""
     rng = np.random.default_rng(31)
-    st = _state(rng, rep=rep)
+    st = _state(rng)
     feats = _features(st, rng)
     window = UpdateWindow(st)
-    clone_times = np.array(list(st.clones_IMU.keys()))
-    for f in feats:
-        f.clean_old_measurements(clone_times)
-    feats = [f for f in feats if f.num_measurements() >= 2]
-    ok = triangulate_features(feats, window.stacked_clones(), FeatureInitializerOptions())
-    # the directly stacked clone poses are those of the clonesCAM dict
-    ok_ref = triangulate_features([f.copy() for f in feats], window.clones_cam(),
-                                  FeatureInitializerOptions())
-    assert ok == ok_ref
-    good = [f for f, o in zip(feats, ok) if o]
-    code = rp.rep_code(rep)
-    offsets, obs_clone, obs_cam, uv = window.observations_batch(good)
-    for i, f in enumerate(good):
-        oc, ocam, ouv = window.observations(f)
+    offsets, obs_clone, obs_cam, uv = window.observations_batch(feats)
+    times = np.array(list(st.clones_IMU.keys()))
+    for i, f in enumerate(feats):
         a, b = offsets[i], offsets[i + 1]
-        np.testing.assert_array_equal(obs_clone[a:b], oc)
-        np.testing.assert_array_equal(obs_cam[a:b], ocam)
-        np.testing.assert_array_equal(uv[a:b], ouv)
-    lam, bearing, a_clone, a_cam = window.representation_batch(good, code)
-    P_win = window.marginal_covariance()
-    sigma2, mult = 1.0, 1.0
-    H, res, status = kn.msckf_features_stack(
-        code, lam, bearing, a_clone, a_cam, window.R_GtoI, window.p_IinG, window.R_GtoI_lin,
-        window.p_IinG_lin, window.zeros_K3, offsets, obs_clone, obs_cam, uv, window.R_ItoC,
-        window.p_IinC, window.calib8, window.model_codes, window.calib_ext, window.calib_intr,
-        P_win, sigma2, mult, chi2_thresholds(2 * int(np.diff(offsets).max())))
-    H_ref, r_ref, status_ref = [], [], []
-    for f in good:
-        out = window.feature_jacobian(f, code)
-        if out is None:
-            status_ref.append(kn.FEATURE_SKIPPED)
-            continue
-        r, H_f, H_x = out
-        H_x, r = kn.nullspace_project_inplace(H_f, H_x, r)
-        S = H_x @ P_win @ H_x.T + sigma2 * np.eye(r.size)
-        if r @ np.linalg.solve(S, r) > mult * chi2_threshold(r.size):
-            status_ref.append(kn.FEATURE_CHI2_REJECTED)
-            continue
-        status_ref.append(kn.FEATURE_USED)
-        H_ref.append(H_x)
-        r_ref.append(r)
-    assert status.tolist() == status_ref
-    assert kn.FEATURE_CHI2_REJECTED in status_ref and status_ref.count(kn.FEATURE_USED) >= 8
-    np.testing.assert_array_equal(H, np.vstack(H_ref))  # same kernels, same rows
-    np.testing.assert_array_equal(res, np.concatenate(r_ref))
+        got = sorted((float(times[k]), window.cam_ids[c], tuple(u))
+                     for k, c, u in zip(obs_clone[a:b], obs_cam[a:b], uv[a:b]))
+        want = sorted((t, c, tuple(u)) for t, c, u in dense.window_measurements(st, f))
+        assert got == want
+    assert offsets[-1] > 0 and np.diff(offsets)[-2] == 1  # feature 201: one in-window measurement
 
 
 @pytest.mark.parametrize("rep,calib", [("GLOBAL_3D", True), ("GLOBAL_3D", False),
                                        ("ANCHORED_MSCKF_INVERSE_DEPTH", True)])
-def test_msckf_update_matches_reference_update(rep, calib):
+def test_msckf_update_matches_dense_numpy_ekf(rep, calib):
+    """Anchored or global, the projected system of a feature is the same (the representation
+    only reparametrizes the point, whose columns are projected out), so the dense global-point
+    reference holds for both."""
     rng = np.random.default_rng(32)
     st = _state(rng, rep=rep, calib=calib)
     feats = _features(st, rng)
     st_ref, feats_ref = copy.deepcopy(st), [f.copy() for f in feats]
-    values0 = [v.value.copy() for v in st.variables]
     options = UpdaterOptions(chi2_multipler=1.0, sigma_pix=1.0)
     featinit = FeatureInitializerOptions()
-    used, rejected = _reference_update(st_ref, feats_ref, options, featinit)
+    used, rejected, dx_ref, P_ref = _dense_reference_update(st_ref, feats_ref, options, featinit)
     up = UpdaterMSCKF(options, featinit)
     up.update(st, feats)
     assert up.last_stats["used"] == len(used) and up.last_stats["chi2_rejected"] == len(rejected)
-    assert len(rejected) == 1 and all(f.to_delete for f in feats if f.featid != 201)
-    # different compression (Householder vs Givens): equal to rounding
-    np.testing.assert_allclose(st.Cov, st_ref.Cov, rtol=0, atol=1e-12 * np.abs(st_ref.Cov).max())
-    for v, v_ref in zip(st.variables, st_ref.variables):
-        np.testing.assert_allclose(v.value, v_ref.value, rtol=0, atol=1e-10)
-    moved = max(np.abs(v.value - v0).max() for v, v0 in zip(st.variables, values0))
-    assert moved > 1e-6  # the update did something
+    assert rejected == [200] and len(used) >= 8
+    assert all(f.to_delete for f in feats if f.featid != 201)
+    # Finite-difference H (relative error ~1e-10, see _dense_reference) and different
+    # factorizations (QR + Cholesky vs SVD + LU): measured 8e-10 of the prior's scale; 1e-7
+    # leaves 100x for other CPUs and is far below what the update changes (0.7 of the scale).
+    scale = np.abs(st_ref.Cov).max()
+    assert np.abs(P_ref - st_ref.Cov).max() > 1e5 * 1e-7 * scale
+    np.testing.assert_allclose(st.Cov, P_ref, rtol=0, atol=1e-7 * scale)
+    # The correction: the quaternion update q <- [dtheta/2, 1] (x) q differs from the rotation
+    # exp(-[dtheta]x) at O(|dtheta|^2) relative, |dtheta| ~ 1e-3 here (measured 7e-8).
+    dx = dense.applied_correction(st_ref, st)
+    assert np.abs(dx_ref).max() > 1e-4
+    np.testing.assert_allclose(dx, dx_ref, rtol=0, atol=1e-5 * np.abs(dx_ref).max())
