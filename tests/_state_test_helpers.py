@@ -52,3 +52,27 @@ def project_feature(state, feature_id, p_FinG, obs, rng, noise_px=0.5, extra_tim
             uv = np.vstack([uv, uv[-1:].repeat(len(extra_times_cam0), 0)])
         f.set_measurements(cid, ts, uv, cam.undistort(uv))
     return f
+
+
+def window_feature_jacobian(window, feat, rep):
+    """``(r, H_f, H_x)`` of one triangulated feature in the ``UpdateWindow`` layout (or None):
+    the analytic Jacobian kernel for a single feature, for tests that check it against finite
+    differences of the State (the updaters call the batched kernels instead)."""
+    from openvins_py.update.jacobians import feature_jacobian_kernel
+    from openvins_py.update.representations import is_anchored
+
+    obs = window.observations(feat)
+    if obs is None or obs[0].size < 2:
+        return None
+    obs_clone, obs_cam, uv = obs
+    anchor_clone, anchor_cam = 0, 0
+    if is_anchored(rep):
+        anchor_clone = window.clone_index(feat.anchor_clone_timestamp)
+        anchor_cam = window.cam_index[feat.anchor_cam_id]
+    lam, bearing = window.representation_params(rep, feat.p_FinG, anchor_clone, anchor_cam)
+    r, H_f, H_x, ok = feature_jacobian_kernel(
+        rep, lam, bearing, anchor_clone, anchor_cam, window.R_GtoI, window.p_IinG,
+        window.R_GtoI_lin, window.p_IinG_lin, window.zeros_K3, window.zeros_K3, obs_clone,
+        obs_cam, uv, window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
+        window.calib_ext, window.calib_intr, False)
+    return (r, H_f, H_x) if ok else None

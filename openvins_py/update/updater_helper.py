@@ -9,7 +9,6 @@ import numpy as np
 
 from ..feat.feature import stack_measurements
 from ..feat.feature_initializer import StackedClones, triangulate_features
-from .jacobians import feature_jacobian_kernel
 from .representations import (
     ANCHORED_INVERSE_DEPTH_SINGLE,
     GLOBAL_3D,
@@ -121,21 +120,9 @@ class UpdateWindow:
         return unobservable_basis(self.R_GtoI_fej, self.p_IinG_fej, self.num_cols)
 
     # ------------------------------------------------------------------ geometry
-    def clones_cam(self):
-        """``{cam_id: {t: (R_GtoC, p_CinG)}}`` for triangulation."""
-        out = {}
-        for cid in self.cam_ids:
-            i = self.cam_index[cid]
-            R_ItoC, p_IinC = self.R_ItoC[i], self.p_IinC[i]
-            d = {}
-            for k, t in enumerate(self.times):
-                R_GtoC = R_ItoC @ self.R_GtoI[k]
-                d[float(t)] = (R_GtoC, self.p_IinG[k] - R_GtoC.T @ p_IinC)
-            out[cid] = d
-        return out
-
     def stacked_clones(self):
-        """The camera poses of :meth:`clones_cam` as a ``StackedClones`` (built directly)."""
+        """The clone camera poses ``(R_GtoC, p_CinG)`` of every camera as a ``StackedClones``
+        (built directly, for triangulation)."""
         order = np.argsort(self.times, kind="stable")
         R_list, p_list = [], []
         sc = StackedClones.__new__(StackedClones)
@@ -215,7 +202,7 @@ class UpdateWindow:
 
     def representation_batch(self, features, rep):
         """``(lam (F, rep_size), bearing (F,3), anchor_clone (F,), anchor_cam (F,))`` of
-        triangulated features, as :meth:`feature_jacobian` uses them."""
+        triangulated features (anchor of each feature's triangulation)."""
         F = len(features)
         anchor_clone = np.zeros(F, dtype=np.int64)
         anchor_cam = np.zeros(F, dtype=np.int64)
@@ -246,23 +233,3 @@ class UpdateWindow:
             bearing = bearing_from_global(np.asarray(p_FinG, dtype=np.float64), *args)
         lam = lambda_from_global(rep, np.asarray(p_FinG, dtype=np.float64), *args, bearing)
         return lam, bearing
-
-    def feature_jacobian(self, feat, rep):
-        """``(r, H_f, H_x)`` of a triangulated feature in the window layout, or None."""
-        obs = self.observations(feat)
-        if obs is None or obs[0].size < 2:
-            return None
-        obs_clone, obs_cam, uv = obs
-        anchor_clone, anchor_cam = 0, 0
-        if is_anchored(rep):
-            anchor_clone = self.clone_index(feat.anchor_clone_timestamp)
-            anchor_cam = self.cam_index[feat.anchor_cam_id]
-        lam, bearing = self.representation_params(rep, feat.p_FinG, anchor_clone, anchor_cam)
-        r, H_f, H_x, ok = feature_jacobian_kernel(
-            rep, lam, bearing, anchor_clone, anchor_cam,
-            self.R_GtoI, self.p_IinG, self.R_GtoI_lin, self.p_IinG_lin, self.zeros_K3, self.zeros_K3,
-            obs_clone, obs_cam, uv, self.R_ItoC, self.p_IinC, self.calib8, self.model_codes,
-            self.calib_ext, self.calib_intr, False)
-        if not ok:
-            return None
-        return r, H_f, H_x

@@ -11,8 +11,7 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
 - :meth:`UpdaterSLAM.update`: landmarks already in the state are ordinary state variables:
   their ``H_f`` columns join ``H_x`` and the update is a plain EKF update (per-feature chi2).
   All landmarks go through one kernel call (``kernels.slam_landmarks_stack``: Jacobians,
-  bearing projection, chi2 on one gathered covariance, stacking); :meth:`landmark_system`
-  is the same system for one landmark.
+  bearing projection, chi2 on one gathered covariance, stacking).
 - ANCHORED_INVERSE_DEPTH_SINGLE keeps only ``rho`` in the state; the bearing ``b`` is fixed at
   initialization and treated as unknown (marginalized): its two Jacobian columns are projected
   out (left nullspace) both at initialization and in every update, so a measurement set needs
@@ -248,41 +247,6 @@ class UpdaterSLAM:
         return added
 
     # ------------------------------------------------------------------ update
-    def landmark_system(self, window, lm, feat):
-        """``(r, H_xf)`` of a landmark's new measurements; columns ``[window | landmark]``.
-
-        For the single depth the bearing is projected out (``2M - 2`` rows). None when there
-        are too few observations or a point is behind a camera.
-        """
-        obs = window.observations(feat)
-        rep = rep_code(lm.feat_representation)
-        need = 2 if rep == ANCHORED_INVERSE_DEPTH_SINGLE else 1
-        if obs is None or obs[0].size < need:
-            return None
-        obs_clone, obs_cam, uv = obs
-        anchor_clone = anchor_cam = 0
-        if is_anchored(rep):
-            anchor_clone = window.clone_index(lm.anchor_clone_timestamp)
-            anchor_cam = window.cam_index[lm.anchor_cam_id]
-        lam = np.array(lm.value, dtype=np.float64)
-        lam_fej = np.array(lm.fej, dtype=np.float64)
-        bearing = np.zeros(3)
-        krep = rep
-        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
-            bearing = np.array(lm.bearing_single, dtype=np.float64)
-            lam = _single_to_msckf_lambda(bearing, lam[0])
-            lam_fej = lam  # anchored: linearized at the estimate (see _linearize)
-            krep = ANCHORED_MSCKF_INVERSE_DEPTH
-        out = self._linearize(window, krep, lam, lam_fej, anchor_clone, anchor_cam,
-                              obs_clone, obs_cam, uv)
-        if out is None:
-            return None
-        r, H_f, H_x = out
-        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
-            r, H_x, H_rho = _project_bearing(r, H_x, H_f, bearing)
-            return r, np.ascontiguousarray(np.hstack([H_x, H_rho]))
-        return r, np.ascontiguousarray(np.hstack([H_x, H_f]))
-
     @staticmethod
     def _linearize(window, rep, lam, lam_fej, anchor_clone, anchor_cam, obs_clone, obs_cam, uv):
         """``(r, H_f, H_x)`` of a landmark: residual at the estimate, Jacobians at the

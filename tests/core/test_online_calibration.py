@@ -29,7 +29,7 @@ from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, rot_2_quat
 from openvins_py.utils.sensor_calib import ImuNoises
 
-from _state_test_helpers import project_feature, two_camera_rig
+from _state_test_helpers import project_feature, two_camera_rig, window_feature_jacobian
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 # The acceptance case (benchmarks/acceptance_calib.py), first 30 s: udel_gore excites every
@@ -88,7 +88,7 @@ def _residuals(st, feats, rep, lams):
             c = window.cam_index[f.anchor_cam_id]
             g.p_FinG = rp.global_from_lambda(rep, lam, window.R_GtoI[a], window.p_IinG[a],
                                              window.R_ItoC[c], window.p_IinC[c], bearing)
-        out.append(window.feature_jacobian(g, rep)[0])
+        out.append(window_feature_jacobian(window, g, rep)[0])
     return np.concatenate(out)
 
 
@@ -107,7 +107,7 @@ def test_update_window_jacobian_matches_state_finite_differences(rep):
     for f in feats:
         a = window.clone_index(f.anchor_clone_timestamp)
         lams.append(window.representation_params(rep, f.p_FinG, a, window.cam_index[f.anchor_cam_id]))
-        r, H_f, H_x = window.feature_jacobian(f, rep)
+        r, H_f, H_x = window_feature_jacobian(window, f, rep)
         assert H_x.shape == (r.size, window.num_cols)
         H_rows.append(H_x)
     H = np.vstack(H_rows)

@@ -1,14 +1,16 @@
-"""SLAM landmark update kernel (``kernels.slam_landmarks_stack``) against the per-landmark
-path (``UpdaterSLAM.landmark_system`` + a dense chi2 on the full covariance)."""
+"""The SLAM landmark update (``kernels.slam_landmarks_stack`` + compression + EKF) against a
+dense NumPy EKF (finite-difference Jacobians, SVD projection, textbook update:
+``tests/_dense_reference.py``), for every representation at once."""
+import copy
+
 import numpy as np
 import pytest
 
 from openvins_py.feat.feature import Feature
-from openvins_py.update import kernels as uk
 from openvins_py.update import representations as rp
-from openvins_py.update.chi2 import chi2_threshold
-from openvins_py.update.updater_helper import UpdateWindow
 from test_updater_slam import _feature, _make_state, _updater
+
+import _dense_reference as dense
 
 POINTS = [[0.4, -0.2, 4.0], [-0.5, 0.3, 3.0], [0.1, 0.5, 5.0], [0.7, 0.1, 3.5],
           [-0.3, -0.4, 4.5], [0.0, 0.2, 2.5]]
@@ -24,64 +26,64 @@ def _slam_state(rng, calib_ext):
     return st, upd
 
 
-def _reference(upd, st, window, cand):
-    """Dense per-landmark reference: ``(H, res, R_diag, status)``."""
-    nw = window.num_cols
-    idx_w = np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])
-    status, blocks = [], []
-    for f, lm in cand:
-        sysm = upd.landmark_system(window, lm, f)
-        if sysm is None or sysm[0].size == 0:
-            status.append(uk.FEATURE_SKIPPED)
+def _dense_reference_update(st, upd, feats):
+    """The SLAM update built densely in NumPy (``_dense_reference``): per landmark the full
+    finite-difference ``H`` at the updater's linearization point (FEJ for clones and global
+    landmarks), the single depth's bearing projected out by an SVD, a scipy chi2 gate; one
+    textbook EKF update of the accepted rows. Returns ``(status, dx, P)``."""
+    lin = dense.linearization_point(st)
+    status, Hs, rs = {}, [], []
+    for f in feats:
+        lm = st.features_SLAM[f.featid]
+        meas = dense.window_measurements(st, f)
+        need = 2 if lm.feat_representation == "ANCHORED_INVERSE_DEPTH_SINGLE" else 1
+        if len(meas) < need:
+            status[f.featid] = "skipped"
             continue
-        r, H_xf = sysm
-        idx = np.r_[idx_w, np.arange(lm.id, lm.id + lm.size)]
-        P = st.Cov[np.ix_(idx, idx)]
-        S = H_xf @ P @ H_xf.T + upd.options.sigma_pix_sq * np.eye(r.size)
-        chi2 = float(r @ np.linalg.solve(S, r))
-        if not chi2 < upd.options.chi2_multipler * chi2_threshold(int(r.size)):
-            status.append(uk.FEATURE_CHI2_REJECTED)
+        r, H = dense.slam_landmark_system(st, f, lm, lin)
+        if not dense.gate(st, r, H, upd.options.sigma_pix_sq, upd.options.chi2_multipler):
+            status[f.featid] = "rejected"
             continue
-        status.append(uk.FEATURE_USED)
-        blocks.append((lm, r, H_xf))
-    m = sum(b[1].size for b in blocks)
-    H = np.zeros((m, nw + sum(b[0].size for b in blocks)))
-    res = np.zeros(m)
-    row, col = 0, nw
-    for lm, r, H_xf in blocks:
-        H[row:row + r.size, :nw] = H_xf[:, :nw]
-        H[row:row + r.size, col:col + lm.size] = H_xf[:, nw:]
-        res[row:row + r.size] = r
-        row += r.size
-        col += lm.size
-    return H, res, np.full(m, upd.options.sigma_pix_sq), np.array(status)
+        status[f.featid] = "used"
+        Hs.append(H)
+        rs.append(r)
+    dx, P = dense.ekf_update(st.Cov, np.vstack(Hs), np.concatenate(rs), upd.options.sigma_pix_sq)
+    return status, dx, P
 
 
 @pytest.mark.parametrize("calib_ext,do_fej", [(False, True), (True, True), (True, False)])
-def test_slam_stack_matches_per_landmark_path(calib_ext, do_fej):
+def test_slam_update_matches_dense_numpy_ekf(calib_ext, do_fej):
+    """One landmark per representation; new measurements: good ones, one outlier track (chi2),
+    one outside the window (no measurement left)."""
     rng = np.random.default_rng(7 + calib_ext + 2 * do_fej)
     st, upd = _slam_state(rng, calib_ext)
     st.options.do_fej = do_fej
-    # new measurements: good ones, one outlier track (chi2), one outside the window (skipped)
     feats = {fid: _feature(st, rng, fid, p, sigma_px=0.3) for fid, p in
              zip(range(10, 16), POINTS)}
     feats[13] = _feature(st, rng, 13, POINTS[3], sigma_px=40.0)
-    window = UpdateWindow(st)
+    times = np.array(sorted(st.clones_IMU))
     away = Feature(15)
-    away.set_measurements(0, window.times + 0.05, np.full((len(window.times), 2), 300.0),
-                          np.zeros((len(window.times), 2)))
+    away.set_measurements(0, times + 0.05, np.full((len(times), 2), 300.0),
+                          np.zeros((len(times), 2)))
     feats[15] = away
     for f in feats.values():
         f.clean_old_measurements(list(st.clones_IMU))
-    cand = [(feats[fid], st.features_SLAM[fid]) for fid in range(10, 16)]
-    got = upd._stack_landmarks(st, window, cand)
-    want = _reference(upd, st, window, cand)
-    np.testing.assert_array_equal(got[3], want[3])
-    assert list(want[3]).count(uk.FEATURE_USED) == 4
-    assert want[3][3] == uk.FEATURE_CHI2_REJECTED and want[3][5] == uk.FEATURE_SKIPPED
-    for g, w in zip(got[:3], want[:3]):
-        assert g.shape == w.shape
-        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * np.abs(w).max())
+    if do_fej:  # the earlier initializations moved the estimates off the first estimates
+        assert max(np.abs(c.pos() - c.pos_fej()).max() for c in st.clones_IMU.values()) > 1e-5
+    st_ref = copy.deepcopy(st)
+    status, dx_ref, P_ref = _dense_reference_update(st_ref, upd, [feats[i] for i in range(10, 15)])
+    assert status == {10: "used", 11: "used", 12: "used", 13: "rejected", 14: "used"}
+    upd.update(st, [feats[i] for i in range(10, 16)])
+    assert upd.last_stats["used"] == 4 and upd.last_stats["chi2_rejected"] == 1
+    assert [st.features_SLAM[i].update_fail_count for i in range(10, 16)] == [0, 0, 0, 1, 0, 0]
+    # Finite-difference H (relative error ~1e-10) against QR + Cholesky: 1e-7 of the prior's
+    # scale leaves a wide margin on any CPU and is far below what the update changes.
+    scale = np.abs(st_ref.Cov).max()
+    assert np.abs(P_ref - st_ref.Cov).max() > 1e4 * 1e-7 * scale
+    np.testing.assert_allclose(st.Cov, P_ref, rtol=0, atol=1e-7 * scale)
+    # quaternion update vs exp map: O(|dtheta|^2) relative (see test_msckf_batch)
+    dx = dense.applied_correction(st_ref, st)
+    np.testing.assert_allclose(dx, dx_ref, rtol=0, atol=1e-5 * np.abs(dx_ref).max())
 
 
 def test_slam_update_counts_failures_and_spends_measurements():
@@ -89,9 +91,8 @@ def test_slam_update_counts_failures_and_spends_measurements():
     st, upd = _slam_state(rng, calib_ext=False)
     feats = [_feature(st, rng, fid, p, sigma_px=0.3) for fid, p in zip(range(10, 16), POINTS)]
     feats[2] = _feature(st, rng, 12, POINTS[2], sigma_px=40.0)
-    before = st.Cov.copy()
     upd.update(st, feats)
     assert upd.last_stats["used"] == 5 and upd.last_stats["chi2_rejected"] == 1
     assert [st.features_SLAM[fid].update_fail_count for fid in range(10, 16)] == [0, 0, 1, 0, 0, 0]
     assert all(f.to_delete for f in feats)
-    assert np.trace(st.Cov) < np.trace(before)
+    # (what the update does to the covariance: test_slam_update_matches_dense_numpy_ekf)

@@ -10,7 +10,6 @@ from scipy.spatial.transform import Rotation
 from openvins_py.feat.feature import Feature
 from openvins_py.state import State, StateHelper
 from openvins_py.state.options import StateOptions
-from openvins_py.types import Landmark
 from openvins_py.update import representations as rp
 from openvins_py.update.jacobians import feature_jacobian_kernel
 from openvins_py.update.options import UpdaterOptions
@@ -196,7 +195,8 @@ def test_delayed_init_matches_dense_ekf_with_diffuse_prior(rep):
 
 def test_single_depth_projection_uses_the_rho_column():
     """``rho`` column from the MSCKF-inverse-depth linearization equals the single-depth
-    kernel's own Jacobian; the projected system has no bearing dependence left."""
+    kernel's own Jacobian (the projected update itself is checked against a dense NumPy EKF
+    with an SVD projection in test_slam_batch)."""
     rng = np.random.default_rng(4)
     st = _make_state(rng)
     window = UpdateWindow(st)
@@ -212,20 +212,6 @@ def test_single_depth_projection_uses_the_rho_column():
     r5, H_f5, H_x5, _ = feature_jacobian_kernel(5, lam5, b, 2, 0, *common)
     r4, H_f4, H_x4, _ = feature_jacobian_kernel(4, lam4, b, 2, 0, *common)
     np.testing.assert_allclose(H_f4[:, 2] / b[2], H_f5[:, 0], rtol=1e-10, atol=1e-9)
-    lm = Landmark("ANCHORED_INVERSE_DEPTH_SINGLE", 3)
-    lm.anchor_cam_id, lm.anchor_clone_timestamp = 0, float(window.times[2])
-    lm.set_from_xyz(rp.anchor_point_from_global(p_FinG, *args), reset_bearing=True)
-    f = Feature(3)
-    f.set_measurements(0, window.times, -r5.reshape(K, 2), np.zeros((K, 2)))
-    r, H_xf = _updater().landmark_system(window, lm, f)
-    assert r.shape == (2 * K - 2,) and H_xf.shape == (2 * K - 2, window.num_cols + 1)
-    # rows are orthogonal to the bearing columns: Q2^T H_b = 0, so H_xf = Q2^T [H_x, H_rho]
-    Hb = H_f4[:, :2]
-    full = np.hstack([H_x4, H_f5])
-    # Q2 spans the left nullspace of H_b: H_xf^T H_xf == full^T (I - Hb Hb^+) full
-    proj = np.eye(2 * K) - Hb @ np.linalg.pinv(Hb)
-    np.testing.assert_allclose(H_xf.T @ H_xf, full.T @ proj @ full, atol=1e-6 * np.abs(full).max() ** 2)
-    np.testing.assert_allclose(np.abs(r).max(), 0.0, atol=1e-9)
 
 
 @pytest.mark.parametrize("rep", ANCHORED)
