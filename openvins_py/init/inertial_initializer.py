@@ -18,6 +18,7 @@ The filter keeps the IMU readings and the feature tracks while it is not initial
 """
 import numpy as np
 
+from ..feat.feature_helper import compute_disparity
 from .dynamic_init import DynamicInitializer
 from .static_init import StaticInitializer
 
@@ -25,25 +26,6 @@ from .static_init import StaticInitializer
 MIN_DISPARITY_FEATURES = 15
 # Tracks older than the window by more than this are dropped while waiting [s] (OpenVINS 0.1).
 TRACK_MARGIN = 0.10
-
-
-def window_disparity(featdb, oldest_time, newest_time):
-    """``(mean, count)`` of the raw-pixel distance between the first and the last measurement
-    of every feature track (per camera) with at least two measurements in
-    ``[oldest_time, newest_time]`` (camera clock). ``mean`` is nan without tracks."""
-    total, count = 0.0, 0
-    for feat in featdb.get_internal_data().values():
-        for cam_id, ts in feat.timestamps.items():
-            if len(ts) < 2:
-                continue
-            i0 = int(np.searchsorted(ts, oldest_time, side="left"))
-            i1 = int(np.searchsorted(ts, newest_time, side="right")) - 1
-            if i1 <= i0:
-                continue
-            uv = feat.uvs[cam_id]
-            total += float(np.hypot(uv[i1, 0] - uv[i0, 0], uv[i1, 1] - uv[i0, 1]))
-            count += 1
-    return (total / count if count else float("nan")), count
 
 
 def window_tracks(featdb, oldest_time):
@@ -96,8 +78,8 @@ class InertialInitializer:
         moving_old = moving_new = None
         if opt.init_max_disparity > 0:
             oldest = t_cam - W - TRACK_MARGIN
-            d_old, n_old = window_disparity(featdb, oldest, t_cam - 0.5 * W)
-            d_all, n_all = window_disparity(featdb, oldest, t_cam)
+            d_old, n_old = compute_disparity(featdb, t_cam - 0.5 * W, oldest)
+            d_all, n_all = compute_disparity(featdb, t_cam, oldest)
             self.last_disparity = (d_old, d_all)
             if min(n_old, n_all) >= MIN_DISPARITY_FEATURES:
                 moving_old = d_old > opt.init_max_disparity

@@ -23,7 +23,7 @@ from .run_loop import interpolated_truth, run_stream
 from .streams import merge_stream
 
 __all__ = ["EurocRunError", "INIT_MODES", "open_euroc", "euroc_truth", "euroc_frames",
-           "euroc_stream", "prepare_options", "run_euroc", "auto_init_available"]
+           "euroc_stream", "prepare_options", "run_euroc"]
 
 log = logging.getLogger("openvins_py")
 
@@ -35,17 +35,9 @@ GT_TOLERANCE_S = 1e-3
 # --start / --end tolerance [s].
 TIME_TOLERANCE_S = 1e-4
 # VioManager methods that mean "initializes itself from the measurements".
-AUTO_INIT_METHODS = ("try_to_initialize",)
-
-
 class EurocRunError(ValueError):
     """The run cannot start (dataset/config mismatch, no ground truth for ``groundtruth`` init,
     empty time range, ...); the message says what to change."""
-
-
-def auto_init_available(vio_cls=VioManager):
-    """True when VioManager can initialize itself from IMU and tracks (``--init auto``)."""
-    return any(callable(getattr(vio_cls, name, None)) for name in AUTO_INIT_METHODS)
 
 
 def num_used_cameras(opts):
@@ -240,9 +232,6 @@ def run_euroc(opts, ds, out_dir, start=None, end=None, init="groundtruth"):
     if init == "groundtruth" and states is None:
         raise EurocRunError(f"{ds.root}: --init groundtruth needs state_groundtruth_estimate0/; "
                             "this sequence has none (use --init auto)")
-    if init == "auto" and not auto_init_available():
-        raise EurocRunError("--init auto: this VioManager cannot initialize itself yet (no "
-                            f"{' / '.join(AUTO_INIT_METHODS)}); use --init groundtruth")
     gt_fn = truth_function(states)
     gt_span = (states[0, 0], states[-1, 0]) if (states is not None and init == "groundtruth") else None
     vio = VioManager(opts)

@@ -164,14 +164,6 @@ def phi_left_multiply(A, dt, M, out):
 
 
 @njit(cache=True)
-def step_phi_dense(A, dt):
-    """Dense 15x15 ``Phi`` of one step from its blocks (for tests and the general helper)."""
-    Phi = np.empty((15, 15))
-    phi_left_multiply(A, dt, np.eye(15), Phi)
-    return Phi
-
-
-@njit(cache=True)
 def step_noise(A, dt, noise):
     """Discrete noise ``Qd = G diag(sw^2, sa^2, swb^2, sab^2)/dt G^T`` of one step.
 
@@ -304,39 +296,6 @@ def apply_imu_propagation(P, i0, Phi, Qd):
             s += 0.5 * (Qd[i, j] + Qd[j, i])
             P[i0 + i, i0 + j] = s
             P[i0 + j, i0 + i] = s
-
-
-# ---------------------------------------------------------------- linear algebra helpers
-@njit(cache=True)
-def givens_split(H_L, H_R, res):
-    """In place Givens QR of ``H_L`` (m x n, m >= n), the same rotations applied to ``H_R``
-    and ``res``: afterwards ``H_L[n:] = 0`` and ``H_L[:n]`` is upper triangular."""
-    m, n = H_L.shape
-    nr = H_R.shape[1]
-    for col in range(n):
-        for row in range(m - 1, col, -1):
-            a = H_L[row - 1, col]
-            b = H_L[row, col]
-            if b == 0.0:
-                continue
-            r = np.hypot(a, b)
-            c = a / r
-            s = b / r
-            for j in range(col, n):
-                x0 = H_L[row - 1, j]
-                x1 = H_L[row, j]
-                H_L[row - 1, j] = c * x0 + s * x1
-                H_L[row, j] = -s * x0 + c * x1
-            H_L[row, col] = 0.0
-            for j in range(nr):
-                x0 = H_R[row - 1, j]
-                x1 = H_R[row, j]
-                H_R[row - 1, j] = c * x0 + s * x1
-                H_R[row, j] = -s * x0 + c * x1
-            x0 = res[row - 1]
-            x1 = res[row]
-            res[row - 1] = c * x0 + s * x1
-            res[row] = -s * x0 + c * x1
 
 
 @njit(cache=True)

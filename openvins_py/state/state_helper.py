@@ -6,6 +6,7 @@ import numpy as np
 import scipy.linalg
 
 from ..types import Type
+from ..utils.kernels import givens_qr_inplace
 from . import kernels
 from .errors import CovarianceError
 
@@ -165,10 +166,6 @@ class StateHelper:
         idx = _indices(small_variables, "get_marginal_covariance")
         return state.Cov[np.ix_(idx, idx)].copy()
 
-    @staticmethod
-    def get_full_covariance(state):
-        return state.Cov.copy()
-
     # ------------------------------------------------------------------ structure
     @staticmethod
     def marginalize(state, marg):
@@ -245,7 +242,7 @@ class StateHelper:
         idx = _indices(H_order, "initialize(H_order)")
         if H_R.shape[1] != idx.size:
             raise ValueError(f"initialize: H_R must have {idx.size} columns, got {H_R.shape[1]}")
-        kernels.givens_split(H_L, H_R, res)
+        givens_qr_inplace(H_L, H_R, res)
         H_x_init, H_f_init, res_init = H_R[:nf], H_L[:nf, :nf], res[:nf]
         H_up, res_up = H_R[nf:], res[nf:]
         sigma2 = R[0, 0]

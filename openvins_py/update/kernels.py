@@ -1,8 +1,8 @@
 """Numerical kernels of the updaters: nullspace projection, compression, chi2, ZUPT Jacobian.
 
 - :func:`nullspace_project_inplace`: Givens rotations zero ``H_f`` column by column from the
-  bottom (Golub & Van Loan Alg. 5.2.4, as OpenVINS); the same rotations are applied to ``H_x``
-  and ``res``; rows ``n_f:`` are then ``Q2^T H_x`` and ``Q2^T res`` (seed: "MSCKF Nullspace
+  bottom (the package's one Givens QR, ``utils.kernels.givens_qr_inplace``); the same rotations
+  are applied to ``H_x`` and ``res``; rows ``n_f:`` are then ``Q2^T H_x`` and ``Q2^T res`` (seed: "MSCKF Nullspace
   Projection").
 - :func:`measurement_compress_inplace`: the same Givens QR on ``H_x`` itself when it is tall
   (seed: "Measurement Compression"); keeps ``H^T H`` and ``H^T r``.
@@ -24,6 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..utils.kernels import givens_qr_inplace
 from .jacobians import feature_jacobian_kernel
 from .representations import rep_size
 
@@ -34,49 +35,20 @@ FEATURE_SKIPPED = 2  # fewer than two observations, a point behind a camera, or 
 
 
 @njit(cache=True)
-def _givens(a, b):
-    """``(c, s)`` with ``[c s; -s c] [a; b] = [hypot(a, b); 0]``."""
-    if b == 0.0:
-        return 1.0, 0.0
-    h = math.hypot(a, b)
-    return a / h, b / h
-
-
-@njit(cache=True)
-def _rotate_rows(M, r0, c, s, col_start):
-    """Rows (r0, r0+1) of ``M`` <- ``[c s; -s c]`` times them, columns ``col_start:``."""
-    for j in range(col_start, M.shape[1]):
-        t = M[r0, j]
-        u = M[r0 + 1, j]
-        M[r0, j] = c * t + s * u
-        M[r0 + 1, j] = -s * t + c * u
-
-
-@njit(cache=True)
 def nullspace_project_inplace(H_f, H_x, res):
     """Project ``res = H_x dx + H_f df + n`` onto the left nullspace of ``H_f`` (in place).
 
     ``H_f (m, n_f)``, ``H_x (m, n_x)``, ``res (m,)`` (C-contiguous float64, modified).
     Returns ``(H_x[n_f:], res[n_f:])`` (views): ``Q2^T H_x`` and ``Q2^T res`` with
     ``m - n_f`` rows; afterwards ``H_f[n_f:]`` is zero (to rounding) and ``H_f[:n_f]`` is R1.
+    The rotations are the Givens QR of ``H_f`` (``utils.kernels.givens_qr_inplace``).
     """
     m = H_f.shape[0]
     n_f = H_f.shape[1]
     if m < n_f:
         raise ValueError("update.kernels.nullspace_project_inplace: H_f has fewer rows than "
                          "columns (not enough observations for this feature)")
-    for n in range(n_f):
-        for row in range(m - 1, n, -1):
-            c, s = _givens(H_f[row - 1, n], H_f[row, n])
-            if s == 0.0:
-                continue
-            _rotate_rows(H_f, row - 1, c, s, n)
-            H_f[row, n] = 0.0
-            _rotate_rows(H_x, row - 1, c, s, 0)
-            t = res[row - 1]
-            u = res[row]
-            res[row - 1] = c * t + s * u
-            res[row] = -s * t + c * u
+    givens_qr_inplace(H_f, H_x, res)
     return H_x[n_f:], res[n_f:]
 
 
@@ -92,17 +64,7 @@ def measurement_compress_inplace(H_x, res):
     n = H_x.shape[1]
     if m <= n:
         return H_x[:m], res[:m]
-    for col in range(n):
-        for row in range(m - 1, col, -1):
-            c, s = _givens(H_x[row - 1, col], H_x[row, col])
-            if s == 0.0:
-                continue
-            _rotate_rows(H_x, row - 1, c, s, col)
-            H_x[row, col] = 0.0
-            t = res[row - 1]
-            u = res[row]
-            res[row - 1] = c * t + s * u
-            res[row] = -s * t + c * u
+    givens_qr_inplace(H_x, np.empty((m, 0)), res)
     return H_x[:n], res[:n]
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..feat.feature_helper import compute_disparity
 from ..state import kernels as prop_kernels
 from ..state.propagator import Propagator, ImuData, select_imu_readings
 from ..state.state_helper import StateHelper
@@ -77,27 +78,10 @@ class ZuptDecision:
     onset: bool = False  # at rest over a trailing part of the window only (first rest image)
 
 
-def mean_last_disparity(featdb, timestamp):
-    """Mean pixel distance between each feature's measurement at ``timestamp`` and its previous
-    measurement in the database, over all cameras. Returns ``(mean, count)`` (``nan, 0`` when
-    no feature has both).
-
-    Frames accepted as stationary are removed from the database, so "previous" is the last
-    frame that was kept (cloned): slow motion accumulates until it fails the test.
-    """
-    total = 0.0
-    count = 0
-    for feat in featdb.get_internal_data().values():
-        for cam_id, ts in feat.timestamps.items():
-            n = len(ts)
-            if n < 2 or ts[n - 1] != timestamp:
-                continue
-            uv = feat.uvs[cam_id]
-            du = uv[n - 1, 0] - uv[n - 2, 0]
-            dv = uv[n - 1, 1] - uv[n - 2, 1]
-            total += (du * du + dv * dv) ** 0.5
-            count += 1
-    return (total / count if count else float("nan")), count
+# Former name of feat.feature_helper.compute_disparity(featdb, timestamp): the disparity of the
+# frame at ``timestamp`` against the previous frame kept in the database
+# (stationary frames are removed, so slow motion accumulates until it fails the test).
+mean_last_disparity = compute_disparity
 
 
 class UpdaterZeroVelocity:
@@ -289,7 +273,7 @@ class UpdaterZeroVelocity:
                 _rest_threshold(dof) if self.was_at_rest else chi2_threshold(dof))
             dec.imu_passed = dec.chi2 < dec.chi2_limit
         if o.zupt_max_disparity > 0 and featdb is not None:
-            dec.disparity, dec.num_disparity_features = mean_last_disparity(featdb, timestamp)
+            dec.disparity, dec.num_disparity_features = compute_disparity(featdb, timestamp)
             dec.disparity_passed = (dec.num_disparity_features > self.MIN_DISPARITY_FEATURES
                                     and dec.disparity < o.zupt_max_disparity)
         dec.speed = float(np.linalg.norm(state.imu.vel()))

@@ -9,7 +9,6 @@ from openvins_py.runs.streams import simulation_stream
 from openvins_py.runs.run_loop import gauge_transform, run_stream
 from openvins_py.runs.simulation_run import true_handover
 from openvins_py.core.vio_manager import GT_INIT_STD, VioManager
-from openvins_py.init.inertial_initializer import window_disparity
 from openvins_py.init.metrics import state_errors
 from openvins_py.feat.feature_database import FeatureDatabase
 from openvins_py.utils.quat_ops import exp_so3, rot_2_quat
@@ -212,20 +211,6 @@ def test_default_init_follows_init_dyn_use(tmp_path, capsys):
     with pytest.raises(ValueError, match="init must be one of"):
         est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=1, duration=3.0)
         run_estimator_on_simulation(est, sim, str(tmp_path / "x"), init="gt")
-
-
-def test_window_disparity_against_a_direct_formula():
-    db = FeatureDatabase()
-    rng = np.random.default_rng(0)
-    times = np.arange(6) * 0.1
-    uv = {fid: rng.uniform(0, 500, (6, 2)) for fid in range(5)}
-    for k, t in enumerate(times):
-        ids = np.arange(5) if k < 4 else np.arange(3)  # two tracks end early
-        db.update_features(t, 0, ids, np.array([uv[i][k] for i in ids]), np.zeros((ids.size, 2)))
-    mean, count = window_disparity(db, 0.05, 0.45)
-    expect = [np.linalg.norm(uv[i][4 if i < 3 else 3] - uv[i][1]) for i in range(5)]
-    assert count == 5 and mean == pytest.approx(np.mean(expect))
-    assert window_disparity(db, 0.55, 1.0) == (pytest.approx(np.nan, nan_ok=True), 0)
 
 
 def test_gauge_transform_recovers_yaw_and_translation_for_any_attitude():

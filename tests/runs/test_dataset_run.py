@@ -10,8 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from openvins_py.cli.run_euroc import main
-from openvins_py.runs.dataset_run import (EurocRunError, auto_init_available, euroc_truth,
-                                           open_euroc)
+from openvins_py.runs.dataset_run import EurocRunError, euroc_truth, open_euroc
 from openvins_py.core.options import load_config
 from openvins_py.datasets.euroc import EurocError, EurocGroundTruth
 
@@ -127,10 +126,6 @@ def test_mono_window_and_downsampling(tmp_path, capsys, monkeypatch):
 
 @needs_data
 def test_auto_init_static(tmp_path, capsys):
-    if not auto_init_available():
-        rc, _, _ = _run(tmp_path, "--init", "auto")
-        assert rc == 2 and "cannot initialize itself" in capsys.readouterr().err
-        return
     # At rest the static initializer needs the zero-velocity updater (no jerk to wait for).
     rc, out, summary = _run(tmp_path, "--init", "auto", "--set", "try_zupt=true", name="auto")
     assert rc == 0, capsys.readouterr()
@@ -215,8 +210,6 @@ def test_sequence_without_groundtruth(tmp_path, capsys):
         warnings.simplefilter("ignore")
         rc = main([str(CONFIG), str(tmp_path / "seq"), "--out", str(tmp_path / "gt")])
     assert rc == 2 and "needs state_groundtruth_estimate0" in capsys.readouterr().err
-    if not auto_init_available():
-        return
     out = tmp_path / "auto"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from openvins_py.state import CovarianceError, State, StateHelper
-from openvins_py.state import kernels
 from openvins_py.state.options import StateOptions
 from openvins_py.types import Landmark, Vec
 from openvins_py.utils.quat_ops import exp_so3, quat_from_small_angle, quat_multiply, rot_2_quat
@@ -291,21 +290,6 @@ def test_initialize_single_depth_and_chi2_rejection():
     with pytest.raises(ValueError, match="isotropic"):
         StateHelper.initialize(state, Landmark("GLOBAL_3D"), [clone], H_R, np.ones((m, 3)),
                                np.diag(np.arange(1.0, m + 1)), np.zeros(m), 1.0)
-
-
-def test_givens_split_is_orthogonal_qr():
-    rng = np.random.default_rng(9)
-    m, n = 9, 3
-    H_L0 = rng.normal(size=(m, n))
-    H_L = H_L0.copy()
-    QT = np.eye(m)
-    res = np.zeros(m)
-    kernels.givens_split(H_L, QT, res)
-    np.testing.assert_allclose(QT @ QT.T, np.eye(m), atol=1e-14)
-    np.testing.assert_allclose(QT @ H_L0, H_L, atol=1e-14)
-    assert np.all(H_L[n:] == 0.0) and np.allclose(np.tril(H_L[:n], -1), 0.0)
-    R_np = np.linalg.qr(H_L0, mode="r")
-    np.testing.assert_allclose(np.abs(H_L[:n]), np.abs(R_np), atol=1e-12)
 
 
 def test_check_covariance_raises():
