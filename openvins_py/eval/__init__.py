@@ -1,7 +1,8 @@
 """Evaluation toolkit: loaders, alignment, ATE / RPE / RMSE / NEES, timing, plots, scripts.
 
 Depends only on ``openvins_py.utils`` (and numpy / scipy / matplotlib / psutil), so it can
-judge any system's output. Scripts live in :mod:`openvins_py.eval.cli`.
+judge any system's output. Scripts live one per module in
+:mod:`openvins_py.eval.commands` (indexed by :mod:`openvins_py.eval.cli`).
 """
 from .alignment import ALIGN_MODES, Alignment, align, align_trajectory, umeyama
 from .loaders import (EvalInputError, FullState, ResourceLog, TimingData, Trajectory,

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..eval.cli import _latex, error_comparison
+from ..eval.commands import error_comparison
+from ..eval.commands.common import latex_escape
 from ..eval.loaders import EvalInputError, load_timing
 from ..eval.timing import timing_stats
 from .jobs import STATUS_OK
@@ -129,10 +130,10 @@ def timing_summary(output, algorithms, datasets):
 
 def timing_latex(timing, datasets):
     """LaTeX lines: one row per algorithm, ``total ms/frame`` per dataset and the average."""
-    lines = ["& " + " & ".join(f"\\textbf{{{_latex(d)}}}" for d in datasets)
+    lines = ["& " + " & ".join(f"\\textbf{{{latex_escape(d)}}}" for d in datasets)
              + " & \\textbf{Average} \\\\ \\hline"]
     for a, row in timing.items():
         cells = [("-" if row.get(d) is None else f"{row[d]['total_ms']:.1f}")
                  for d in list(datasets) + ["average"]]
-        lines.append(f"{_latex(a)} & " + " & ".join(cells) + " \\\\")
+        lines.append(f"{latex_escape(a)} & " + " & ".join(cells) + " \\\\")
     return lines

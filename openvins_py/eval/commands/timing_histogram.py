@@ -1,0 +1,25 @@
+"""The ``timing_histogram`` command, as the ov_eval script of that name
+(see :func:`timing_histogram`)."""
+from __future__ import annotations
+
+from .. import plotting as P
+from .common import Report, script, make_parser, save_plot, timing_summary
+
+
+@script
+def timing_histogram(argv=None):
+    """``timing_histogram <timing.csv> [--bins N]``: per-component time histograms."""
+    ap = make_parser("timing_histogram", timing_histogram.__doc__)
+    ap.add_argument("timing")
+    ap.add_argument("--bins", type=int, default=50)
+    args = ap.parse_args(argv)
+    data, lines, rep_json = timing_summary(args.timing)
+    rep = Report()
+    for ln in lines:
+        rep.line(ln)
+    rep.data = rep_json
+    if args.plot_dir:
+        rep.data["plots"] = [save_plot(P.plot_timing_histogram(data, args.bins), args,
+                                   f"timing_histogram_{data.name}")]
+    rep.write_json(args.json)
+    return 0
