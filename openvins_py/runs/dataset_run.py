@@ -65,7 +65,7 @@ def prepare_options(opts):
     """Options as the filter needs them for this run: cameras cut to ``max_cameras`` and, with
     ``downsample_cameras``, intrinsics and resolution halved (the images are ``cv2.pyrDown``-ed).
     Changes ``opts`` in place and returns it."""
-    from .options import sync_shared_options
+    from ..core.options import sync_shared_options
     n = num_used_cameras(opts)
     opts.cameras = [c.copy() for c in opts.cameras[:n]]
     opts.max_cameras = n
