@@ -1,5 +1,6 @@
 """Numba kernels of the filter state: IMU integration with error-state transition and noise,
-in-place covariance propagation, Givens QR split and covariance health checks.
+in-place covariance propagation, the stacked quaternion correction of an EKF update and
+covariance health checks.
 
 IMU vector layout ``x = [q_GtoI (4), p_IinG (3), v_IinG (3), b_g (3), b_a (3)]`` and error
 order ``[dtheta, dp, dv, dbg, dba]`` (left quaternion error, ``R = (I - [dtheta]x) R_hat``).
@@ -11,8 +12,8 @@ from numba import njit
 
 from ..utils.kernels import mat3T_vec, mat3_vec, mat_mat
 
-from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_multiply, \
-    quat_normalize, rotvec_2_quat, skew_x
+from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_from_small_angle, \
+    quat_multiply, quat_normalize, rotvec_2_quat, skew_x
 
 METHOD_DISCRETE = 0
 METHOD_RK4 = 1
@@ -296,6 +297,25 @@ def apply_imu_propagation(P, i0, Phi, Qd):
             s += 0.5 * (Qd[i, j] + Qd[j, i])
             P[i0 + i, i0 + j] = s
             P[i0 + j, i0 + i] = s
+
+
+@njit(cache=True)
+def correct_quaternions(values, dx, val_off, dx_off):
+    """Left-multiplicative correction of every quaternion of the stacked state values (in
+    place): ``q <- normalize(dq(dx[o:o+3]) (x) q)`` for ``q = values[v:v+4]`` with
+    ``(v, o) = (val_off[k], dx_off[k])``, the same operations as ``JPLQuat.update`` (product,
+    then the normalization of ``set_value``). Returns the (K, 3, 3) rotations ``R_GtoI`` of the
+    new quaternions."""
+    K = val_off.shape[0]
+    R = np.empty((K, 3, 3))
+    for k in range(K):
+        v = val_off[k]
+        o = dx_off[k]
+        q = quat_normalize(quat_multiply(quat_from_small_angle(dx[o:o + 3]), values[v:v + 4]))
+        for i in range(4):
+            values[v + i] = q[i]
+        R[k] = quat_2_rot(q)
+    return R
 
 
 @njit(cache=True)

@@ -55,6 +55,71 @@ def _find_owner(state, var):
     return None
 
 
+@functools.lru_cache(maxsize=None)
+def _stacked_kind(cls):
+    """``STACKED_KIND`` of a variable class, or None when a class on its MRO below the one that
+    declares it changes ``update`` / ``update_trusted`` / ``_adopt`` (it is then updated on
+    its own)."""
+    for base in cls.__mro__:
+        if "STACKED_KIND" in base.__dict__:
+            kind = base.__dict__["STACKED_KIND"]
+            same = all(getattr(cls, n) is getattr(base, n)
+                       for n in ("update", "update_trusted", "_adopt"))
+            return kind if same else None
+    return None
+
+
+class _CorrectionLayout:
+    """Where every variable's value sits in the stacked values and its error in ``dx``."""
+
+    __slots__ = ("key", "stacked", "entries", "others", "add_val", "add_dx", "quat_val",
+                 "quat_dx")
+
+    def __init__(self, variables, key):
+        self.key = key
+        self.stacked, self.entries, self.others = [], [], []
+        add_val, add_dx, quat_val, quat_dx = [], [], [], []
+        pos = 0
+        for var in variables:
+            kind = _stacked_kind(type(var))
+            n_val, i0, size = var._value_len, var.id, var.size
+            if kind == "vec" and n_val == size:
+                add_val.extend(range(pos, pos + size))
+                add_dx.extend(range(i0, i0 + size))
+                k = -1
+            elif kind == "quat" and n_val == size + 1:
+                k = len(quat_val)
+                quat_val.append(pos)
+                quat_dx.append(i0)
+                add_val.extend(range(pos + 4, pos + n_val))
+                add_dx.extend(range(i0 + 3, i0 + size))
+            else:
+                self.others.append(var)
+                continue
+            self.stacked.append(var)
+            self.entries.append((var, pos, pos + n_val, k))
+            pos += n_val
+        self.add_val = np.array(add_val, dtype=np.int64)
+        self.add_dx = np.array(add_dx, dtype=np.int64)
+        self.quat_val = np.array(quat_val, dtype=np.int64)
+        self.quat_dx = np.array(quat_dx, dtype=np.int64)
+
+
+_layout_cache = [None]
+
+
+def _correction_layout(variables):
+    """The :class:`_CorrectionLayout` of ``variables`` (rebuilt when a variable, its id or the
+    order changes)."""
+    # The layout holds the variables, so their id() cannot be reused while it is cached.
+    key = tuple([(id(v), v._id) for v in variables])
+    lay = _layout_cache[0]
+    if lay is None or lay.key != key:
+        lay = _CorrectionLayout(variables, key)
+        _layout_cache[0] = lay
+    return lay
+
+
 class StateHelper:
     """Static EKF helpers (names follow OpenVINS's StateHelper)."""
 
@@ -151,9 +216,22 @@ class StateHelper:
 
     @staticmethod
     def _apply_correction(state, dx):
+        """``var.update(dx[var.id:var.id + var.size])`` for every variable of the state, done
+        on the stacked values at once: one NumPy add for all additive entries, one kernel for
+        all quaternions (:func:`kernels.correct_quaternions`), then every variable takes its
+        slice of the result (same numbers as the per-variable updates)."""
         if not np.all(np.isfinite(dx)):
             raise ValueError("EKFUpdate: the state correction is not finite")
-        for var in state.variables:
+        lay = _correction_layout(state.variables)
+        if lay.stacked:
+            values = np.concatenate([var._value for var in lay.stacked])
+            values[lay.add_val] += dx[lay.add_dx]
+            R = kernels.correct_quaternions(values, dx, lay.quat_val, lay.quat_dx)
+            values.setflags(write=False)
+            R.setflags(write=False)
+            for var, v0, v1, k in lay.entries:
+                var._adopt(values[v0:v1], R[k] if k >= 0 else None)
+        for var in lay.others:
             var.update_trusted(dx[var.id:var.id + var.size])
         if state.options.do_calib_camera_intrinsics:
             for cid, intr in state.cam_intrinsics.items():

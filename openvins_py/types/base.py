@@ -68,6 +68,17 @@ class Type:
         """Apply an error-state correction ``dx`` (length ``size``)."""
         raise NotImplementedError
 
+    # Stacked EKF correction (``StateHelper`` corrects all variables of the state at once):
+    # ``"vec"`` for an additive value, ``"quat"`` for a value ``[unit JPL quaternion (4),
+    # additive tail]`` with error ``[dtheta (3), tail]``; None: only ``update`` is known.
+    # A subclass that changes ``update`` must declare its own ``STACKED_KIND`` and ``_adopt``.
+    STACKED_KIND = None
+
+    def _adopt(self, value, R):
+        """Take ``value`` (a read-only float64 view of the corrected stacked values, and the
+        rotation ``R`` of its quaternion for ``"quat"``) as the new value, without copies."""
+        raise NotImplementedError
+
     def update_trusted(self, dx):
         """:meth:`update` for a correction the filter computed itself (a finite float64 slice
         of the right length, e.g. from ``StateHelper.EKFUpdate``); subclasses may skip the

@@ -51,6 +51,15 @@ class IMU(Type):
         self._ba.set_fej(v[13:16])
         self._sync_fej()
 
+    STACKED_KIND = "quat"
+
+    def _adopt(self, value, R):
+        self._value = value
+        self._pose._adopt(value[0:7], R)
+        self._v._adopt(value[7:10], None)
+        self._bg._adopt(value[10:13], None)
+        self._ba._adopt(value[13:16], None)
+
     def update(self, dx):
         dx = self._check_dx(dx)
         self._pose.update(dx[0:6])

@@ -23,6 +23,12 @@ class JPLQuat(Type):
         self._R_fej = quat_2_rot(self._fej)
         self._R_fej.setflags(write=False)
 
+    STACKED_KIND = "quat"
+
+    def _adopt(self, value, R):
+        self._value = value
+        self._R = R
+
     def update(self, dx):
         dx = self._check_dx(dx)
         self.set_value(quat_multiply(quat_from_small_angle(np.ascontiguousarray(dx)), self._value))

@@ -39,6 +39,13 @@ class PoseJPL(Type):
         self._p.set_fej(v[4:7])
         self._sync_fej()
 
+    STACKED_KIND = "quat"
+
+    def _adopt(self, value, R):
+        self._value = value
+        self._q._adopt(value[0:4], R)
+        self._p._adopt(value[4:7], None)
+
     def update(self, dx):
         dx = self._check_dx(dx)
         self._q.update(dx[0:3])

@@ -8,6 +8,11 @@ class Vec(Type):
     def __init__(self, dim):
         super().__init__(dim, dim)
 
+    STACKED_KIND = "vec"
+
+    def _adopt(self, value, R):
+        self._value = value
+
     def update(self, dx):
         dx = self._check_dx(dx)
         self.set_value(self._value + dx)

@@ -321,3 +321,41 @@ def test_check_covariance_raises():
         StateHelper.check_covariance(s)
     assert "SLAM feature 5000" in str(e.value) and e.value.row == lm.id + 1
     assert isinstance(e.value, FloatingPointError)
+
+
+def test_stacked_correction_matches_per_variable_updates():
+    """The one-shot correction of all variables gives what each type's own ``update`` gives
+    (IMU, clones, extrinsics, intrinsics, time offset, landmarks of both sizes)."""
+    rng = np.random.default_rng(21)
+    state = _make_state(rng, n_clones=4, n_slam=2, num_cameras=2, do_calib_camera_pose=True,
+                        do_calib_camera_intrinsics=True, do_calib_camera_timeoffset=True)
+    lm = Landmark("ANCHORED_INVERSE_DEPTH_SINGLE", featid=7000)
+    lm.set_value(np.array([0.4]))
+    StateHelper.initialize_invertible(state, lm, [state.imu], np.zeros((1, 15)), np.eye(1),
+                                      np.eye(1), np.zeros(1))
+    n = state.max_covariance_size()
+    for trial in range(3):  # the cached layout is reused, then rebuilt after a change
+        ref = copy.deepcopy(state)
+        dx = 0.05 * rng.normal(size=n)
+        for var in ref.variables:
+            var.update(dx[var.id:var.id + var.size])
+        StateHelper._apply_correction(state, dx)
+        # Same floating-point operations in the same order: equal to the last bit; 1e-15
+        # would only allow a different but equivalent rounding of the quaternion product.
+        for va, vb in zip(state.variables, ref.variables):
+            np.testing.assert_allclose(va.value, vb.value, rtol=0, atol=1e-15)
+            assert not va.value.flags.writeable
+        for c_a, c_b in zip(state.clones_IMU.values(), ref.clones_IMU.values()):
+            np.testing.assert_allclose(c_a.Rot(), c_b.Rot(), rtol=0, atol=1e-15)
+            np.testing.assert_array_equal(c_a.quat(), c_a.value[0:4])
+            np.testing.assert_array_equal(c_a.pos(), c_a.value[4:7])
+        imu = state.imu
+        np.testing.assert_array_equal(imu.value, np.concatenate(
+            [imu.quat(), imu.pos(), imu.vel(), imu.bias_g(), imu.bias_a()]))
+        np.testing.assert_allclose(imu.Rot() @ imu.Rot().T, np.eye(3), atol=1e-14)
+        if trial == 1:
+            StateHelper.marginalize(state, list(state.clones_IMU.values())[0])
+            del state.clones_IMU[min(state.clones_IMU)]
+            n = state.max_covariance_size()
+    with pytest.raises(ValueError, match="not finite"):
+        StateHelper._apply_correction(state, np.full(n, np.nan))
