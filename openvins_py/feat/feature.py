@@ -415,6 +415,45 @@ class Feature:
         return out
 
 
+def append_measurements(features, timestamp, cam_id, ids, uv, uv_norm):
+    """Appends one image's measurements to the ``{id: Feature}`` map ``features`` (new ids get
+    a new Feature): ``ids`` (N,) ints, ``uv`` / ``uv_norm`` (N,2) float64, all at float
+    ``timestamp`` from ``cam_id``. The bulk form of :meth:`Feature.add_measurement` (the same
+    lists, counts and oldest / newest times), with the per-measurement work inlined; a
+    measurement older than the camera's last one is a ValueError, as there."""
+    it_uv = iter(uv.ravel().tolist())      # u0, v0, u1, v1, ...: zip takes them in pairs
+    it_uvn = iter(uv_norm.ravel().tolist())
+    get = features.get
+    for fid, u, v, un, vn in zip(ids.tolist(), it_uv, it_uv, it_uvn, it_uvn):
+        feat = get(fid)
+        if feat is None:
+            feat = features[fid] = Feature(fid)
+        elif feat._edited:
+            feat._sync()
+        lt = feat._t.get(cam_id)
+        if lt is None:
+            feat._t[cam_id] = [timestamp]
+            feat._uv[cam_id] = [u, v]
+            feat._uvn[cam_id] = [un, vn]
+        else:
+            if timestamp < lt[-1]:
+                raise ValueError(f"Feature {feat.featid} cam {cam_id}: measurement at "
+                                 f"{timestamp!r} is older than the last one ({lt[-1]!r})")
+            lt.append(timestamp)
+            luv = feat._uv[cam_id]
+            luv.append(u)
+            luv.append(v)
+            luv = feat._uvn[cam_id]
+            luv.append(un)
+            luv.append(vn)
+        feat._count += 1
+        if timestamp > feat._newest:
+            feat._newest = timestamp
+        if timestamp < feat._oldest:
+            feat._oldest = timestamp
+        feat._fresh = False
+
+
 def stack_measurements(features, normalized=False):
     """Measurements of several features stacked, per feature camera by camera in the order of
     ``feat.timestamps``: ``(counts (F,) int64, cam_ids (N,) int64, times (N,), uv (N,2))`` with

@@ -1,7 +1,7 @@
 """Feature database: all feature tracks by id, with the queries the updaters need."""
 import numpy as np
 
-from .feature import Feature, sync_edited_features
+from .feature import Feature, append_measurements, sync_edited_features
 
 
 class FeatureDatabase:
@@ -33,16 +33,7 @@ class FeatureDatabase:
         if uv.shape[0] != ids.shape[0] or uv_norm.shape[0] != ids.shape[0]:
             raise ValueError(f"update_features: ids ({ids.shape[0]}), uv ({uv.shape[0]}) and "
                              f"uv_norm ({uv_norm.shape[0]}) differ in length")
-        timestamp = float(timestamp)
-        features = self._features
-        # Python scalars: cheaper than NumPy scalars in the per-item loop.
-        for fid, u, v, un, vn in zip(ids.tolist(), uv[:, 0].tolist(), uv[:, 1].tolist(),
-                                     uv_norm[:, 0].tolist(), uv_norm[:, 1].tolist()):
-            feat = features.get(fid)
-            if feat is None:
-                feat = Feature(fid)
-                features[fid] = feat
-            feat._append(cam_id, timestamp, u, v, un, vn)
+        append_measurements(self._features, float(timestamp), cam_id, ids, uv, uv_norm)
 
     def append_new_measurements(self, other_db):
         """Merges ``other_db`` into this database: new features are copied, known features get

@@ -79,30 +79,20 @@ class UpdateWindow:
         caller then projects out :meth:`unobservable_directions`)."""
         self.state = state
         opts = state.options
+        self.current_jacobians = bool(current_jacobians)
         self.times = np.array(list(state.clones_IMU.keys()), dtype=np.float64)
         clones = list(state.clones_IMU.values())
         self.clone_vars = clones
-        self.R_GtoI = np.ascontiguousarray(np.stack([c.Rot() for c in clones]))
-        self.p_IinG = np.ascontiguousarray(np.stack([c.pos() for c in clones]))
         if opts.do_fej:
             self.R_GtoI_fej = np.ascontiguousarray(np.stack([c.Rot_fej() for c in clones]))
             self.p_IinG_fej = np.ascontiguousarray(np.stack([c.pos_fej() for c in clones]))
-        else:
-            self.R_GtoI_fej, self.p_IinG_fej = self.R_GtoI, self.p_IinG
-        if opts.do_fej and not current_jacobians:
-            self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI_fej, self.p_IinG_fej
-        else:
-            self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI, self.p_IinG
         self.zeros_K3 = np.zeros((len(clones), 3))
 
         self.cam_ids = sorted(state.calib_IMUtoCAM.keys())
         self.cam_index = {cid: i for i, cid in enumerate(self.cam_ids)}
-        exts = [state.calib_IMUtoCAM[c] for c in self.cam_ids]
-        self.R_ItoC = np.ascontiguousarray(np.stack([e.Rot() for e in exts]))
-        self.p_IinC = np.ascontiguousarray(np.stack([e.pos() for e in exts]))
-        self.calib8 = np.ascontiguousarray(np.stack([state.cam_intrinsics[c].value for c in self.cam_ids]))
         self.model_codes = np.array([state.cam_intrinsics_cameras[c].model_code for c in self.cam_ids],
                                     dtype=np.int64)
+        self._stack_estimates()
         self.calib_ext = bool(opts.do_calib_camera_pose)
         self.calib_intr = bool(opts.do_calib_camera_intrinsics)
 
@@ -114,6 +104,33 @@ class UpdateWindow:
                 order.append(state.cam_intrinsics[c])
         self.H_order = order
         self.num_cols = sum(v.size for v in order)
+
+    def _stack_estimates(self):
+        """Stacks the current estimates of the clones, extrinsics and intrinsics."""
+        state = self.state
+        opts = state.options
+        clones = self.clone_vars
+        self.R_GtoI = np.ascontiguousarray(np.stack([c.Rot() for c in clones]))
+        self.p_IinG = np.ascontiguousarray(np.stack([c.pos() for c in clones]))
+        if not opts.do_fej:
+            self.R_GtoI_fej, self.p_IinG_fej = self.R_GtoI, self.p_IinG
+        if opts.do_fej and not self.current_jacobians:
+            self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI_fej, self.p_IinG_fej
+        else:
+            self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI, self.p_IinG
+        exts = [state.calib_IMUtoCAM[c] for c in self.cam_ids]
+        self.R_ItoC = np.ascontiguousarray(np.stack([e.Rot() for e in exts]))
+        self.p_IinC = np.ascontiguousarray(np.stack([e.pos() for e in exts]))
+        self.calib8 = np.ascontiguousarray(np.stack([state.cam_intrinsics[c].value
+                                                     for c in self.cam_ids]))
+
+    def refresh(self):
+        """Re-reads the current estimates after an EKF update of the same state (e.g. one SLAM
+        landmark initialization). The window layout (clone times, cameras, ``H_order``) and the
+        first estimates stay: an update changes values, not the clones or the calibration
+        variables. Same arrays as a new ``UpdateWindow(state, current_jacobians)``."""
+        self._stack_estimates()
+        return self
 
     def unobservable_directions(self):
         """:func:`unobservable_basis` of the clones' first estimates over the ``H_order``

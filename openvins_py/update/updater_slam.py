@@ -241,7 +241,7 @@ class UpdaterSLAM:
                 state.features_SLAM[feat.featid] = lm
                 added.append(lm)
                 # The state moved: relinearize the next features at the new estimate.
-                window = UpdateWindow(state, current_jacobians=oc)
+                window.refresh()
             else:
                 stats["rejected"] += 1
         stats["initialized"] = len(added)

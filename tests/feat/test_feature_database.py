@@ -187,6 +187,20 @@ def test_update_features_batch_equals_single():
             np.testing.assert_array_equal(f1.uvs_norm[cam], f2.uvs_norm[cam])
     with pytest.raises(ValueError, match="differ in length"):
         db1.update_features(11.0, 0, [1, 2], np.zeros((3, 2)), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="older than the last"):
+        db1.update_features(9.0, 0, ids, uv, uvn)
+    # A direct edit of a feature is adopted before the bulk append, with its summary.
+    fid = int(ids[0])
+    f1 = db1.get_feature(fid)
+    cam = sorted(f1.timestamps)[0]
+    f1.timestamps = {cam: np.array([20.0])}
+    f1.uvs = {cam: np.array([[1.0, 2.0]])}
+    f1.uvs_norm = {cam: np.array([[0.1, 0.2]])}
+    db1.update_features(21.0, cam, [fid], [[3.0, 4.0]], [[0.3, 0.4]])
+    np.testing.assert_array_equal(f1.timestamps[cam], [20.0, 21.0])
+    np.testing.assert_array_equal(f1.uvs[cam], [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(f1.uvs_norm[cam], [[0.1, 0.2], [0.3, 0.4]])
+    assert f1.num_measurements() == 2 and f1.newest_timestamp() == 21.0
 
 
 def test_append_new_measurements():
