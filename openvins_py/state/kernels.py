@@ -1,5 +1,6 @@
 """Numba kernels of the filter state: IMU integration with error-state transition and noise,
-in-place covariance propagation, Givens QR split and covariance health checks.
+in-place covariance propagation, the stacked quaternion correction of an EKF update and
+covariance health checks.
 
 IMU vector layout ``x = [q_GtoI (4), p_IinG (3), v_IinG (3), b_g (3), b_a (3)]`` and error
 order ``[dtheta, dp, dv, dbg, dba]`` (left quaternion error, ``R = (I - [dtheta]x) R_hat``).
@@ -11,8 +12,8 @@ from numba import njit
 
 from ..utils.kernels import mat3T_vec, mat3_vec, mat_mat
 
-from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_multiply, \
-    quat_normalize, rotvec_2_quat, skew_x
+from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_from_small_angle, \
+    quat_multiply, quat_normalize, rotvec_2_quat, skew_x
 
 METHOD_DISCRETE = 0
 METHOD_RK4 = 1
@@ -164,14 +165,6 @@ def phi_left_multiply(A, dt, M, out):
 
 
 @njit(cache=True)
-def step_phi_dense(A, dt):
-    """Dense 15x15 ``Phi`` of one step from its blocks (for tests and the general helper)."""
-    Phi = np.empty((15, 15))
-    phi_left_multiply(A, dt, np.eye(15), Phi)
-    return Phi
-
-
-@njit(cache=True)
 def step_noise(A, dt, noise):
     """Discrete noise ``Qd = G diag(sw^2, sa^2, swb^2, sab^2)/dt G^T`` of one step.
 
@@ -306,37 +299,23 @@ def apply_imu_propagation(P, i0, Phi, Qd):
             P[i0 + j, i0 + i] = s
 
 
-# ---------------------------------------------------------------- linear algebra helpers
 @njit(cache=True)
-def givens_split(H_L, H_R, res):
-    """In place Givens QR of ``H_L`` (m x n, m >= n), the same rotations applied to ``H_R``
-    and ``res``: afterwards ``H_L[n:] = 0`` and ``H_L[:n]`` is upper triangular."""
-    m, n = H_L.shape
-    nr = H_R.shape[1]
-    for col in range(n):
-        for row in range(m - 1, col, -1):
-            a = H_L[row - 1, col]
-            b = H_L[row, col]
-            if b == 0.0:
-                continue
-            r = np.hypot(a, b)
-            c = a / r
-            s = b / r
-            for j in range(col, n):
-                x0 = H_L[row - 1, j]
-                x1 = H_L[row, j]
-                H_L[row - 1, j] = c * x0 + s * x1
-                H_L[row, j] = -s * x0 + c * x1
-            H_L[row, col] = 0.0
-            for j in range(nr):
-                x0 = H_R[row - 1, j]
-                x1 = H_R[row, j]
-                H_R[row - 1, j] = c * x0 + s * x1
-                H_R[row, j] = -s * x0 + c * x1
-            x0 = res[row - 1]
-            x1 = res[row]
-            res[row - 1] = c * x0 + s * x1
-            res[row] = -s * x0 + c * x1
+def correct_quaternions(values, dx, val_off, dx_off):
+    """Left-multiplicative correction of every quaternion of the stacked state values (in
+    place): ``q <- normalize(dq(dx[o:o+3]) (x) q)`` for ``q = values[v:v+4]`` with
+    ``(v, o) = (val_off[k], dx_off[k])``, the same operations as ``JPLQuat.update`` (product,
+    then the normalization of ``set_value``). Returns the (K, 3, 3) rotations ``R_GtoI`` of the
+    new quaternions."""
+    K = val_off.shape[0]
+    R = np.empty((K, 3, 3))
+    for k in range(K):
+        v = val_off[k]
+        o = dx_off[k]
+        q = quat_normalize(quat_multiply(quat_from_small_angle(dx[o:o + 3]), values[v:v + 4]))
+        for i in range(4):
+            values[v + i] = q[i]
+        R[k] = quat_2_rot(q)
+    return R
 
 
 @njit(cache=True)
