@@ -1,6 +1,8 @@
 """EKF operations on a :class:`State`: propagation, update, marginalization, cloning and
 delayed initialization, with covariance health checks."""
 
+import functools
+
 import numpy as np
 import scipy.linalg
 
