@@ -11,6 +11,8 @@ def add_common_args(ap):
                     help="override a config key (YAML value), e.g. --set use_fej=false; repeatable")
     ap.add_argument("--json", metavar="FILE", help="also write the summary numbers as JSON")
     ap.add_argument("--verbose", "-v", action="store_true", help="log at DEBUG level")
+    ap.add_argument("--quiet", "-q", action="store_true",
+                    help="no progress on stderr (frames, frames/s, ETA, initialization status)")
 
 
 def parse_overrides(items):

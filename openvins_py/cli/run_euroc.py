@@ -76,7 +76,7 @@ def main(argv=None):
             print(f"run_euroc: warning: {w.message}", file=sys.stderr)
         save_config(opts, Path(args.out) / "config")
         opts = prepare_options(opts)
-        summary = run_euroc(opts, ds, args.out, args.start, args.end, args.init)
+        summary = run_euroc(opts, ds, args.out, args.start, args.end, args.init, quiet=args.quiet)
     except (ConfigError, EurocError, EurocRunError, FileNotFoundError) as exc:
         print(f"run_euroc: {exc}", file=sys.stderr)
         return 2

@@ -40,7 +40,7 @@ def main(argv=None):
         print(f"run_recording: {exc}", file=sys.stderr)
         return 2
     save_config(opts, Path(args.out) / "config")
-    summary = run_on_recording(opts, rec, args.out)
+    summary = run_on_recording(opts, rec, args.out, quiet=args.quiet)
     print(summary.line())
     if args.json:
         write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})

@@ -65,7 +65,7 @@ def main(argv=None):
     if init in ("static", "dynamic"):  # the saved config says which initializer ran
         est_opts.init.init_dyn_use = init == "dynamic"
     save_config(est_opts, Path(args.out) / "config")
-    summary = run_estimator_on_simulation(est_opts, sim, args.out, init=init)
+    summary = run_estimator_on_simulation(est_opts, sim, args.out, init=init, quiet=args.quiet)
     if summary.frames == 0 and init != "groundtruth":
         print(f"run_simulation: the {init} initializer never initialized (see the "
               f"'initialization waiting' log lines)", file=sys.stderr)

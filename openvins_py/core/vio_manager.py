@@ -1,12 +1,18 @@
 """VioManager: owns the state, the propagator, the feature database and the updaters.
 
-Measurements come in through ``feed_measurement_imu`` and ``feed_measurement_simulation``
-(tracks from the simulator, a recording or any front-end: raw pixels per camera).
+Measurements come in through ``feed_measurement_imu`` and either
+``feed_measurement_camera`` (images: the manager's own tracker, built from the config, tracks
+them and hands over raw and normalized coordinates, undistorted once) or
+``feed_measurement_simulation`` (tracks from the simulator, a recording or any front-end: raw
+pixels per camera, undistorted here). ``get_state`` and ``predict`` serve control users.
 """
 import logging
 import re
 import time
 
+from dataclasses import dataclass
+
+import cv2
 import numpy as np
 
 from ..feat.feature_database import FeatureDatabase
@@ -14,6 +20,7 @@ from ..init.inertial_initializer import TRACK_MARGIN, InertialInitializer
 from ..state.propagator import Propagator
 from ..state.state import State
 from ..state.state_helper import StateHelper
+from ..track import make_tracker
 from ..types import PoseJPL
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
@@ -40,6 +47,30 @@ INIT_LOG_PERIOD = 1.0
 # (0.062 m) but NEES pos/ori 5.3/11.5 against 1.75/2.15 with the IMU alone.
 INIT_WITH_CLONES = False
 INIT_INFLATE_CLONES = True
+
+
+@dataclass
+class VioStateSnapshot:
+    """What :meth:`VioManager.get_state` returns (copies; IMU clock, JPL ``q_GtoI``)."""
+    timestamp: float          # IMU-clock time of the estimate [s]
+    q_GtoI: np.ndarray        # (4,) JPL quaternion, global to IMU (= Hamilton IMU-in-global xyzw)
+    p_IinG: np.ndarray        # (3,) position [m]
+    v_IinG: np.ndarray        # (3,) velocity [m/s]
+    bg: np.ndarray            # (3,) gyro bias [rad/s]
+    ba: np.ndarray            # (3,) accel bias [m/s^2]
+    covariance: np.ndarray    # (15, 15) of [dtheta, dp, dv, dbg, dba]
+    initialized: bool
+
+
+@dataclass
+class VioPrediction:
+    """What :meth:`VioManager.predict` returns: the IMU state propagated to ``timestamp``."""
+    timestamp: float          # IMU-clock time [s]
+    q_GtoI: np.ndarray        # (4,)
+    p_IinG: np.ndarray        # (3,)
+    v_IinG: np.ndarray        # (3,)
+    w_IinI: np.ndarray        # (3,) bias-corrected angular velocity [rad/s]
+    covariance: np.ndarray    # (12, 12) of [dtheta, dp, dv, dw]
 
 
 class VioManager:
@@ -72,6 +103,7 @@ class VioManager:
         self.init_with_clones = INIT_WITH_CLONES
         self._init_log = ("", -np.inf)
         self._init_image_times = []  # camera times of the images seen while waiting
+        self._tracker = None  # built from options.tracker on the first camera image
 
     # ------------------------------------------------------------------ initialization
     def initialize_with_gt(self, imu_state):
@@ -233,9 +265,10 @@ class VioManager:
         """Feed one synchronized image time ``t`` (camera clock).
 
         ``feats[i]`` holds camera ``cam_ids[i]``'s tracks as an ``(N, 3)`` array or a list of
-        ``(feature_id, u, v)`` in raw pixels.
+        ``(feature_id, u, v)`` in raw pixels (undistorted here with the current intrinsics).
         """
         t0 = time.perf_counter()
+        obs = {}
         for cam_id, fl in zip(cam_ids, feats):
             arr = np.asarray(fl, dtype=np.float64).reshape(-1, 3)
             if arr.shape[0] == 0:
@@ -246,7 +279,80 @@ class VioManager:
             uv = np.ascontiguousarray(arr[:, 1:3])
             uv_norm = self.state.cam_intrinsics_cameras[cam_id].undistort(uv)
             ok = np.all(np.isfinite(uv_norm), axis=1)
-            self.featdb.update_features(t, cam_id, ids[ok], uv[ok], uv_norm[ok])
+            obs[cam_id] = (ids[ok], uv[ok], uv_norm[ok])
+        return self._feed_observations(t, obs, t0)
+
+    # ------------------------------------------------------------------ camera API
+    @property
+    def tracker(self):
+        """The visual front-end (``make_tracker`` of ``options.tracker``: KLT or ORB) on the
+        filter's camera models, so intrinsics calibrated online reach it (as in OpenVINS).
+        Built on first use."""
+        if self._tracker is None:
+            self._tracker = make_tracker(self.state.cam_intrinsics_cameras, self.options.tracker)
+        return self._tracker
+
+    def feed_measurement_camera(self, timestamp, images, masks=None):
+        """Track one synchronized set of images and update the filter (OpenVINS's
+        ``feed_measurement_camera``).
+
+        ``timestamp``: camera-clock time [s] (IMU time = camera time + ``calib_camimu_dt``);
+        the IMU readings up to it must have been fed. ``images``: ``{cam_id: uint8 image}``
+        (grayscale; BGR is converted) at the calibration's resolution. ``masks``: optional
+        ``{cam_id: uint8 image}``, nonzero where no feature may be extracted (added to the
+        config's ``mask*`` images). With ``use_stereo`` and two images the pair is tracked as
+        stereo, else each camera alone. With ``downsample_cameras`` the images (and masks)
+        are halved here. The frame's tracking time is ``last_timing["tracking"]``.
+        Returns True when the filter was updated (False while it waits to initialize).
+        """
+        t0 = time.perf_counter()
+        t = float(timestamp)
+        if not images:
+            raise ValueError(f"feed_measurement_camera: no image at t={t:.9f}")
+        ncam = len(self.state.cam_intrinsics_cameras)
+        for c in images:
+            if not 0 <= int(c) < ncam:
+                raise ValueError(f"feed_measurement_camera: camera id {c} at t={t:.9f}, the "
+                                 f"config has cameras 0..{ncam - 1}")
+        if self.options.tracker.downsample_cameras:
+            images = {c: cv2.pyrDown(im) for c, im in images.items()}
+            if masks:
+                masks = {c: cv2.pyrDown(np.asarray(m, dtype=np.uint8)) for c, m in masks.items()}
+        stereo = bool(self.options.use_stereo) and len(images) == 2
+        tracker = self.tracker
+        tracker.feed(t, images, masks, stereo=stereo)
+        return self._feed_observations(t, tracker.last_observations(), t0)
+
+    def get_state(self):
+        """A copy of the current IMU estimate (:class:`VioStateSnapshot`, IMU clock)."""
+        st = self.state
+        i0 = st.imu.id
+        x = np.array(st.imu.value, dtype=np.float64)
+        return VioStateSnapshot(float(self.imu_time()), x[0:4], x[4:7], x[7:10], x[10:13],
+                                x[13:16], np.array(st.Cov[i0:i0 + 15, i0:i0 + 15]),
+                                bool(self.is_initialized))
+
+    def predict(self, t):
+        """IMU-rate odometry: the IMU state propagated from the last update to the IMU-clock
+        time ``t`` with the buffered readings (OpenVINS's ``fast_state_propagate``), without
+        changing the filter. Returns a :class:`VioPrediction`, or None before initialization
+        or when ``t`` is not after the state time."""
+        if not self.is_initialized:
+            return None
+        st = self.state
+        t_cam = float(t) - float(st.calib_dt_CAMtoIMU.value[0])
+        if t_cam <= st.timestamp:
+            return None
+        x, cov = self.propagator.fast_state_propagate(st, t_cam)
+        return VioPrediction(float(t), x[0:4], x[4:7], x[7:10], x[10:13], cov)
+
+    def _feed_observations(self, t, obs, t0):
+        """Insert one image time's ``{cam_id: (ids, uv, uv_norm)}`` into the feature database
+        (one bulk call per camera), then initialize or propagate and update. ``t0``: the
+        perf_counter at which the frame's front-end work began (its 'tracking' time)."""
+        for cam_id, (ids, uv, uv_norm) in obs.items():
+            if ids.shape[0]:
+                self.featdb.update_features(t, cam_id, ids, uv, uv_norm)
         timing = {"tracking": time.perf_counter() - t0}
         if not self.is_initialized:
             t0 = time.perf_counter()

@@ -1,8 +1,8 @@
-"""Run the estimator on a EuRoC sequence (ASL folder): images -> tracker -> VioManager.
+"""Run the estimator on a EuRoC sequence (ASL folder): images -> VioManager.feed_measurement_camera.
 
 The loop reuses :func:`openvins_py.runs.run_loop.run_stream` (same outputs, same summary as the
 simulation runs); this module only builds the measurement stream from the dataset (IMU readings
-and front-end tracks, with the tracking time of every frame) and the ground truth.
+and the images of every frame; the manager's tracker tracks them) and the ground truth.
 
 Ground truth: EuRoC's ``state_groundtruth_estimate0`` is the state of its sensor frame S, given
 relative to the body by its ``sensor.yaml`` ``T_BS`` (identity in EuRoC: S is the body, which is
@@ -11,15 +11,15 @@ the ground truth is always the IMU pose the filter estimates.
 """
 import logging
 import time
+from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..datasets.euroc import EurocDataset, EurocError, read_sensor_yaml
-from ..track import make_tracker
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..core.vio_manager import VioManager
-from .run_loop import interpolated_truth, run_stream
+from .progress import Progress
+from .run_loop import init_status, interpolated_truth, run_stream
 from .streams import merge_stream
 
 __all__ = ["EurocRunError", "INIT_MODES", "open_euroc", "euroc_truth", "euroc_frames",
@@ -73,7 +73,7 @@ def prepare_options(opts):
     """Options as the filter needs them for this run: cameras cut to ``max_cameras`` and, with
     ``downsample_cameras``, intrinsics and resolution halved (the images are ``cv2.pyrDown``-ed).
     Changes ``opts`` in place and returns it."""
-    from .options import sync_shared_options
+    from ..core.options import sync_shared_options
     n = num_used_cameras(opts)
     opts.cameras = [c.copy() for c in opts.cameras[:n]]
     opts.max_cameras = n
@@ -175,41 +175,24 @@ def _frame_list(ds, opts, start, end, gt_span):
     return out
 
 
-def euroc_frames(ds, frames, tracker, num_cams, stereo, downsample=False, stats=None):
-    """Generator of ``(t_cam, cam_ids, feats, {"tracking": s})`` for :func:`merge_stream`:
-    every frame's images are read, tracked (stereo: cam0 + cam1 together, else each camera
-    alone) and turned into ``(N, 3)`` ``[id, u, v]`` arrays per camera. ``stats`` (dict) gets
-    the image-reading time and the frame count."""
+def euroc_frames(ds, frames, num_cams, stats=None):
+    """Generator of ``(t_cam, cam_ids, {cam: image})`` for :func:`merge_stream` (kind
+    ``"image"``): every frame's images, read from the dataset; tracking happens in
+    :meth:`VioManager.feed_measurement_camera`. ``stats`` (dict) gets the image-reading time
+    and the frame count."""
     cam_ids = list(range(num_cams))
     stats = {} if stats is None else stats
     stats.setdefault("image_read_s", 0.0)
     stats.setdefault("frames_tracked", 0)
     for t_ns, entry in frames:
-        t = t_ns * 1e-9
         r0 = time.perf_counter()
         imgs = {c: ds.load_image(c, i) for c, i in entry.items()}
-        if downsample:
-            imgs = {c: cv2.pyrDown(im) for c, im in imgs.items()}
-        t0 = time.perf_counter()
-        stats["image_read_s"] += t0 - r0
-        if stereo:
-            tracker.feed_stereo(t, imgs[0], imgs[1], 0, 1)
-            obs = tracker.get_last_obs()
-        else:
-            obs = {}
-            for c in sorted(imgs):
-                tracker.feed_monocular(t, imgs[c], c)
-                obs.update(tracker.get_last_obs())
-        feats = []
-        for c in cam_ids:
-            ids, uv = obs.get(c, (np.zeros(0, np.int64), np.zeros((0, 2))))
-            feats.append(np.column_stack([ids.astype(np.float64), uv]))
-        dt_track = time.perf_counter() - t0
+        stats["image_read_s"] += time.perf_counter() - r0
         stats["frames_tracked"] += 1
-        yield t, cam_ids, feats, {"tracking": dt_track}
+        yield t_ns * 1e-9, cam_ids, imgs
 
 
-def euroc_stream(ds, opts, tracker, start=None, end=None, gt_span=None, stats=None):
+def euroc_stream(ds, opts, start=None, end=None, gt_span=None, stats=None):
     """The run's measurement stream: IMU readings around the selected frames merged with the
     tracked frames (delivery rule of :func:`merge_stream`)."""
     frames = _frame_list(ds, opts, start, end, gt_span)
@@ -220,19 +203,19 @@ def euroc_stream(ds, opts, tracker, start=None, end=None, gt_span=None, stats=No
         source = getattr(ds, "imu_source", ds.root / "imu0" / "data.csv")   # bags: their IMU topic
         raise EurocRunError(f"{source}: the IMU does not cover the images "
                             f"[{t_first:.3f}, {t_last:.3f}] s")
-    gen = euroc_frames(ds, frames, tracker, num_used_cameras(opts), use_stereo(opts),
-                       opts.tracker.downsample_cameras, stats)
+    gen = euroc_frames(ds, frames, num_used_cameras(opts), stats)
     # run_stream re-times the frames to the current time-offset estimate (frames_after_imu)
-    return merge_stream(imu[:, 0], imu[:, 1:4], imu[:, 4:7], gen, dt), frames
+    return merge_stream(imu[:, 0], imu[:, 1:4], imu[:, 4:7], gen, dt, kind="image"), frames
 
 
-def run_euroc(opts, ds, out_dir, start=None, end=None, init="groundtruth"):
+def run_euroc(opts, ds, out_dir, start=None, end=None, init="groundtruth", quiet=True):
     """Track the images of ``ds`` with the configured front-end, run the filter, write the
     outputs of :func:`run_stream` into ``out_dir`` and return its :class:`RunSummary`.
 
     ``opts`` must come from :func:`prepare_options`. ``init``: ``"groundtruth"`` starts from the
     true state (biases included) at the first processed image; ``"auto"`` lets VioManager
-    initialize itself. ``start`` / ``end``: seconds after the first image.
+    initialize itself. ``start`` / ``end``: seconds after the first image. ``quiet=False``:
+    progress on stderr (frames, frames/s, ETA, initialization status).
     """
     if init not in INIT_MODES:
         raise EurocRunError(f"init must be one of {INIT_MODES}, got {init!r}")
@@ -245,24 +228,29 @@ def run_euroc(opts, ds, out_dir, start=None, end=None, init="groundtruth"):
                             f"{' / '.join(AUTO_INIT_METHODS)}); use --init groundtruth")
     gt_fn = truth_function(states)
     gt_span = (states[0, 0], states[-1, 0]) if (states is not None and init == "groundtruth") else None
+    # The manager owns the tracker (built from opts.tracker on the filter's camera models, so
+    # online intrinsics reach it, as in OpenVINS) and tracks in feed_measurement_camera.
     vio = VioManager(opts)
-    # The tracker shares the filter's camera models: online intrinsics reach it (as in OpenVINS).
-    tracker = make_tracker(vio.state.cam_intrinsics_cameras, opts.tracker)
     stats = {}
-    stream, frames = euroc_stream(ds, opts, tracker, start, end, gt_span, stats)
+    stream, frames = euroc_stream(ds, opts, start, end, gt_span, stats)
     init_state = None
     if init == "groundtruth":
         t_imu0 = frames[0][0] * 1e-9 + opts.calib_camimu_dt
         init_state = gt_fn(t_imu0)
     true_calib = (opts.calib_camimu_dt, [c.copy() for c in opts.cameras])
-    summary = run_stream(opts, stream, gt_fn, true_calib, out_dir, init_state=init_state, vio=vio)
+    name = Path(str(getattr(ds, "root", "euroc"))).name
+    name = Path(str(getattr(ds, "root", "euroc"))).parent.name if name == "mav0" else name
+    progress = Progress(len(frames), desc=name, quiet=quiet)
+    summary = run_stream(opts, stream, gt_fn, true_calib, out_dir, init_state=init_state, vio=vio,
+                         progress=progress)
     summary.extra.update(
-        tracker=type(tracker).__name__, stereo=use_stereo(opts), cameras=num_used_cameras(opts),
+        tracker=type(vio.tracker).__name__, stereo=use_stereo(opts), cameras=num_used_cameras(opts),
         frames_selected=len(frames), frames_tracked=stats.get("frames_tracked", 0),
         image_read_ms=1e3 * stats.get("image_read_s", 0.0) / max(1, stats.get("frames_tracked", 0)),
         has_groundtruth=states is not None, init=init)
     if not summary.error and summary.frames == 0:
         summary.error = (f"the filter never initialized over {len(frames)} frames"
-                         + (" (a static start needs try_zupt or a jerk above init_imu_thresh)"
+                         + (f"; it was still {init_status(vio)} (a static start waits for the "
+                            "take-off jerk above init_imu_thresh, or needs try_zupt at rest)"
                             if init == "auto" else ""))
     return summary

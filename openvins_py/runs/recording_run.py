@@ -1,5 +1,8 @@
 """Runs of the estimator on a recording on disk (``run_recording.py``, experiments)."""
+import numpy as np
+
 from ..core.options import ConfigError, sync_shared_options
+from .progress import Progress
 from .run_loop import interpolated_truth, run_stream
 from .streams import recording_stream
 
@@ -28,9 +31,11 @@ def prepare_recording_options(opts, rec, calib="recording"):
     return opts
 
 
-def run_on_recording(opts, rec, out_dir):
+def run_on_recording(opts, rec, out_dir, quiet=True):
     """Run the estimator on recording ``rec``, started from its first ground-truth state."""
     truth = interpolated_truth(rec.gt_states)
     stream = recording_stream(rec, opts.calib_camimu_dt)
+    n_frames = len(np.unique(np.concatenate([tr.timestamps_ns for tr in rec.tracks]))) if rec.tracks else 0
+    progress = Progress(n_frames, desc="recording", quiet=quiet)
     return run_stream(opts, stream, truth, (rec.calib_true_dt, rec.calib_true), out_dir,
-                      init_state=truth(float(rec.imu_t[0])))
+                      init_state=truth(float(rec.imu_t[0])), progress=progress)

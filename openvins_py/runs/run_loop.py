@@ -101,12 +101,19 @@ def gauge_transform(anchor_est, anchor_true):
     return Rz, t
 
 
+def init_status(vio):
+    """``running`` or ``waiting: <the initializer's reason>`` (progress status)."""
+    if vio.is_initialized:
+        return "running"
+    return f"waiting: {vio.initializer.reason or 'first images'}"
+
+
 def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, skip_nees_s=5.0,
-               vio=None):
+               vio=None, progress=None):
     """Run the estimator over ``stream`` and write every output file into ``out_dir``.
 
-    ``stream`` yields ``('imu', t, w, a)`` and ``('cam', t_cam, cam_ids, feats[, extra])`` in
-    time order; ``extra`` ({component: seconds}, e.g. the front-end's ``tracking``) is added to
+    ``stream`` yields ``('imu', t, w, a)`` and ``('cam', t_cam, cam_ids, feats[, extra])``
+    (tracks) or ``('image', t_cam, cam_ids, {cam_id: image}[, extra])`` in time order; ``extra`` ({component: seconds}, e.g. the front-end's ``tracking``) is added to
     the frame's timing. ``gt_fn(t_imu) -> 17-vector`` gives the true state (``gt_fn=None``: no
     ground truth, no ground-truth files; ``gt_fn`` returning None: none at that time);
     ``true_calib = (calib_dt, cameras)``. ``init_state`` (17-vector) starts the filter from that
@@ -115,7 +122,8 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     image; the NEES is then taken with the truth moved into the estimator's frame (yaw and
     position of the initializer's anchor pose, the 4 dofs it fixed: :func:`gauge_transform`).
     ``vio``: an existing VioManager to drive (default: a new
-    one from ``options``). The files are flushed row by row: if the run fails, what was
+    one from ``options``). ``progress``: a :class:`~openvins_py.runs.progress.Progress`
+    advanced once per camera frame with the initialization status (closed here). The files are flushed row by row: if the run fails, what was
     estimated so far stays valid and the error is reported in the summary (and re-raised by the
     caller if wanted).
     """
@@ -148,8 +156,13 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                 t_cam, cam_ids, feats = msg[1:4]
                 extra = msg[4] if len(msg) > 4 else {}
                 tf0 = time.perf_counter()
-                updated = vio.feed_measurement_simulation(t_cam, cam_ids, feats)
+                if msg[0] == "image":   # {cam_id: image}: the manager's own tracker
+                    updated = vio.feed_measurement_camera(t_cam, feats)
+                else:
+                    updated = vio.feed_measurement_simulation(t_cam, cam_ids, feats)
                 dt_frame = time.perf_counter() - tf0
+                if progress is not None:
+                    progress.update(1, init_status(vio))
                 if not updated:
                     continue
                 timing = dict(vio.last_timing)
@@ -199,6 +212,9 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
         except Exception as exc:  # keep what was estimated; report and let the caller decide
             summary.error = f"{type(exc).__name__}: {exc}"
             log.error("run stopped at an error: %s", summary.error)
+        finally:
+            if progress is not None:
+                progress.close()
     summary.wall_s = time.perf_counter() - wall0
     summary.frames = len(frame_times)
     if frame_times:

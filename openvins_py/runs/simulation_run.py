@@ -9,6 +9,7 @@ import numpy as np
 from ..core.options import load_config, resolve_path, sync_shared_options
 from ..core.vio_manager import VioManager
 from ..sim.simulator import Simulator
+from .progress import Progress
 from .run_loop import gauge_transform, run_stream
 from .streams import ns_time, simulation_stream
 
@@ -58,7 +59,7 @@ def true_handover(res, truth_fn):
                                clone_covariance_order=[], method=res.method + "+truth")
 
 
-def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
+def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth", quiet=True):
     """Run the estimator on the simulation; ``init`` is one of :data:`INIT_MODES`
     (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly). ``oracle``
     runs the config's initializer (``init_dyn_use`` as given) for the hand-over time and
@@ -80,5 +81,6 @@ def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth"):
         vio.handover_hook = lambda res: true_handover(res, sim.get_state)
     else:
         est_opts.init.init_dyn_use = init == "dynamic"
+    progress = Progress(sim.num_frames, desc="simulation", quiet=quiet)
     return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
-                      out_dir, init_state=init_state, vio=vio)
+                      out_dir, init_state=init_state, vio=vio, progress=progress)

@@ -8,12 +8,13 @@ def ns_time(t):
     return np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64) * 1e-9
 
 
-def merge_stream(imu_t, imu_w, imu_a, frames, t_offset_est):
+def merge_stream(imu_t, imu_w, imu_a, frames, t_offset_est, kind="cam"):
     """Time-ordered measurement stream from IMU arrays and camera frames.
 
     ``frames`` is a sequence of ``(t_cam, cam_ids, feats)`` (a 4th item, a dict of extra
-    per-frame timings such as the front-end's ``{"tracking": s}``, is passed on as the message's
-    5th item). A frame is delivered right after
+    per-frame timings, is passed on as the message's 5th item); the messages are
+    ``(kind, t_cam, cam_ids, feats[, extra])``: ``kind="cam"`` for tracks, ``"image"`` when
+    ``feats`` is ``{cam_id: image}`` for :meth:`VioManager.feed_measurement_camera`. A frame is delivered right after
     the first IMU reading at or past its (estimated) IMU time ``t_cam + t_offset_est``, so the
     propagator never extrapolates; simulation and recordings use this same rule, which makes
     their estimates identical.
@@ -25,7 +26,7 @@ def merge_stream(imu_t, imu_w, imu_a, frames, t_offset_est):
         while j < n and (j == 0 or imu_t[j - 1] < t_need):
             yield "imu", float(imu_t[j]), imu_w[j], imu_a[j]
             j += 1
-        yield ("cam", float(t_cam), cam_ids, feats, *frame[3:4])
+        yield (kind, float(t_cam), cam_ids, feats, *frame[3:4])
     while j < n:
         yield "imu", float(imu_t[j]), imu_w[j], imu_a[j]
         j += 1

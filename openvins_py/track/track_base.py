@@ -69,6 +69,7 @@ class TrackBase:
             # OpenVINS semantics: -1 keeps OpenCV's default, 0 disables threading.
             cv2.setNumThreads(int(self.options.num_opencv_threads))
         self.masks = self._load_masks()
+        self._frame_masks = {}  # masks given with the current feed() call
 
     # ------------------------------------------------------------------ configuration
     def _check_options(self):
@@ -136,17 +137,55 @@ class TrackBase:
         self._state.clear()
         self._last_obs = {}
 
-    def feed(self, timestamp, images):
-        """Feed ``{cam_id: image}``: two images -> stereo (lower id is the left), else mono each."""
+    def last_observations(self):
+        """``{cam_id: (ids, uv, uv_norm)}`` of the last feed call, the tracker's own arrays (no
+        copies: read them, do not change them). ``uv`` are raw pixels, ``uv_norm`` the
+        normalized coordinates undistorted once by the tracker."""
+        return self._last_obs
+
+    def feed(self, timestamp, images, masks=None, stereo=True):
+        """Feed ``{cam_id: image}``: two images and ``stereo`` -> stereo (lower id is the left),
+        else each camera alone (in id order). ``masks`` (``{cam_id: uint8 image}``, nonzero =
+        no features there) apply to this call only, on top of the configured masks. Afterwards
+        :meth:`last_observations` holds every camera's observations of this frame."""
         cams = sorted(int(c) for c in images)
-        if len(cams) == 2:
-            self.feed_stereo(timestamp, images[cams[0]], images[cams[1]], cams[0], cams[1])
-            return
-        obs = {}
-        for c in cams:
-            self.feed_monocular(timestamp, images[c], c)
-            obs.update(self._last_obs)
-        self._last_obs = obs
+        images = {int(c): im for c, im in images.items()}
+        self._frame_masks = self._check_frame_masks(masks, cams)
+        try:
+            if stereo and len(cams) == 2:
+                self.feed_stereo(timestamp, images[cams[0]], images[cams[1]], cams[0], cams[1])
+                return
+            obs = {}
+            for c in cams:
+                self.feed_monocular(timestamp, images[c], c)
+                obs.update(self._last_obs)
+            self._last_obs = obs
+        finally:
+            self._frame_masks = {}
+
+    def _check_frame_masks(self, masks, cams):
+        if not masks:
+            return {}
+        out = {}
+        for c, m in masks.items():
+            c = int(c)
+            if c not in cams:
+                raise ValueError(f"{type(self).__name__}.feed: mask for camera {c} without its image")
+            m = np.asarray(m)
+            if m.ndim != 2:
+                raise ValueError(f"{type(self).__name__}.feed: mask of camera {c} must be 2-D, got {m.shape}")
+            out[c] = np.ascontiguousarray(m, dtype=np.uint8)
+        return out
+
+    def _mask(self, cam_id):
+        """The mask of ``cam_id`` for this frame (configured mask, this call's mask, or both
+        combined), None without any."""
+        fixed, frame = self.masks.get(cam_id), self._frame_masks.get(cam_id)
+        if frame is None:
+            return fixed
+        if fixed is None or fixed.shape != frame.shape:
+            return frame
+        return np.maximum(fixed, frame)
 
     def feed_monocular(self, timestamp, img, cam_id):
         raise NotImplementedError
@@ -193,7 +232,7 @@ class TrackBase:
         if img.shape != (cam.height, cam.width):
             raise ValueError(f"{type(self).__name__}: camera {cam_id} image is {img.shape[1]}x{img.shape[0]}, "
                              f"its calibration says {cam.width}x{cam.height}")
-        mask = self.masks.get(cam_id)
+        mask = self._mask(cam_id)
         if mask is not None and mask.shape != img.shape:
             raise ValueError(f"{type(self).__name__}: mask of camera {cam_id} is {mask.shape[1]}x{mask.shape[0]}, "
                              f"image is {img.shape[1]}x{img.shape[0]}")

@@ -52,7 +52,7 @@ class TrackDescriptor(TrackBase):
         # Corners within ORB's border would be dropped by compute(): skip them up front so
         # they do not take the grid budget.
         uv, _ = detect_grid_features(img, o.num_pts, o.grid_x, o.grid_y, o.fast_threshold,
-                                     o.min_px_dist, None, self.masks.get(cam_id),
+                                     o.min_px_dist, None, self._mask(cam_id),
                                      border=self._orb.getEdgeThreshold())
         if uv.shape[0] == 0:
             return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 32), np.uint8)

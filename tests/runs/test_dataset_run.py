@@ -90,8 +90,8 @@ def test_stereo_klt_from_groundtruth_stays_at_rest(tmp_path, capsys):
 
 @needs_data
 def test_mono_window_and_downsampling(tmp_path, capsys, monkeypatch):
-    import openvins_py.runs.dataset_run as euroc_runner
-    make_tracker = euroc_runner.make_tracker
+    import openvins_py.core.vio_manager as vio_manager   # the manager builds its tracker
+    make_tracker = vio_manager.make_tracker
     slow_s = 0.02
 
     def slow_tracker(*args, **kwargs):
@@ -104,7 +104,7 @@ def test_mono_window_and_downsampling(tmp_path, capsys, monkeypatch):
         tracker.feed_monocular = slow_feed
         return tracker
     # a front-end known to take >= 20 ms per image: its time must be in the 'tracking' column
-    monkeypatch.setattr(euroc_runner, "make_tracker", slow_tracker)
+    monkeypatch.setattr(vio_manager, "make_tracker", slow_tracker)
     rc, out, summary = _run(tmp_path, "--set", "max_cameras=1", "--start", "0.5", "--end", "1.5",
                             "--set", "downsample_cameras=true", name="mono")
     assert rc == 0, capsys.readouterr()
