@@ -47,6 +47,9 @@ def main(argv=None):
     ap.add_argument("--end", type=float, help="stop after this many seconds after the first image")
     ap.add_argument("--init", choices=INIT_MODES, default="groundtruth",
                     help="filter start: ground-truth state at the first image, or VioManager's own")
+    ap.add_argument("--plots", action="store_true",
+                    help="write OUT/plots/ (trajectory vs aligned ground truth, errors with "
+                    "3-sigma bounds, component timing)")
     bag = ap.add_argument_group("ROS bag input (instead of EUROC_DIR; needs: pip install rosbags)")
     bag.add_argument("--bag", help="ROS1 .bag file or ROS2 bag folder")
     bag.add_argument("--gt", help="ground truth for the bag: EuRoC state_groundtruth_estimate0 csv "
@@ -87,16 +90,21 @@ def main(argv=None):
     track_ms = comps.get("tracking", float("nan"))
     if summary.extra.get("has_groundtruth") and summary.frames >= 3:
         print(summary.line())
-    else:
+    elif summary.frames:
         print(f"{summary.frames} frames | {summary.ms_per_frame:.1f} ms/frame")
     mode = ("stereo" if summary.extra["stereo"] else
             "mono" if summary.extra["cameras"] == 1 else "mono per camera")
-    print(f"{summary.frames} frames ({summary.extra['tracker']}, {mode}, "
-          f"{summary.extra['cameras']} camera(s)): "
-          f"tracking {track_ms:.1f} + filter {summary.ms_per_frame - track_ms:.1f} ms/frame "
-          f"(image reading {summary.extra['image_read_ms']:.1f} ms/frame not counted) -> {args.out}")
+    if summary.frames:
+        print(f"{summary.frames} frames ({summary.extra['tracker']}, {mode}, "
+              f"{summary.extra['cameras']} camera(s)): "
+              f"tracking {track_ms:.1f} + filter {summary.ms_per_frame - track_ms:.1f} ms/frame "
+              f"(image reading {summary.extra['image_read_ms']:.1f} ms/frame not counted) -> {args.out}")
     if args.json:
         write_json(args.json, {k: v for k, v in summary.as_dict().items() if k != "vio"})
+    if args.plots and summary.frames:
+        from ..runs.plots import write_run_plots
+        paths = write_run_plots(args.out)
+        print(f"{len(paths)} plots -> {Path(args.out) / 'plots'}")
     if summary.error:
         print(f"run_euroc: stopped early: {summary.error} (outputs up to then are in {args.out})",
               file=sys.stderr)

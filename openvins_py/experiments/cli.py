@@ -24,6 +24,7 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, help="parallel jobs (overrides parallel.workers)")
     ap.add_argument("--only-eval", action="store_true",
                     help="run nothing: evaluate the outputs that exist")
+    ap.add_argument("--quiet", "-q", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         ap.error("--workers must be >= 1")
@@ -32,7 +33,7 @@ def main(argv=None):
     try:
         spec = load_experiment(args.experiment)
         summary = run_experiment(spec, force=args.force, workers=args.workers,
-                                 only_eval=args.only_eval)
+                                 only_eval=args.only_eval, quiet=args.quiet)
     except ConfigError as exc:  # ExperimentError included
         print(f"run_experiments: {exc}", file=sys.stderr)
         return 2

@@ -124,7 +124,13 @@ def _run_euroc(job: Job, out: Path):
         dataset = open_euroc(ds.path, opts)
     save_config(opts, out / "config")
     opts = prepare_options(opts)
-    return _summary_dict(run_euroc(opts, dataset, str(out), ds.start, ds.end, alg.init))
+    summary = _summary_dict(run_euroc(opts, dataset, str(out), ds.start, ds.end, alg.init))
+    from ..runs.plots import write_run_plots
+    try:
+        write_run_plots(out)
+    except Exception as exc:  # noqa: BLE001 - a plot never fails the run
+        logging.getLogger("openvins_py").warning("plots of %s not written: %s", out, exc)
+    return summary
 
 
 def _run_recording(job: Job, out: Path):

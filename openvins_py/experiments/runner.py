@@ -7,6 +7,7 @@ from pathlib import Path
 
 import yaml
 
+from ..runs.progress import Progress
 from ..runs.run_loop import ate_alignment_mode
 from ..eval.loaders import EvalInputError, load_trajectory
 from . import backends
@@ -60,7 +61,7 @@ def _alignment_warnings(truths, align):
     return out
 
 
-def run_experiment(spec, force=False, workers=None, only_eval=False, log=print):
+def run_experiment(spec, force=False, workers=None, only_eval=False, log=print, quiet=True):
     """Run the experiment ``spec`` (an :class:`ExperimentSpec` or the path of its YAML).
 
     Jobs (algorithms x datasets x seeds) whose outputs exist with the same settings are
@@ -70,6 +71,7 @@ def run_experiment(spec, force=False, workers=None, only_eval=False, log=print):
     ``<output>/summary.json``: ``jobs`` (one entry per job: status, error, reused, numbers),
     ``counts``, ``failed``, ``errors`` (error_comparison's ATE/RPE results), ``timing``,
     ``latex`` (``ate``, ``rpe``, ``timing`` table lines) and ``evaluation_error``.
+    ``quiet=False``: a progress bar of the jobs on stderr (runs done/total, ETA).
     """
     if not isinstance(spec, ExperimentSpec):
         spec = load_experiment(spec)
@@ -108,16 +110,21 @@ def run_experiment(spec, force=False, workers=None, only_eval=False, log=print):
         log(f"[EXP] {spec.name}: all {len(jobs)} jobs done already (--force reruns them) "
             f"-> {out}")
     done = [0]
+    progress = Progress(len(to_run), desc=spec.name, unit="run", quiet=quiet or not to_run)
 
     def on_done(job, record):
         done[0] += 1
         records[job.key] = record
         log(f"[EXP] [{done[0]}/{len(to_run)}] {job.key}: {_job_line(record)}")
+        n_failed = sum(1 for r in records.values()
+                       if r is not None and r.get("status") != STATUS_OK)
+        progress.update(1, f"{n_failed} failed" if n_failed else "")
 
     if to_run and backend == "dask":
         backends.run_dask(to_run, n_workers, spec.parallel.scheduler, on_done, spec.source)
     elif to_run:
         backends.run_local(to_run, n_workers, on_done)
+    progress.close()
 
     # ---- evaluation
     truths = build_layout(out, jobs, records)

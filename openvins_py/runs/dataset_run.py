@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.euroc import EurocDataset, EurocError, read_sensor_yaml
+from ..datasets.tumvi import TumViDataset, is_tumvi
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..core.vio_manager import VioManager
 from .progress import Progress
@@ -57,10 +58,12 @@ def use_stereo(opts):
 
 
 def open_euroc(root, opts):
-    """The :class:`EurocDataset` at ``root`` with the cameras ``opts`` uses, checked against
+    """The :class:`EurocDataset` (a :class:`TumViDataset` for a TUM-VI folder: ``mocap0/``
+    and no ``state_groundtruth_estimate0/``) at ``root`` with the cameras ``opts`` uses, checked against
     the config (resolution). Raises :class:`EurocError` / :class:`EurocRunError`."""
     n = num_used_cameras(opts)
-    ds = EurocDataset(root, cameras=list(range(n)))
+    cls = TumViDataset if is_tumvi(root) else EurocDataset
+    ds = cls(root, cameras=list(range(n)))
     for c in range(n):
         have, want = tuple(ds.cameras[c].resolution), tuple(int(v) for v in opts.cameras[c].resolution)
         if have != want:
@@ -104,6 +107,8 @@ def euroc_truth(ds):
     if gt is None:
         return None
     states = np.column_stack([gt.t, gt.q_xyzw, gt.p, gt.v, gt.bg, gt.ba]).astype(np.float64)
+    if getattr(ds, "groundtruth_in_imu_frame", False):   # TUM-VI: converted by its reader
+        return states
     gt_yaml = ds.root / "state_groundtruth_estimate0" / "sensor.yaml"
     T_B_S = _transform(read_sensor_yaml(gt_yaml), "T_BS", gt_yaml) if gt_yaml.is_file() else np.eye(4)
     T_B_I = _transform(ds.imu_sensor, "T_BS", ds.root / "imu0" / "sensor.yaml")
