@@ -2,11 +2,16 @@
 """Speed and quality of the visual front-end on the EuRoC snippet (95 stereo frames, 752x480).
 
     .venv/bin/python benchmarks/bench_track.py [--data DIR] [--frames N] [--num-pts N] [--repeat R]
+                                               [--threads T] [--klt-only] [--profile]
 
 For TrackKLT and TrackDescriptor, mono (cam0) and stereo (cam0+cam1): ms/frame (images are
 loaded beforehand; the first frame and the kernel compilation are excluded: a warm-up pass
 runs first), features per frame, median track length, share of left features with a stereo
 partner, and the per-frame continuation rate (features also seen in the previous frame).
+``med``: the median ms/frame of the reported pass (on a shared machine the median is the figure
+to compare; the mean carries the preemptions). ``--threads``: OpenCV threads
+(``num_opencv_threads``; default 4 as configs/euroc_mav). ``--profile``: cProfile of one pass
+per case, the top entries by own time.
 """
 import argparse
 import os
@@ -23,8 +28,8 @@ from openvins_py.track import TrackDescriptor, TrackerOptions, TrackKLT
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run(cls, cams, frames, stereo, num_pts):
-    tr = cls(cams, TrackerOptions(num_pts=num_pts))
+def run(cls, cams, frames, stereo, num_pts, threads=4):
+    tr = cls(cams, TrackerOptions(num_pts=num_pts, num_opencv_threads=threads))
     per_frame, dts = [], []
     for k, (t, a, b) in enumerate(frames):
         t0 = time.perf_counter()
@@ -56,6 +61,9 @@ def main():
     ap.add_argument("--frames", type=int, default=95)
     ap.add_argument("--num-pts", type=int, default=200)
     ap.add_argument("--repeat", type=int, default=3, help="timed passes (the best is reported)")
+    ap.add_argument("--threads", type=int, default=4, help="OpenCV threads (num_opencv_threads)")
+    ap.add_argument("--klt-only", action="store_true", help="TrackKLT only (the euroc_mav front-end)")
+    ap.add_argument("--profile", action="store_true", help="print a cProfile of one pass per case")
     args = ap.parse_args()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -66,19 +74,29 @@ def main():
     frames = [(t[k] * 1e-9, ds.load_image(0, i0[k]), ds.load_image(1, i1[k])) for k in range(n)]
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
           f"{n} frames, num_pts={args.num_pts}")
-    print(f"{'tracker':<16}{'mode':<8}{'ms/frame':>9}{'p90':>7}{'feats':>7}{'len_med':>8}"
+    print(f"{'tracker':<16}{'mode':<8}{'ms/frame':>9}{'med':>7}{'p90':>7}{'feats':>7}{'len_med':>8}"
           f"{'len_last':>9}{'cont':>6}{'stereo':>7}")
-    for cls in (TrackKLT, TrackDescriptor):
+    for cls in ((TrackKLT,) if args.klt_only else (TrackKLT, TrackDescriptor)):
         for stereo in (False, True):
-            run(cls, cams, frames[:3], stereo, args.num_pts)   # warm-up (kernels)
+            run(cls, cams, frames[:3], stereo, args.num_pts, args.threads)   # warm-up (kernels)
+            if args.profile:
+                import cProfile
+                import pstats
+                pr = cProfile.Profile()
+                pr.enable()
+                run(cls, cams, frames, stereo, args.num_pts, args.threads)
+                pr.disable()
+                print(f"# profile {cls.__name__} {'stereo' if stereo else 'mono'}")
+                pstats.Stats(pr).sort_stats("tottime").print_stats(8)
             best = None
             for _ in range(args.repeat):
-                dts, per_frame = run(cls, cams, frames, stereo, args.num_pts)
+                dts, per_frame = run(cls, cams, frames, stereo, args.num_pts, args.threads)
                 if best is None or dts.mean() < best[0].mean():
                     best = (dts, per_frame)
             dts, per_frame = best
             c, lm, ll, cont, pairs = stats(per_frame, stereo)
             print(f"{cls.__name__:<16}{'stereo' if stereo else 'mono':<8}{1e3 * dts.mean():9.2f}"
+                  f"{1e3 * np.median(dts):7.2f}"
                   f"{1e3 * np.percentile(dts, 90):7.2f}{c:7.1f}{lm:8.1f}{ll:9.1f}{cont:6.2f}{pairs:7.2f}")
 
 

@@ -16,6 +16,7 @@ zero), which a ground-truth start then corrects through the filter's prior.
 """
 import numpy as np
 
+from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from .euroc import EurocDataset, EurocError, EurocGroundTruth, _read_csv, _yaml_numbers, read_sensor_yaml
 
 __all__ = ["TumViDataset", "is_tumvi", "mocap_to_imu"]
@@ -29,42 +30,18 @@ def is_tumvi(root):
     return (mav0 / "mocap0").is_dir() and not (mav0 / "state_groundtruth_estimate0").is_dir()
 
 
-def _quat_wxyz_to_R(q):
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def _R_to_quat_wxyz(R):
-    """Hamilton unit quaternion (w >= 0) of a rotation matrix (Shepperd's method)."""
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = np.zeros(4)
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.asarray(q, dtype=np.float64)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
-
-
 def mocap_to_imu(p_WS, q_WS_wxyz, T_S_I):
     """Poses of frame S in W (positions, Hamilton ``wxyz``) -> poses of I: ``T_W_I = T_W_S T_S_I``."""
+    # Hamilton body-in-world xyzw components = JPL q_GtoI components (R_GtoI = R_WS^T)
     R_SI, p_SI = T_S_I[:3, :3], T_S_I[:3, 3]
     n = p_WS.shape[0]
     p, q = np.empty((n, 3)), np.empty((n, 4))
     for k in range(n):
-        R_WS = _quat_wxyz_to_R(q_WS_wxyz[k])
+        R_WS = quat_2_rot(np.ascontiguousarray(q_WS_wxyz[k, [1, 2, 3, 0]])).T
         p[k] = p_WS[k] + R_WS @ p_SI
-        q[k] = _R_to_quat_wxyz(R_WS @ R_SI)
+        q_jpl = rot_2_quat(np.ascontiguousarray((R_WS @ R_SI).T))
+        q_jpl = q_jpl if q_jpl[3] >= 0 else -q_jpl
+        q[k] = q_jpl[[3, 0, 1, 2]]
     return p, q
 
 
