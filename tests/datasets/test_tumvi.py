@@ -92,3 +92,50 @@ def test_bad_mocap_is_a_clear_error(tmp_path):
     csv.write_text("\n".join(lines) + "\n")
     with pytest.raises(EurocError, match=r"mocap0/data.csv:4: quaternion norm 2"):
         TumViDataset(root)
+
+
+def test_run_on_a_tumvi_style_folder(tmp_path, capsys):
+    """The EuRoC snippet's sensors with its ground truth written as TUM-VI mocap0 poses of a
+    marker frame (known T_BS): run_euroc picks the TUM-VI reader and its ground truth is the
+    EuRoC IMU pose again."""
+    import warnings
+    from pathlib import Path
+    from openvins_py.cli.run_euroc import main
+    repo = Path(__file__).resolve().parents[2]
+    data = repo.parent / "shared" / "data" / "euroc_micro"
+    if not (data / "mav0").is_dir():
+        pytest.skip("workspace EuRoC snippet not available")
+    mav0 = tmp_path / "dataset-snippet_512_16" / "mav0"
+    mav0.mkdir(parents=True)
+    for name in ("cam0", "cam1", "imu0"):
+        (mav0 / name).symlink_to(data / "mav0" / name, target_is_directory=True)
+    ref = np.loadtxt(data / "mav0" / "state_groundtruth_estimate0" / "data.csv", delimiter=",",
+                     skiprows=1, max_rows=200)
+    ref_ns = np.loadtxt(data / "mav0" / "state_groundtruth_estimate0" / "data.csv", delimiter=",",
+                        skiprows=1, max_rows=200, usecols=0, dtype=np.int64)
+    T_BS = _T(Rotation.from_rotvec([0.3, 0.2, -0.5]).as_matrix(), [0.1, -0.04, 0.07])
+    R_WI = Rotation.from_quat(ref[:, [5, 6, 7, 4]])
+    R_WS = R_WI * Rotation.from_matrix(T_BS[:3, :3])            # T_W_S = T_W_I T_BS
+    p_WS = ref[:, 1:4] + R_WI.apply(T_BS[:3, 3])
+    (mav0 / "mocap0").mkdir()
+    q = R_WS.as_quat()[:, [3, 0, 1, 2]]
+    (mav0 / "mocap0" / "data.csv").write_text(
+        "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []\n"
+        + "\n".join(",".join([str(t)] + [f"{x:.12f}" for x in np.r_[p, qq]])
+                    for t, p, qq in zip(ref_ns, p_WS, q)) + "\n")
+    _sensor_yaml(mav0 / "mocap0" / "sensor.yaml", T_BS)
+    out = tmp_path / "out"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc = main([str(repo / "configs" / "euroc_mav"), str(mav0.parent), "--out", str(out),
+                   "--set", "max_cameras=1", "--end", "1.0", "--quiet"])
+    assert rc == 0, capsys.readouterr()
+    gt = np.loadtxt(out / "groundtruth.txt", comments="#", ndmin=2)
+    k = np.searchsorted(ref_ns * 1e-9, gt[0, 0] - 1e-6)
+    np.testing.assert_allclose(gt[0, 1:4], ref[k, 1:4], atol=1e-6)
+    d = (Rotation.from_quat(gt[0, 4:8]) * R_WI[k].inv()).magnitude()
+    assert d < 1e-6
+    est = np.loadtxt(out / "estimate.txt", comments="#", ndmin=2)
+    # mocap has no biases: the start takes them as zero while the snippet's gyro bias is
+    # 0.077 rad/s about z (4 deg over the second), so the estimate only stays within ~0.1 m
+    assert est.shape[0] == 21 and np.abs(est[:, 1:4] - gt[:, 1:4]).max() < 0.2
