@@ -115,8 +115,8 @@ def main(argv=None):
 def open_bag(args, opts):
     """The :class:`RosbagDataset` of ``--bag`` with the cameras ``opts`` uses (topics from the
     config, sizes checked against it) and the ``--gt`` ground truth."""
-    from ..runs.dataset_run import num_used_cameras
-    from ..datasets.rosbag import RosbagDataset, camera_topics
+    from ..runs.dataset_run import num_used_cameras, open_bag as open_bag_dataset
+    from ..datasets.rosbag import camera_topics
     cams = opts.cameras[:num_used_cameras(opts)]
     cam_topics = None
     if args.cam_topic:
@@ -127,8 +127,7 @@ def open_bag(args, opts):
                 raise EurocRunError(f"--cam-topic expects K=TOPIC with K in {sorted(cam_topics)}, "
                                     f"got {item!r}")
             cam_topics[int(key)] = topic.strip()
-    ds = RosbagDataset(args.bag, args.imu_topic or DEFAULT_IMU_TOPIC, cam_topics,
-                       cameras=cams, groundtruth=args.gt)
+    ds = open_bag_dataset(args.bag, opts, args.gt, args.imu_topic or DEFAULT_IMU_TOPIC, cam_topics)
     if ds.groundtruth is None and args.init == "groundtruth":
         ds.close()
         raise EurocRunError(f"{args.bag}: a bag has no ground truth: --init groundtruth needs "

@@ -6,7 +6,10 @@ folder, run through the experiments runner, tabulated as the OpenVINS paper does
         [--force] [--quiet]
 
 Sequences are found by their published names (``MH_01_easy`` ... ``V2_03_difficult``) as
-folders holding ``mav0/`` (``DATA/NAME``, ``DATA/NAME/NAME``, ``DATA/*/NAME``). Sequences not
+folders holding ``mav0/`` (``DATA/NAME``, ``DATA/NAME/NAME``, ``DATA/*/NAME``) or, failing
+that, as ROS bags ``NAME.bag`` (ground truth beside it: ``NAME.csv`` /
+``NAME_groundtruth.csv`` / ``NAME/state_groundtruth_estimate0/data.csv``, EuRoC csv; without
+one the row has no ATE). Sequences not
 found are listed, not errors; a failing sequence is a row with its error, the others go on.
 Writes ``OUT/table.md``, ``OUT/table.tex``, ``OUT/table.json`` and ``OUT/plots/ate.png``, plus
 the experiment's own files (``OUT/runs/.../plots/`` per run, ``summary.json``).
@@ -25,6 +28,7 @@ from pathlib import Path
 import yaml
 
 from ..core.options import ConfigError
+from ..runs.dataset_run import is_bag
 from ..runs.plots import plot_ate_bars, trajectory_metrics
 from .runner import run_experiment
 from .spec import (AlgorithmSpec, DatasetSpec, EvaluationSpec, ExperimentSpec, ParallelSpec)
@@ -41,17 +45,38 @@ ALGORITHM = "openvins_py"
 
 
 def find_sequences(root, names=EUROC_SEQUENCES):
-    """``({name: folder}, [missing names])`` of the sequences under ``root``."""
+    """``({name: folder or bag}, [missing names])`` of the sequences under ``root``: an ASL
+    folder (``NAME/mav0``, ``NAME/NAME/mav0``, ``*/NAME/mav0``) first, else a ROS bag
+    (``NAME.bag`` or a ROS2 folder ``NAME`` in ``root``, ``root/NAME/`` or ``root/*/``)."""
     root = Path(root)
     found, missing = {}, []
     for name in names:
         cands = [root / name, root / name / name] + sorted(root.glob(f"*/{name}"))
         hit = next((c for c in cands if (c / "mav0").is_dir()), None)
         if hit is None:
+            bags = ([root / f"{name}.bag", root / name / f"{name}.bag"] + sorted(root.glob(f"*/{name}.bag"))
+                    + cands)
+            hit = next((b for b in bags if is_bag(b)), None)
+        if hit is None:
             missing.append(name)
         else:
-            found[name] = str(hit.resolve())
+            found[name] = str(hit.absolute())   # not resolved: a linked bag keeps its name
     return found, missing
+
+
+def bag_groundtruth(bag):
+    """Ground truth of a bag, found beside it: ``NAME.csv``, ``NAME_groundtruth.csv`` or
+    ``NAME/[mav0/]state_groundtruth_estimate0/data.csv`` (EuRoC csv layout); None without."""
+    bag = Path(bag)
+    stem = bag.stem if bag.suffix == ".bag" else bag.name
+    d = bag.parent
+    for cand in (d / f"{stem}.csv", d / f"{stem}_groundtruth.csv",
+                 d / stem / "state_groundtruth_estimate0" / "data.csv",
+                 d / stem / "mav0" / "state_groundtruth_estimate0" / "data.csv",
+                 bag / "state_groundtruth_estimate0" / "data.csv"):
+        if cand.is_file():
+            return str(cand.resolve())
+    return None
 
 
 def load_paper_figures(path=PAPER_FILE):
@@ -150,7 +175,8 @@ def table_latex(table):
 def make_spec(found, out, config, mode, init, workers, scheduler):
     overrides = {"max_cameras": 1} if mode == "mono" else {"max_cameras": 2, "use_stereo": True}
     alg = AlgorithmSpec(ALGORITHM, str(Path(config).resolve()), overrides, init)
-    datasets = {n: DatasetSpec(n, "euroc", path=p) for n, p in found.items()}
+    datasets = {n: DatasetSpec(n, "euroc", path=p, gt=bag_groundtruth(p) if is_bag(p) else None)
+                for n, p in found.items()}
     parallel = ParallelSpec("dask" if scheduler else "local", workers, scheduler)
     return ExperimentSpec(f"euroc_{mode}", str(Path(out).resolve()), {ALGORITHM: alg}, datasets,
                           [0], parallel, EvaluationSpec("posyaw", SEGMENTS, 0.02), source="")

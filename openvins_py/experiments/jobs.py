@@ -115,13 +115,13 @@ def _run_simulation(job: Job, out: Path):
 
 def _run_euroc(job: Job, out: Path):
     import warnings
-    from ..runs.dataset_run import open_euroc, prepare_options, run_euroc
+    from ..runs.dataset_run import is_bag, open_bag, open_euroc, prepare_options, run_euroc
     from ..core.options import load_config, save_config
     alg, ds = job.algorithm, job.dataset
     opts = load_config(alg.config, overrides=alg.overrides)
     with warnings.catch_warnings():
         warnings.simplefilter("always")
-        dataset = open_euroc(ds.path, opts)
+        dataset = (open_bag(ds.path, opts, ds.gt) if is_bag(ds.path) else open_euroc(ds.path, opts))
     save_config(opts, out / "config")
     opts = prepare_options(opts)
     summary = _summary_dict(run_euroc(opts, dataset, str(out), ds.start, ds.end, alg.init))

@@ -43,7 +43,7 @@ _REQUIRED_TOP = ("name", "output", "algorithms", "datasets", "seeds")
 _ALGORITHM_KEYS = ("config", "set", "init")
 _DATASET_KEYS = {"simulation": ("type", "traj", "duration"),
                  "recording": ("type", "path"),
-                 "euroc": ("type", "path", "start", "end")}
+                 "euroc": ("type", "path", "gt", "start", "end")}
 _PARALLEL_KEYS = ("backend", "workers", "scheduler")
 _EVALUATION_KEYS = ("align", "segments", "max_diff")
 
@@ -68,7 +68,8 @@ class DatasetSpec:
     type: str
     traj: str | None = None           # simulation: trajectory file (None: the config's)
     duration: float | None = None     # simulation: seconds simulated
-    path: str | None = None           # recording / euroc folder
+    path: str | None = None           # recording / euroc folder (euroc: or a ROS bag)
+    gt: str | None = None             # euroc bag: ground truth (EuRoC csv or its folder)
     start: float | None = None        # euroc: seconds after the first image
     end: float | None = None
 
@@ -180,6 +181,8 @@ def _path(entry, dotted, base, kind):
         raise ExperimentError(f"{_where(entry, dotted)}: file not found: {p}")
     if kind == "dir" and not p.is_dir():
         raise ExperimentError(f"{_where(entry, dotted)}: folder not found: {p}")
+    if kind == "any" and not p.exists():
+        raise ExperimentError(f"{_where(entry, dotted)}: not found: {p}")
     return str(p)
 
 
@@ -232,8 +235,10 @@ def _dataset(name, entry, base):
         if "path" not in m:
             raise ExperimentError(f"{entry.where(dotted)}: missing key 'path' (the {kind} "
                                   f"folder)")
-        ds.path = _path(m["path"], dotted + ".path", base, "dir")
+        ds.path = _path(m["path"], dotted + ".path", base, "any" if kind == "euroc" else "dir")
         if kind == "euroc":
+            if "gt" in m:
+                ds.gt = _path(m["gt"], dotted + ".gt", base, "any")
             if "start" in m:
                 ds.start = _number(m["start"], dotted + ".start", nonneg=True)
             if "end" in m:

@@ -23,7 +23,7 @@ from .progress import Progress
 from .run_loop import init_status, interpolated_truth, run_stream
 from .streams import merge_stream
 
-__all__ = ["EurocRunError", "INIT_MODES", "open_euroc", "euroc_truth", "euroc_frames",
+__all__ = ["EurocRunError", "INIT_MODES", "open_euroc", "open_bag", "is_bag", "euroc_truth", "euroc_frames",
            "euroc_stream", "prepare_options", "run_euroc", "auto_init_available"]
 
 log = logging.getLogger("openvins_py")
@@ -70,6 +70,22 @@ def open_euroc(root, opts):
             raise EurocRunError(f"{ds.cameras[c].folder / 'sensor.yaml'}: resolution {have[0]}x{have[1]} "
                                 f"but the config's cam{c} ({opts.config_path}) says {want[0]}x{want[1]}")
     return ds
+
+
+def is_bag(path):
+    """A ROS1 ``.bag`` file or a ROS2 bag folder (``metadata.yaml`` inside)."""
+    path = Path(str(path))
+    return (path.is_file() and path.suffix == ".bag") or (path.is_dir() and (path / "metadata.yaml").is_file())
+
+
+def open_bag(path, opts, groundtruth=None, imu_topic=None, cam_topics=None):
+    """The :class:`~openvins_py.datasets.rosbag.RosbagDataset` of ``path`` with the cameras
+    ``opts`` uses (topics from the config's Kalibr ``rostopic`` unless ``cam_topics``; sizes
+    checked against it) and the EuRoC-csv ``groundtruth`` (file or folder; None: none)."""
+    from ..datasets.rosbag import DEFAULT_IMU_TOPIC, RosbagDataset
+    cams = opts.cameras[:num_used_cameras(opts)]
+    return RosbagDataset(path, imu_topic or DEFAULT_IMU_TOPIC, cam_topics, cameras=cams,
+                         groundtruth=groundtruth)
 
 
 def prepare_options(opts):

@@ -505,3 +505,22 @@ def test_run_euroc_bag_argument_errors(bags, tmp_path, capsys):
             rc = main(argv + ["--out", str(tmp_path / "out")])
         err = capsys.readouterr().err
         assert rc == 2 and msg in err, (argv, err)
+
+
+@pytest.mark.skipif(not HAVE_EUROC, reason="needs the EuRoC-sized images of the workspace snippet")
+def test_euroc_table_runs_a_bag_with_its_groundtruth(bags, tmp_path, capsys):
+    """make euroc-table finds NAME.bag with NAME.csv beside it and runs it like a folder."""
+    from openvins_py.experiments.euroc_table import main
+    root = tmp_path / "euroc"
+    root.mkdir()
+    (root / "V1_01_easy.bag").symlink_to(bags[1])
+    (root / "V1_01_easy.csv").symlink_to(EUROC / "mav0" / "state_groundtruth_estimate0" / "data.csv")
+    out = tmp_path / "table"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc = main([str(root), "--mode", "mono", "--init", "groundtruth", "--workers", "1",
+                   "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr()
+    row = json.loads((out / "table.json").read_text())["rows"][0]
+    assert row["sequence"] == "V1_01_easy" and row["status"] == "ok"
+    assert row["frames"] > 10 and 0 <= row["ate_posyaw"]["pos"] < 0.1

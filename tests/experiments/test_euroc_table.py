@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from openvins_py.experiments.euroc_table import EUROC_SEQUENCES, find_sequences, main
+from openvins_py.experiments.euroc_table import EUROC_SEQUENCES, bag_groundtruth, find_sequences, main
 
 REPO = Path(__file__).resolve().parents[2]
 DATA = REPO.parent / "shared" / "data" / "euroc_micro"
@@ -29,8 +29,15 @@ def test_find_sequences_by_published_name(tmp_path):
     (root / "V2_01_easy" / "V2_01_easy" / "mav0").mkdir(parents=True)
     (root / "MH_03_medium" / "mav0").mkdir(parents=True)
     (root / "V1_02_medium").mkdir(parents=True)            # no mav0: not a sequence
+    (root / "bags").mkdir()
+    (root / "bags" / "MH_05_difficult.bag").write_bytes(b"")   # a bag (ROS1 file)
+    (root / "bags" / "MH_05_difficult.csv").write_text("#t\n")
+    (root / "V2_02_medium").mkdir()
+    (root / "V2_02_medium" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
     found, missing = find_sequences(root)
-    assert set(found) == {"V2_01_easy", "MH_03_medium"}
+    assert set(found) == {"V2_01_easy", "MH_03_medium", "MH_05_difficult", "V2_02_medium"}
+    assert bag_groundtruth(found["MH_05_difficult"]).endswith("bags/MH_05_difficult.csv")
+    assert bag_groundtruth(found["V2_02_medium"]) is None
     assert found["V2_01_easy"].endswith("V2_01_easy/V2_01_easy")
     assert "V1_02_medium" in missing and len(found) + len(missing) == len(EUROC_SEQUENCES)
 
