@@ -299,7 +299,7 @@ class VioManager:
         ``timestamp``: camera-clock time [s] (IMU time = camera time + ``calib_camimu_dt``);
         the IMU readings up to it must have been fed. ``images``: ``{cam_id: uint8 image}``
         (grayscale; BGR is converted) at the calibration's resolution. ``masks``: optional
-        ``{cam_id: uint8 image}``, nonzero where no feature may be extracted (added to the
+        ``{cam_id: uint8 image}``, pixels > 127 where no feature may be extracted (added to the
         config's ``mask*`` images). With ``use_stereo`` and two images the pair is tracked as
         stereo, else each camera alone. With ``downsample_cameras`` the images (and masks)
         are halved here. The frame's tracking time is ``last_timing["tracking"]``.

@@ -145,7 +145,7 @@ class TrackBase:
 
     def feed(self, timestamp, images, masks=None, stereo=True):
         """Feed ``{cam_id: image}``: two images and ``stereo`` -> stereo (lower id is the left),
-        else each camera alone (in id order). ``masks`` (``{cam_id: uint8 image}``, nonzero =
+        else each camera alone (in id order). ``masks`` (``{cam_id: uint8 image}``, pixels > 127 =
         no features there) apply to this call only, on top of the configured masks. Afterwards
         :meth:`last_observations` holds every camera's observations of this frame."""
         cams = sorted(int(c) for c in images)
