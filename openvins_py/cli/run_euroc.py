@@ -48,6 +48,9 @@ def _body(argv, report):
     ap.add_argument("--end", type=float, help="stop after this many seconds after the first image")
     ap.add_argument("--init", choices=INIT_MODES, default="groundtruth",
                     help="filter start: ground-truth state at the first image, or VioManager's own")
+    ap.add_argument("--plots", action="store_true",
+                    help="write OUT/plots/ (trajectory vs aligned ground truth, errors with "
+                    "3-sigma bounds, component timing)")
     bag = ap.add_argument_group("ROS bag input (instead of EUROC_DIR; needs: pip install rosbags)")
     bag.add_argument("--bag", help="ROS1 .bag file or ROS2 bag folder")
     bag.add_argument("--gt", help="ground truth for the bag: EuRoC state_groundtruth_estimate0 csv "
@@ -78,7 +81,7 @@ def _body(argv, report):
             print(f"run_euroc: warning: {w.message}", file=sys.stderr)
         save_config(opts, Path(args.out) / "config")
         opts = prepare_options(opts)
-        summary = run_euroc(opts, ds, args.out, args.start, args.end, args.init)
+        summary = run_euroc(opts, ds, args.out, args.start, args.end, args.init, quiet=args.quiet)
     finally:
         if args.bag is not None and ds is not None:
             ds.close()
@@ -87,14 +90,19 @@ def _body(argv, report):
     track_ms = comps.get("tracking", float("nan"))
     if summary.extra.get("has_groundtruth") and summary.frames >= 3:
         print(summary.line())
-    else:
+    elif summary.frames:
         print(f"{summary.frames} frames | {summary.ms_per_frame:.1f} ms/frame")
     mode = ("stereo" if summary.extra["stereo"] else
             "mono" if summary.extra["cameras"] == 1 else "mono per camera")
-    print(f"{summary.frames} frames ({summary.extra['tracker']}, {mode}, "
-          f"{summary.extra['cameras']} camera(s)): "
-          f"tracking {track_ms:.1f} + filter {summary.ms_per_frame - track_ms:.1f} ms/frame "
-          f"(image reading {summary.extra['image_read_ms']:.1f} ms/frame not counted) -> {args.out}")
+    if summary.frames:
+        print(f"{summary.frames} frames ({summary.extra['tracker']}, {mode}, "
+              f"{summary.extra['cameras']} camera(s)): "
+              f"tracking {track_ms:.1f} + filter {summary.ms_per_frame - track_ms:.1f} ms/frame "
+              f"(image reading {summary.extra['image_read_ms']:.1f} ms/frame not counted) -> {args.out}")
+    if args.plots and summary.frames:
+        from ..runs.plots import write_run_plots
+        paths = write_run_plots(args.out)
+        print(f"{len(paths)} plots -> {Path(args.out) / 'plots'}")
     if summary.error:
         print(f"run_euroc: stopped early: {summary.error} (outputs up to then are in {args.out})",
               file=sys.stderr)
@@ -110,8 +118,8 @@ def main(argv=None):
 def open_bag(args, opts):
     """The :class:`RosbagDataset` of ``--bag`` with the cameras ``opts`` uses (topics from the
     config, sizes checked against it) and the ``--gt`` ground truth."""
-    from ..runs.dataset_run import num_used_cameras
-    from ..datasets.rosbag import RosbagDataset, camera_topics
+    from ..runs.dataset_run import num_used_cameras, open_bag as open_bag_dataset
+    from ..datasets.rosbag import camera_topics
     cams = opts.cameras[:num_used_cameras(opts)]
     cam_topics = None
     if args.cam_topic:
@@ -122,9 +130,7 @@ def open_bag(args, opts):
                 raise EurocRunError(f"--cam-topic expects K=TOPIC with K in {sorted(cam_topics)}, "
                                     f"got {item!r}")
             cam_topics[int(key)] = topic.strip()
-    ds = RosbagDataset(args.bag, args.imu_topic or DEFAULT_IMU_TOPIC, cam_topics,
-                       cameras=cams, groundtruth=args.gt, imu_max_gyro=opts.imu_max_gyro,
-                       imu_max_accel=opts.imu_max_accel)
+    ds = open_bag_dataset(args.bag, opts, args.gt, args.imu_topic or DEFAULT_IMU_TOPIC, cam_topics)
     if ds.groundtruth is None and args.init == "groundtruth":
         ds.close()
         raise EurocRunError(f"{args.bag}: a bag has no ground truth: --init groundtruth needs "

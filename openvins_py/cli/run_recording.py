@@ -35,7 +35,7 @@ def _body(argv, report):
     rec = load_recording(args.recording, imu_max_gyro=opts.imu_max_gyro, imu_max_accel=opts.imu_max_accel)
     prepare_recording_options(opts, rec, args.calib)
     save_config(opts, Path(args.out) / "config")
-    summary = run_on_recording(opts, rec, args.out)
+    summary = run_on_recording(opts, rec, args.out, quiet=args.quiet)
     report.summary = summary_numbers(summary)
     print(summary.line())
     if summary.error:

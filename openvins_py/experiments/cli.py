@@ -26,13 +26,15 @@ def _body(argv):
     ap.add_argument("--only-eval", action="store_true",
                     help="run nothing: evaluate the outputs that exist")
     ap.add_argument(DEBUG_FLAG, action="store_true", help="show the traceback of an error")
+    ap.add_argument("--quiet", "-q", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         ap.error("--workers must be >= 1")
     if args.force and args.only_eval:
         ap.error("--force and --only-eval exclude each other")
     spec = load_experiment(args.experiment)
-    summary = run_experiment(spec, force=args.force, workers=args.workers, only_eval=args.only_eval)
+    summary = run_experiment(spec, force=args.force, workers=args.workers, only_eval=args.only_eval,
+                             quiet=args.quiet)
     return 0 if not summary["failed"] and not summary["evaluation_error"] else 1
 
 
