@@ -34,11 +34,12 @@ def run_guarded(prog, body, argv=None, input_errors=(), on_exit=None):
     """``body(argv)`` -> exit status, with the exit rules of this module."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = DEBUG_FLAG in argv
-    previous = None
-    try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread: leave SIGTERM alone
-        previous = None
+    previous = {}
+    try:  # Ctrl-C also works when the shell started us with SIGINT ignored (a background job)
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _on_sigterm)
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:  # not the main thread: leave the signals alone
+        pass
     status, error = 0, ""
     try:
         status = body(argv)
@@ -75,8 +76,8 @@ def run_guarded(prog, body, argv=None, input_errors=(), on_exit=None):
             status = EXIT_INTERNAL
             print(f"{prog}: {error} (run with {DEBUG_FLAG} for the traceback)", file=sys.stderr)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if on_exit is not None:
         on_exit(status, error)
     return status
