@@ -373,11 +373,24 @@ def _check_imu_gaps(path, ns, lines, factor=IMU_GAP_FACTOR):
                              f"{np.median(d) * 1e-9:.4f} s)")
 
 
-def _load_tracks(path, cam_id):
+# A tracked pixel lies inside its image. The margin (a fraction of the image size) allows the
+# simulator's pixel noise on points at the border; a pixel further out is a corrupt row.
+UV_MARGIN_REL = 0.1
+
+
+def _load_tracks(path, cam_id, resolution=None):
     ints, floats, lines = _read_table(path, 4, int_cols=(0, 1))
     if ints.shape[0] == 0:
         raise RecordingError(f"{path}: no track rows (an empty or header-only file): camera {cam_id} "
                              "has no measurements")
+    if resolution is not None:
+        w, h = float(resolution[0]), float(resolution[1])
+        m = UV_MARGIN_REL * max(w, h)
+        out = ((floats[:, 0] < -m) | (floats[:, 0] > w + m) | (floats[:, 1] < -m) | (floats[:, 1] > h + m))
+        if out.any():
+            r = int(np.argmax(out))
+            raise RecordingError(f"{path}:{lines[r]}: pixel ({floats[r, 0]:g}, {floats[r, 1]:g}) is outside "
+                                 f"the {int(w)}x{int(h)} image of cam{cam_id} (calibration_true.yaml)")
     ns = ints[:, 0]
     ids = ints[:, 1]
     _check_increasing(path, ns, lines, strict=False)
@@ -468,7 +481,10 @@ def load_recording(directory, imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAU
     if cam_ids != list(range(len(cam_ids))) or not cam_ids:
         raise RecordingError(f"{d}: expected tracks_cam0.csv .. tracks_camK.csv, found "
                              f"{[p.name for p in track_files]}")
-    tracks = [_load_tracks(d / f"tracks_cam{k}.csv", k) for k in cam_ids]
+    calib_true, dt_true = parse_calibration_yaml(d / "calibration_true.yaml")
+    calib_pert, dt_pert = parse_calibration_yaml(d / "calibration_perturbed.yaml")
+    res = {c.cam_id: c.resolution for c in calib_true}
+    tracks = [_load_tracks(d / f"tracks_cam{k}.csv", k, res.get(k)) for k in cam_ids]
 
     ints, pts, lines = _read_table(d / "map.csv", 4)
     map_ids = ints[:, 0]
@@ -494,8 +510,6 @@ def load_recording(directory, imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAU
         raise RecordingError(f"{d / 'groundtruth.csv'}:{lines[r]}: quaternion norm {qn[r]:.9g} != 1")
     q_GtoI = np.column_stack([gt[:, 4], gt[:, 5], gt[:, 6], gt[:, 3]])
 
-    calib_true, dt_true = parse_calibration_yaml(d / "calibration_true.yaml")
-    calib_pert, dt_pert = parse_calibration_yaml(d / "calibration_perturbed.yaml")
     for name, cams in (("calibration_true.yaml", calib_true),
                        ("calibration_perturbed.yaml", calib_pert)):
         if len(cams) != len(tracks):

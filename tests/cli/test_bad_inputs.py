@@ -195,6 +195,18 @@ def test_header_only_or_empty_tracks_are_refused(recording, tmp_path, capsys, co
     assert "Traceback" not in err
 
 
+def test_track_pixel_outside_the_image_is_refused(recording, tmp_path, capsys):
+    rec = _rec_copy(recording, tmp_path)
+    csv = rec / "tracks_cam0.csv"
+    lines = csv.read_text().splitlines()
+    parts = lines[30].split(",")
+    parts[2] = "1e30"
+    lines[30] = ",".join(parts)
+    csv.write_text("\n".join(lines) + "\n")
+    msg = _refused(capsys, _run_rec(rec, tmp_path), csv, 31)
+    assert "outside the 752x480 image" in msg
+
+
 def test_recording_calibration_out_of_range_is_refused(recording, tmp_path, capsys):
     rec = _rec_copy(recording, tmp_path)
     path = rec / "calibration_perturbed.yaml"

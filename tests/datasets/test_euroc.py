@@ -130,6 +130,9 @@ def test_frames_unpaired_timestamps(tmp_path):
     (12, f"{T0 + 10 * 5_000_000},0.01,0.03,0.1,0.2,9.81", r"imu0/data.csv:12: expected 7"),
     (13, f"{T0 + 11 * 5_000_000},0.01,abc,0.03,0.1,0.2,9.81", r"imu0/data.csv:13: non-numeric"),
     (14, f"1.5e18,0.01,0.02,0.03,0.1,0.2,9.81", r"imu0/data.csv:14: timestamp '1.5e18' is not an integer"),
+    # physical ranges (imu_max_accel 160 m/s^2, imu_max_gyro 35 rad/s by default)
+    (15, f"{T0 + 13 * 5_000_000},0.01,0.02,0.03,1e30,0.2,9.81", r"imu0/data.csv:15: acceleration a_x = 1e\+30"),
+    (16, f"{T0 + 14 * 5_000_000},0.01,-40,0.03,0.1,0.2,9.81", r"imu0/data.csv:16: angular rate w_y = -40"),
 ])
 def test_bad_imu_rows(tmp_path, line, text, match):
     mav0 = _make(tmp_path)

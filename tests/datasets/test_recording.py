@@ -32,7 +32,7 @@ def _write_small(folder, n_imu=60, n_frames=6, t0=1403715273.262142):
     tracks = []
     for k in range(2):
         ids = [np.sort(rng.choice(30, 12, replace=False)) for _ in range(n_frames)]
-        uvs = [rng.uniform(0, 600, (12, 2)) for _ in range(n_frames)]
+        uvs = [rng.uniform(0, 480, (12, 2)) for _ in range(n_frames)]  # inside the 640x480 images
         tracks.append((frame_t, ids, uvs))
     q = Rotation.from_rotvec(rng.normal(size=(n_imu, 3))).as_quat()
     gt = np.column_stack([imu_t, q, rng.normal(size=(n_imu, 12))])

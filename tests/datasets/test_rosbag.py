@@ -378,6 +378,7 @@ def _set(imu, k, col=None, value=None, stamp=None):
     ("back_imu", r"topic /imu0: message 120 has a decreasing header stamp"),
     ("nan_imu", r"topic /imu0 message 33 \(stamp \d+ ns\): NaN or infinite value"),
     ("inf_imu", r"topic /imu0 message 250 \(stamp \d+ ns\): NaN or infinite value .*\(2 such"),
+    ("huge_accel", r"topic /imu0 message 70 \(stamp \d+ ns\): acceleration a_y = 1e\+30 m/s\^2 is beyond imu_max_accel"),
     ("gap_imu", r"topic /imu0 message 150: IMU gap of 0\.0550 s before it \(median period 0\.0050 s, limit 5x\)"),
     ("dup_cam", r"topic /cam1/image_raw: message 3 has a duplicated header stamp"),
     ("zero_cam", r"topic /cam0/image_raw: message 1 has a duplicated header stamp 0 ns .*did not fill the header"),
@@ -392,6 +393,8 @@ def test_bad_stamps_and_values(tmp_path, ros, case, pattern):
         edit_imu = lambda imu: _set(imu, 33, col=2, value=np.nan)  # noqa: E731
     elif case == "inf_imu":
         edit_imu = lambda imu: _set(_set(imu, 250, col=6, value=np.inf), 260, col=4, value=-np.inf)  # noqa: E731
+    elif case == "huge_accel":                                     # one corrupt sample
+        edit_imu = lambda imu: _set(imu, 70, col=5, value=1e30)    # noqa: E731
     elif case == "gap_imu":
         edit_imu = lambda imu: imu[:150] + imu[160:]               # noqa: E731
     elif case == "dup_cam":                  # cam1's 4th image carries the 3rd one's stamp
