@@ -22,13 +22,13 @@ and the known estimator keys come from the config loader.
 from __future__ import annotations
 
 import difflib
+import math
 import os
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..core.config import KNOWN_KEYS, MASK_KEY_PATTERN, YamlMapping, describe_value, read_yaml
-from ..core.config import ConfigError
+from ..core.config import KNOWN_KEYS, MASK_KEY_PATTERN, ConfigError, YamlMapping, describe_value, read_yaml
 from ..eval.alignment import ALIGN_MODES
 
 DATASET_TYPES = ("simulation", "recording", "euroc")
@@ -151,6 +151,8 @@ def _number(entry, dotted, positive=False, nonneg=False):
     v = entry.value
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ExperimentError(f"{_where(entry, dotted)}: expected a number, got {describe_value(v)}")
+    if not math.isfinite(v):
+        raise ExperimentError(f"{_where(entry, dotted)}: {v!r} is not a finite number")
     if positive and not v > 0:
         raise ExperimentError(f"{_where(entry, dotted)}: must be > 0, got {v}")
     if nonneg and not v >= 0:
@@ -288,10 +290,10 @@ def _evaluation(entry):
     if "segments" in m:
         segs = m["segments"].value
         if (not isinstance(segs, list) or not segs
-                or any(isinstance(s, bool) or not isinstance(s, (int, float)) or s <= 0
-                       for s in segs)):
+                or any(isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s)
+                       or s <= 0 for s in segs)):
             raise ExperimentError(f"{_where(m['segments'], 'evaluation.segments')}: expected a "
-                                  f"non-empty list of positive numbers (metres), got "
+                                  f"non-empty list of positive numbers (metres, finite), got "
                                   f"{describe_value(segs)}")
         ev.segments = tuple(float(s) for s in segs)
     if "max_diff" in m:
