@@ -22,7 +22,8 @@ import cv2
 import numpy as np
 import yaml
 
-from ..utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, imu_reading_problem, intrinsics_problem
+from ..utils.input_checks import (DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, MAX_EXTRINSIC_TRANSLATION,
+                                  imu_reading_problem, intrinsics_problem)
 
 __all__ = ["EurocDataset", "EurocError", "EurocCamera", "EurocGroundTruth", "read_sensor_yaml"]
 
@@ -272,6 +273,14 @@ class EurocDataset:
         ypath = folder / "sensor.yaml"
         y = read_sensor_yaml(ypath)
         T = _yaml_numbers(y, "T_BS", 16, ypath).reshape(4, 4)
+        R = T[:3, :3]
+        if (np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0
+                or not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9)):
+            raise EurocError(f"{ypath}: key 'T_BS' is not a rigid transform (orthonormal rotation, "
+                             "last row [0, 0, 0, 1])")
+        if np.linalg.norm(T[:3, 3]) > MAX_EXTRINSIC_TRANSLATION:
+            raise EurocError(f"{ypath}: key 'T_BS': the camera is {np.linalg.norm(T[:3, 3]):.3g} m from the "
+                             f"body frame (at most {MAX_EXTRINSIC_TRANSLATION:g} m)")
         res = _yaml_numbers(y, "resolution", 2, ypath)
         if np.any(res <= 0) or np.any(res != np.round(res)):
             raise EurocError(f"{ypath}: key 'resolution' must be two positive integers, got {res.tolist()}")

@@ -177,7 +177,7 @@ def test_sigint_during_a_run_flushes_and_exits_130(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted (SIGINT)" in err and "Traceback" not in err and "KeyboardInterrupt" not in err
     rows = _rows(out / "estimate.txt")             # every row complete (flushed row by row)
-    assert rows.shape[1] == 8 and rows.shape[0] > 20
+    assert rows.shape[1] == 8 and rows.shape[0] >= 20   # header + 20 rows seen before the signal
     assert json.loads((out / "summary.json").read_text())["status"] == 130
 
 
