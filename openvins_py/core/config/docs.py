@@ -49,19 +49,19 @@ def key_tables():
     if unknown:
         raise ValueError(f"schema groups without a title: {unknown}")
     for group, title in GROUP_TITLES:
-        out += [f"#### {title}", "", "| key | type | default | meaning | consumer |", "|---|---|---|---|---|"]
+        out += [f"### {title}", "", "| key | type | default | meaning | consumer |", "|---|---|---|---|---|"]
         for k in KEYS:
             if k.group == group:
                 out.append(f"| `{k.name}` | {_cell(_type(k.kind, k.range))} | {_default(k.default)} | "
                            f"{_cell(k.doc)} | {_cell(k.consumer)} |")
         out.append("")
-    out += ["#### Kalibr file names", "", "| key | type | default | meaning |", "|---|---|---|---|"]
+    out += ["### Kalibr file names", "", "| key | type | default | meaning |", "|---|---|---|---|"]
     for key in FILE_KEYS:
         out.append(f"| `{key}` | string | {_default(FILE_KEY_DEFAULTS[key])} | {FILE_KEY_DOCS[key]} |")
     out.append("")
     for title, keys in (("kalibr_imu_chain.yaml (`imu0`)", KALIBR_IMU_KEYS),
                         ("kalibr_imucam_chain.yaml (`camK`)", KALIBR_CAM_KEYS)):
-        out += [f"#### {title}", "", "| key | type | required | meaning |", "|---|---|---|---|"]
+        out += [f"### {title}", "", "| key | type | required | meaning |", "|---|---|---|---|"]
         for k in keys:
             out.append(f"| `{k.name}` | {_cell(_type(k.kind, k.range))} | {k.required} | {_cell(k.doc)} |")
         out.append("")
