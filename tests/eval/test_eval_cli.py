@@ -270,3 +270,50 @@ def test_singlerun_with_covariance_columns_prints_nees(tmp_path, capsys):
     assert abs(d["nees"]["mean_ori"] - 3) < 0.25 and abs(d["nees"]["mean_pos"] - 3) < 0.25
     assert (tmp_path / "p" / "error_ori.png").exists()
     assert "NEES: mean_ori" in capsys.readouterr().out
+
+
+def _write_tum_rows(path, t, p, R_BtoW):
+    from scipy.spatial.transform import Rotation
+    q = Rotation.from_matrix(R_BtoW).as_quat()  # TUM: x y z w of the body-to-world rotation
+    np.savetxt(path, np.column_stack([t, p, q]), fmt="%.12f")
+
+
+@pytest.mark.parametrize("mode", ["se3", "posyaw"])
+def test_error_singlerun_ate_of_a_known_offset_is_known_in_closed_form(mode, tmp_path):
+    """The estimate is the truth moved by a rigid transform (yaw-only for posyaw) plus offsets
+    of known size that no alignment can absorb: +-c along the world z axis alternating on pairs
+    of poses at one position (zero mean, uncorrelated with the positions), and an orientation
+    error of +-delta about x. After alignment the ATE is exactly c and delta."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(5)
+    n = 200
+    s = np.linspace(0.0, 2 * np.pi, n // 2)
+    centers = np.column_stack([3 * np.cos(s), 2 * np.sin(2 * s), 0.5 * np.sin(3 * s)])
+    p_gt = np.repeat(centers, 2, axis=0)  # every position twice: the +c and the -c pose
+    R_gt = Rotation.from_rotvec(rng.normal(0, 0.6, (n, 3))).as_matrix()
+    t = 100.0 + 0.05 * np.arange(n)
+    c, delta = 0.05, np.radians(2.0)
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    if mode == "se3":
+        R_a = Rotation.from_rotvec([0.3, -0.2, 1.1]).as_matrix()
+    else:
+        R_a = Rotation.from_rotvec([0.0, 0.0, 1.1]).as_matrix()
+    t_a = np.array([4.0, -2.0, 1.5])
+    # offsets along the world z axis, so that their sum against the (paired) positions is zero
+    d = c * sign[:, None] * np.array([0.0, 0.0, 1.0])
+    p_est = (R_a @ (p_gt + d).T).T + t_a
+    R_err = Rotation.from_rotvec(delta * sign[:, None] * np.array([1.0, 0.0, 0.0])).as_matrix()
+    R_est = np.einsum("ij,njk,nkl->nil", R_a, R_gt, R_err)
+    gt, est = tmp_path / "gt.txt", tmp_path / "est.txt"
+    _write_tum_rows(gt, t, p_gt, R_gt)
+    _write_tum_rows(est, t, p_est, R_est)
+    js = tmp_path / "out.json"
+    assert cli.error_singlerun([mode, str(gt), str(est), "--json", str(js)]) == 0
+    ate = json.loads(js.read_text())["ate"]
+    # files hold 12 decimals: errors of ~1e-12 m / rad, far below what is compared
+    assert ate["rmse_pos"] == pytest.approx(c, rel=1e-9)
+    assert ate["mean_pos"] == pytest.approx(c, rel=1e-9)
+    assert ate["max_pos"] == pytest.approx(c, rel=1e-9)
+    assert ate["std_pos"] == pytest.approx(0.0, abs=1e-9)
+    assert ate["rmse_ori"] == pytest.approx(np.degrees(delta), rel=1e-9)
+    assert ate["min_ori"] == pytest.approx(np.degrees(delta), rel=1e-9)
