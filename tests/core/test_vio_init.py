@@ -24,18 +24,42 @@ RPNG = SHARED / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
 ZUPT_TRAJ = SHARED / "trajectories" / "udel_gore_zupt.txt"
 
 
+# The MLE's time budget (0.5 s in the config) stops it at an iteration that depends on the
+# machine's speed and load: under heavy load the same seed gave position NEES 70-150 instead
+# of ~2. The tests measure the initializer and the filter, not the budget: no time limit.
+NO_MLE_TIME_LIMIT = {"init_dyn_mle_max_time": 1e3}
+DYN_SEEDS = (2, 3, 4, 5)
+DYN_EPOCHS = (5.0, 12.0, 19.0)
+
+
 @pytest.fixture(scope="module")
 def dynamic_runs(tmp_path_factory):
+    """The ground-truth start and dynamic-init runs of seed 2, and the dynamic runs' epoch
+    NEES (truth moved into the initializer's gauge) for every seed of DYN_SEEDS."""
+    from _consistency import epoch_nees
     out = tmp_path_factory.mktemp("dyn")
-    runs = {}
-    for init in ("groundtruth", "dynamic"):
-        est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=2, duration=22.0)
-        runs[init] = run_estimator_on_simulation(est, sim, str(out / init), init=init)
-    return runs, sim, out
+    runs, nees = {}, []
+    for seed in DYN_SEEDS:
+        for init in (("groundtruth", "dynamic") if seed == DYN_SEEDS[0] else ("dynamic",)):
+            est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=seed, duration=22.0,
+                                        overrides=NO_MLE_TIME_LIMIT)
+            d = out / f"{init}{seed}"
+            s = run_estimator_on_simulation(est, sim, str(d), init=init)
+            if seed == DYN_SEEDS[0]:
+                runs[init], sim0 = s, sim
+            if init == "dynamic":
+                assert s.error == "" and s.extra["init_method"] == "dynamic", s.error
+                vio = s.extra["vio"]
+                t_a, q_a, p_a = vio.init_anchor()
+                g_a = sim.get_state(t_a - float(vio.state.calib_dt_CAMtoIMU.value[0])
+                                    + sim.true_calib_dt)
+                gauge = gauge_transform((q_a, p_a), (g_a[1:5], g_a[5:8]))
+                nees.append(epoch_nees(d, DYN_EPOCHS, gauge))
+    return runs, sim0, out, np.array(nees)
 
 
 def test_dynamic_init_starts_the_filter_mid_motion(dynamic_runs):
-    runs, sim, out = dynamic_runs
+    runs, sim, out, _ = dynamic_runs
     gt, dyn = runs["groundtruth"], runs["dynamic"]
     assert dyn.error == "" and dyn.extra["init_method"] == "dynamic"
     t0 = float(sim.imu_times[0])
@@ -49,13 +73,23 @@ def test_dynamic_init_starts_the_filter_mid_motion(dynamic_runs):
     # the state starts at the init image, on the camera clock
     assert vio.state.timestamp > dyn.extra["init_time"] - 0.5 - sim.true_calib_dt
     # outputs begin at the first initialized image
-    est = np.loadtxt(out / "dynamic" / "estimate.txt")
+    est = np.loadtxt(out / f"dynamic{DYN_SEEDS[0]}" / "estimate.txt")
     assert est.shape[0] == dyn.frames
     assert est[0, 0] == pytest.approx(dyn.extra["init_time"])
-    # accurate and consistent, close to the run started from the true state
+    # accurate, close to the run started from the true state
     assert dyn.ate_pos < max(0.1, 2.0 * gt.ate_pos), (dyn.line(), gt.line())
     assert dyn.ate_ori < 1.0, dyn.line()
-    assert 0.1 < dyn.nees_pos < 8.0 and 0.1 < dyn.nees_ori < 8.0, dyn.line()
+
+
+def test_dynamic_init_monte_carlo_nees_within_chi2_bounds(dynamic_runs):
+    """Consistent after a dynamic init: at each epoch the mean NEES over the seeds (truth in
+    the initializer's gauge) inside the two-sided chi2(3 N) / N interval, 99 % overall
+    (Bonferroni over 3 epochs x 2 blocks)."""
+    from _consistency import mean_nees_bounds
+    nees = dynamic_runs[3]
+    lo, hi = mean_nees_bounds(3, nees.shape[0], alpha=0.01, tests=2 * len(DYN_EPOCHS))
+    mean = nees.mean(axis=0)
+    assert np.all((lo < mean) & (mean < hi)), (nees.tolist(), (lo, hi))
 
 
 def test_oracle_start_hands_over_the_true_state_with_the_initializers_covariance(tmp_path):

@@ -31,9 +31,43 @@ def test_short_run_is_accurate_and_consistent(short_run):
     # 30 s of walking: centimetre-level drift, sub-degree orientation error.
     assert summary.ate_pos < 0.06, summary.line()
     assert summary.ate_ori < 0.5, summary.line()
-    # Consistent filter: NEES of a 3-dof block near 3, certainly not far off.
-    assert 0.2 < summary.nees_pos < 6.0, summary.line()
-    assert 0.2 < summary.nees_ori < 6.0, summary.line()
+    # (consistency: test_monte_carlo_nees_within_chi2_bounds)
+
+
+MC_SEEDS = range(1, 7)
+MC_EPOCHS = (8.0, 16.0, 24.0)
+
+
+@pytest.fixture(scope="module")
+def monte_carlo_nees(tmp_path_factory):
+    """``(runs, epochs, 2)`` position/orientation NEES of 6 runs of 25 s, each started from
+    the truth moved by a draw from the start covariance (GT_INIT_STD), with its own noise."""
+    from openvins_py.core.vio_manager import GT_INIT_STD
+    from openvins_py.runs.streams import simulation_stream
+    from _consistency import epoch_nees, perturbed_start
+    out = []
+    for seed in MC_SEEDS:
+        est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=seed, duration=25.0)
+        x0 = sim.get_state(float(sim.imu_times[0]))
+        x0[0] = float(ns_time(sim.imu_times[0]))
+        x0 = perturbed_start(x0, GT_INIT_STD, np.random.default_rng(1000 + seed))
+        d = tmp_path_factory.mktemp(f"mc{seed}")
+        s = run_stream(est, simulation_stream(sim, est.calib_camimu_dt), sim.get_state,
+                       (sim.true_calib_dt, sim.true_cameras), str(d), init_state=x0)
+        assert s.error == "", s.error
+        out.append(epoch_nees(d, MC_EPOCHS))
+    return np.array(out)
+
+
+def test_monte_carlo_nees_within_chi2_bounds(monte_carlo_nees):
+    """Mean NEES over the runs at each epoch inside the two-sided chi2(3 N) / N interval, 99 %
+    overall (Bonferroni over 3 epochs x 2 blocks). Measured under load (6 runs): position
+    3.5-6, orientation 0.5-2.6 per run and epoch."""
+    from _consistency import mean_nees_bounds
+    runs = monte_carlo_nees.shape[0]
+    lo, hi = mean_nees_bounds(3, runs, alpha=0.01, tests=2 * len(MC_EPOCHS))
+    mean = monte_carlo_nees.mean(axis=0)  # (epochs, [pos, ori])
+    assert np.all((lo < mean) & (mean < hi)), (mean.tolist(), (lo, hi))
 
 
 def test_outputs_have_documented_layout(short_run):

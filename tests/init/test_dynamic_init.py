@@ -10,8 +10,9 @@ from openvins_py.utils.sensor_calib import ImuNoises
 
 
 def _options(sc, **kw):
+    # no MLE time limit: where the budget stops it depends on the machine's speed and load
     base = dict(init_window_time=2.0, init_max_features=40, init_dyn_min_deg=10.0,
-                init_dyn_num_pose=6, init_dyn_mle_max_iter=30, init_dyn_mle_max_time=5.0,
+                init_dyn_num_pose=6, init_dyn_mle_max_iter=30, init_dyn_mle_max_time=1e3,
                 cameras=sc.cameras, sigma_pix=1.0, imu_noises=ImuNoises())
     base.update(kw)
     return InitializerOptions(**base)
@@ -122,13 +123,18 @@ def test_time_offset_shifts_the_frames(exact):
 def test_noisy_mle_improves_and_is_consistent(stereo):
     """Rpng_sim noise values, 1 px, gyro biases away from the prior guess (zero): over a few
     seeds the MLE beats the linear step (which assumes the prior biases) and the
-    orientation-velocity NEES (6 dof, covariance before inflation) is plausible."""
+    orientation-velocity NEES (6 dof, covariance before inflation) is consistent: its mean
+    over the N seeds inside the two-sided 99 % interval of chi2(6 N) / N. Measured: mean 6.9
+    (mono, one seed at 36) and 4.5 (stereo) over 12 seeds; 6 seeds were too few for the mono
+    tail (10.6 against an upper bound of 10.3)."""
+    from scipy.stats import chi2
     cams = [default_camera(0)]
     if stereo:
         cams.append(default_camera(1, baseline=0.11))
         cams[1].cam_id = 1
     lin_g, mle_g, lin_v, mle_v, nees = [], [], [], [], []
-    for seed in range(6):
+    seeds = range(12)
+    for seed in seeds:
         rng = np.random.default_rng(50 + seed)
         sc = make_scenario(t_end=2.5, imu_rate=200.0, n_landmarks=100, seed=seed,
                            imu_noises=ImuNoises(), sigma_pix=1.0, cameras=cams,
@@ -160,7 +166,8 @@ def test_noisy_mle_improves_and_is_consistent(stereo):
     if not stereo:
         assert np.median(mle_g) < np.median(lin_g)
     assert np.median(mle_g) < 0.6
-    assert 1.0 < np.mean(nees) < 15.0
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * len(seeds)) / len(seeds)
+    assert lo < np.mean(nees) < hi, (nees, lo, hi)
 
 
 def test_mle_budget_and_condition_check(exact):

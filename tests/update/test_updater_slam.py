@@ -285,11 +285,75 @@ def test_marginalize_lost_keeps_aruco_range_ids_only_with_aruco(use_aruco):
 
 
 # ------------------------------------------------------------------------------ simulated runs
+def _landmark_nees(state, true_points):
+    """``(NEES, dof)`` of all SLAM landmarks at once: errors ``p_true - p_FinG(lambda, anchor)``
+    with the joint covariance ``J P J^T`` (``J`` over the landmark, its anchor clone and
+    extrinsics, from ``representation_jacobians``). The single depth only knows the depth along
+    its fixed bearing: its error and covariance are taken along the bearing (1 dof)."""
+    n = state.Cov.shape[0]
+    errs, Js = [], []
+    for fid, lm in state.features_SLAM.items():
+        rep = rp.rep_code(lm.feat_representation)
+        lam = np.asarray(lm.value, dtype=np.float64)
+        b = np.zeros(3) if lm.bearing_single is None else np.asarray(lm.bearing_single, float)
+        clone = ext = None
+        args = (np.eye(3), np.zeros(3), np.eye(3), np.zeros(3))
+        if rp.is_anchored(rep):
+            clone = state.clones_IMU[lm.anchor_clone_timestamp]
+            ext = state.calib_IMUtoCAM[lm.anchor_cam_id]
+            args = (clone.Rot(), clone.pos(), ext.Rot(), ext.pos())
+        p, J_lam, J_anchor, J_ext = rp.representation_jacobians(rep, lam, *args, b)
+        J = np.zeros((3, n))
+        J[:, lm.id:lm.id + lm.size] = J_lam
+        if clone is not None:
+            J[:, clone.id:clone.id + 6] += J_anchor
+            if ext.id >= 0:
+                J[:, ext.id:ext.id + 6] += J_ext
+        e = true_points[fid] - p
+        if rep == rp.ANCHORED_INVERSE_DEPTH_SINGLE:
+            b_G = args[0].T @ (args[2].T @ b)
+            J, e = b_G[None] @ J, np.array([b_G @ e])
+        errs.append(e)
+        Js.append(J)
+    e, J = np.concatenate(errs), np.vstack(Js)
+    return float(e @ np.linalg.solve(J @ state.Cov @ J.T, e)), e.size
+
+
 @pytest.mark.skipif(not (DATA / "trajectories" / "udel_gore.txt").is_file(),
                     reason="workspace data not available")
 @pytest.mark.parametrize("rep", rp.REP_NAMES.values())
-def test_short_simulation_with_slam_is_accurate(rep, tmp_path):
+def test_short_simulation_with_slam_is_accurate(rep, tmp_path, monkeypatch):
+    """Every representation: landmarks are initialized, updated and marginalized (counted in
+    the updater), and the landmarks in the state at the end are consistent with the truth:
+    their joint NEES (one Gaussian vector of 3 dof per landmark, so one run suffices) inside
+    the two-sided 99 % chi-square interval. Measured (seed 1): NEES/dof 1.03-1.05, ~40
+    landmarks, ~560 initialized, ~5400 landmark updates, ~520 marginalized."""
+    from scipy.stats import chi2
     from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+    from openvins_py.update import updater_slam as us
+    counts = {"initialized": 0, "updated": 0, "marginalized": 0}
+    orig_init, orig_update, orig_marg = (us.UpdaterSLAM.delayed_init, us.UpdaterSLAM.update,
+                                         us.UpdaterSLAM.marginalize_lost)
+
+    def delayed_init(self, state, features):
+        added = orig_init(self, state, features)
+        counts["initialized"] += len(added)
+        return added
+
+    def update(self, state, features):
+        out = orig_update(self, state, features)
+        counts["updated"] += self.last_stats.get("used", 0)
+        return out
+
+    def marginalize_lost(self, state):
+        before = len(state.features_SLAM)
+        out = orig_marg(self, state)
+        counts["marginalized"] += before - len(state.features_SLAM)
+        return out
+
+    monkeypatch.setattr(us.UpdaterSLAM, "delayed_init", delayed_init)
+    monkeypatch.setattr(us.UpdaterSLAM, "update", update)
+    monkeypatch.setattr(us.UpdaterSLAM, "marginalize_lost", marginalize_lost)
     cfg = REPO / "configs" / "sim_default" / "estimator_config.yaml"
     est, sim = build_simulation(str(cfg), str(DATA / "trajectories" / "udel_gore.txt"), seed=1,
                                 duration=14.0, overrides={"max_slam": 50,
@@ -299,7 +363,13 @@ def test_short_simulation_with_slam_is_accurate(rep, tmp_path):
     s = run_estimator_on_simulation(est, sim, str(tmp_path))
     assert not s.error, s.error
     vio = s.extra["vio"]
+    assert all(lm.feat_representation == rep for lm in vio.state.features_SLAM.values())
     assert len(vio.state.features_SLAM) >= 10
+    assert counts["initialized"] >= 100 and counts["marginalized"] >= 50, counts
+    assert counts["updated"] >= 10 * counts["initialized"] // 2, counts
+    nees, dof = _landmark_nees(vio.state, sim.feature_map)
+    lo, hi = chi2.ppf([0.005, 0.995], dof)
+    assert lo < nees < hi, (nees / dof, dof, s.line())
     assert s.ate_pos < 0.05 and s.ate_ori < 0.5, s.line()
 
 
