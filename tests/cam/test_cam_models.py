@@ -259,21 +259,30 @@ def test_point_and_batched_kernels_agree(which, radtan, equi):
     z_b = db(uvn, calib)
     n_b = ub(z_b, calib)
     H1_b, H2_b = jb(uvn, calib)
+    # The same formulas per point: equal up to rounding. Vectorized loops may call vector
+    # math routines (SVML, where Numba finds it) that round atan/sqrt differently from the
+    # scalar ones by an ulp or two; the undistortion iterates to a fixed point at ~1e-12
+    # relative. Pixels ~1e2-1e3, normalized coordinates ~1.
+    def same(a, b):
+        b = np.asarray(b)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b).max()))
+
     for i in range(len(uvn)):
-        np.testing.assert_array_equal(dp(uvn[i], calib), z_b[i])
-        np.testing.assert_array_equal(up(z_b[i], calib), n_b[i])
+        same(dp(uvn[i], calib), z_b[i])
+        same(up(z_b[i], calib), n_b[i])
         H1, H2 = jp(uvn[i], calib)
-        np.testing.assert_array_equal(H1, H1_b[i])
-        np.testing.assert_array_equal(H2, H2_b[i])
-        np.testing.assert_array_equal(ck.distort_point(code, uvn[i], calib), z_b[i])
+        same(H1, H1_b[i])
+        same(H2, H2_b[i])
+        same(ck.distort_point(code, uvn[i], calib), z_b[i])
         # single-point class API returns the single-point shape
-        np.testing.assert_array_equal(cam.distort(uvn[i]), z_b[i])
+        same(cam.distort(uvn[i]), z_b[i])
+        assert cam.distort(uvn[i]).shape == (2,)
         assert cam.jacobians(uvn[i])[1].shape == (2, 8)
     out = _dispatch_in_numba(code, uvn, calib)
-    np.testing.assert_array_equal(out[:, 0:2], z_b)
-    np.testing.assert_array_equal(out[:, 2:4], n_b)
-    np.testing.assert_array_equal(out[:, 4:8], H1_b.reshape(-1, 4))
-    np.testing.assert_array_equal(out[:, 8:14], H2_b[:, 0, 2:8])
+    same(out[:, 0:2], z_b)
+    same(out[:, 2:4], n_b)
+    same(out[:, 4:8], H1_b.reshape(-1, 4))
+    same(out[:, 8:14], H2_b[:, 0, 2:8])
 
 
 def test_dispatch_rejects_unknown_model_code():
