@@ -1,6 +1,6 @@
 """`make run`: the default simulated job (configs/sim_default on data/trajectories/handheld_walk.txt).
 
-First warms the Numba kernels up (an untimed run on the first 3 s of the same simulation:
+First warms the Numba kernels up (an untimed run on the first 6 s of the same simulation:
 compiled on a fresh clone, loaded from the disk cache afterwards) and prints how long that took,
 so that compilation is never counted as estimator time; then prints the run's summary line
 ``ATE pos X m ori Y deg | NEES pos A ori B | Z ms/frame``; outputs go to ``output/default/``.

@@ -45,9 +45,10 @@ def kernel_cache_counts():
     return compiled, loaded
 
 
-def warm_up(config, duration=3.0, overrides=None):
+def warm_up(config, duration=6.0, overrides=None):
     """Run the estimator untimed on the first ``duration`` s of the simulation of ``config``
-    (started from the truth) and return a :class:`WarmUp`."""
+    (started from the truth) and return a :class:`WarmUp`. 6 s: past the run loop's 5 s before
+    the NEES is taken, so that every kernel of the run (the NEES's too) is warm."""
     from .simulation_run import build_simulation, run_estimator_on_simulation
 
     c0, l0 = kernel_cache_counts()
