@@ -183,7 +183,9 @@ def test_augment_clone_with_time_offset():
     J[:, 0:6] = np.eye(6)
     J[:, state.calib_dt_CAMtoIMU.id] = np.concatenate([w, state.imu.vel()])
     A = np.vstack([np.eye(n), J])
-    np.testing.assert_allclose(state.Cov, A @ P @ A.T, atol=1e-15)
+    # sums of products of P entries in another order: within n eps (|A| |P| |A|^T) per entry
+    bound = n * np.finfo(float).eps * (np.abs(A) @ np.abs(P) @ np.abs(A).T)
+    np.testing.assert_array_less(np.abs(state.Cov - A @ P @ A.T), bound + 1e-300)
     with pytest.raises(ValueError, match="already exists"):
         StateHelper.augment_clone(state, w)
 
