@@ -300,17 +300,24 @@ def apply_imu_propagation(P, i0, Phi, Qd):
 
 
 @njit(cache=True)
-def correct_quaternions(values, dx, val_off, dx_off):
-    """Left-multiplicative correction of every quaternion of the stacked state values (in
-    place): ``q <- normalize(dq(dx[o:o+3]) (x) q)`` for ``q = values[v:v+4]`` with
-    ``(v, o) = (val_off[k], dx_off[k])``, the same operations as ``JPLQuat.update`` (product,
-    then the normalization of ``set_value``). Returns the (K, 3, 3) rotations ``R_GtoI`` of the
-    new quaternions."""
-    K = val_off.shape[0]
+def stacked_correction(values, dx, seg_val, seg_dx, seg_len, quat_val, quat_dx):
+    """EKF correction of the stacked state values (in place).
+
+    Additive segments: ``values[v:v+n] += dx[o:o+n]`` for ``(v, o, n)`` of ``seg_*``.
+    Quaternions: ``q <- normalize(dq(dx[o:o+3]) (x) q)`` for ``q = values[v:v+4]``,
+    ``(v, o)`` of ``quat_*``: the operations of ``JPLQuat.update`` (the product, then the
+    normalization of ``set_value``). Returns the (K, 3, 3) rotations ``R_GtoI`` of the new
+    quaternions."""
+    for s in range(seg_val.shape[0]):
+        v = seg_val[s]
+        o = seg_dx[s]
+        for i in range(seg_len[s]):
+            values[v + i] = values[v + i] + dx[o + i]
+    K = quat_val.shape[0]
     R = np.empty((K, 3, 3))
     for k in range(K):
-        v = val_off[k]
-        o = dx_off[k]
+        v = quat_val[k]
+        o = quat_dx[k]
         q = quat_normalize(quat_multiply(quat_from_small_angle(dx[o:o + 3]), values[v:v + 4]))
         for i in range(4):
             values[v + i] = q[i]

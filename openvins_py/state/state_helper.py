@@ -37,13 +37,23 @@ def chi2_95(dof):
 
 def _indices(variables, what):
     """Covariance indices of a list of variables (in order), validating their ids."""
-    idx = []
+    starts, stops = [], []
     for var in variables:
         if not isinstance(var, Type):
             raise TypeError(f"{what}: expected Type variables, got {type(var).__name__}")
-        if var.id < 0:
+        i0 = var.id
+        if i0 < 0:
             raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
-        idx.extend(range(var.id, var.id + var.size))
+        if stops and stops[-1] == i0:   # adjacent to the previous block: one run
+            stops[-1] = i0 + var.size
+        else:
+            starts.append(i0)
+            stops.append(i0 + var.size)
+    if len(starts) == 1:
+        return np.arange(starts[0], stops[0], dtype=np.int64)
+    idx = []
+    for a, b in zip(starts, stops):
+        idx.extend(range(a, b))
     return np.asarray(idx, dtype=np.int64)
 
 
@@ -70,37 +80,43 @@ def _stacked_kind(cls):
 
 
 class _CorrectionLayout:
-    """Where every variable's value sits in the stacked values and its error in ``dx``."""
+    """Where every variable's value sits in the stacked values and its error in ``dx``:
+    additive segments ``(value offset, dx offset, length)`` and quaternions
+    ``(value offset, dx offset)`` for :func:`kernels.stacked_correction`."""
 
-    __slots__ = ("key", "stacked", "entries", "others", "add_val", "add_dx", "quat_val",
-                 "quat_dx")
+    __slots__ = ("key", "stacked", "entries", "others", "seg_val", "seg_dx", "seg_len",
+                 "quat_val", "quat_dx")
 
     def __init__(self, variables, key):
         self.key = key
         self.stacked, self.entries, self.others = [], [], []
-        add_val, add_dx, quat_val, quat_dx = [], [], [], []
+        seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
         pos = 0
         for var in variables:
             kind = _stacked_kind(type(var))
-            n_val, i0, size = var._value_len, var.id, var.size
+            n_val, i0, size = var._value_len, var._id, var._size
             if kind == "vec" and n_val == size:
-                add_val.extend(range(pos, pos + size))
-                add_dx.extend(range(i0, i0 + size))
                 k = -1
+                seg_val.append(pos)
+                seg_dx.append(i0)
+                seg_len.append(size)
             elif kind == "quat" and n_val == size + 1:
                 k = len(quat_val)
                 quat_val.append(pos)
                 quat_dx.append(i0)
-                add_val.extend(range(pos + 4, pos + n_val))
-                add_dx.extend(range(i0 + 3, i0 + size))
+                if size > 3:
+                    seg_val.append(pos + 4)
+                    seg_dx.append(i0 + 3)
+                    seg_len.append(size - 3)
             else:
                 self.others.append(var)
                 continue
             self.stacked.append(var)
             self.entries.append((var, pos, pos + n_val, k))
             pos += n_val
-        self.add_val = np.array(add_val, dtype=np.int64)
-        self.add_dx = np.array(add_dx, dtype=np.int64)
+        self.seg_val = np.array(seg_val, dtype=np.int64)
+        self.seg_dx = np.array(seg_dx, dtype=np.int64)
+        self.seg_len = np.array(seg_len, dtype=np.int64)
         self.quat_val = np.array(quat_val, dtype=np.int64)
         self.quat_dx = np.array(quat_dx, dtype=np.int64)
 
@@ -217,16 +233,16 @@ class StateHelper:
     @staticmethod
     def _apply_correction(state, dx):
         """``var.update(dx[var.id:var.id + var.size])`` for every variable of the state, done
-        on the stacked values at once: one NumPy add for all additive entries, one kernel for
-        all quaternions (:func:`kernels.correct_quaternions`), then every variable takes its
-        slice of the result (same numbers as the per-variable updates)."""
+        on the stacked values at once: one kernel adds the additive entries and corrects all
+        quaternions (:func:`kernels.stacked_correction`), then every variable takes its slice
+        of the result (same numbers as the per-variable updates)."""
         if not np.all(np.isfinite(dx)):
             raise ValueError("EKFUpdate: the state correction is not finite")
         lay = _correction_layout(state.variables)
         if lay.stacked:
             values = np.concatenate([var._value for var in lay.stacked])
-            values[lay.add_val] += dx[lay.add_dx]
-            R = kernels.correct_quaternions(values, dx, lay.quat_val, lay.quat_dx)
+            R = kernels.stacked_correction(values, dx, lay.seg_val, lay.seg_dx, lay.seg_len,
+                                           lay.quat_val, lay.quat_dx)
             values.setflags(write=False)
             R.setflags(write=False)
             for var, v0, v1, k in lay.entries:
