@@ -234,38 +234,14 @@ class Feature:
         self._newest = newest
 
     # ------------------------------------------------------------------ appending
-    def _append(self, cam_id, timestamp, u, v, u_n, v_n):
-        """:meth:`add_measurement` without the conversions (Python floats expected)."""
-        if self._edited:
-            self._sync()
-        lt = self._t.get(cam_id)
-        if lt is None:
-            lt = self._t[cam_id] = []
-            self._uv[cam_id] = []
-            self._uvn[cam_id] = []
-        elif timestamp < lt[-1]:
-            raise ValueError(f"Feature {self.featid} cam {cam_id}: measurement at {timestamp!r} "
-                             f"is older than the last one ({lt[-1]!r})")
-        lt.append(timestamp)
-        luv = self._uv[cam_id]
-        luv.append(u)
-        luv.append(v)
-        luvn = self._uvn[cam_id]
-        luvn.append(u_n)
-        luvn.append(v_n)
-        self._count += 1
-        if timestamp > self._newest:
-            self._newest = timestamp
-        if timestamp < self._oldest:
-            self._oldest = timestamp
-        self._fresh = False
-
     def add_measurement(self, cam_id, timestamp, u, v, u_n, v_n):
         """Appends one measurement (raw pixel ``(u, v)``, normalized ``(u_n, v_n)``).
 
         Measurements of a camera must come in time order (equal times allowed): ValueError else.
         """
-        self._append(cam_id, float(timestamp), float(u), float(v), float(u_n), float(v_n))
+        append_measurements({self.featid: self}, float(timestamp), cam_id,
+                            np.array([self.featid]), np.array([[u, v]], dtype=np.float64),
+                            np.array([[u_n, v_n]], dtype=np.float64))
 
     def set_measurements(self, cam_id, timestamps, uvs, uvs_norm):
         """Replaces all measurements of ``cam_id`` (arrays of length n, (n,2), (n,2)); they are
@@ -418,8 +394,8 @@ class Feature:
 def append_measurements(features, timestamp, cam_id, ids, uv, uv_norm):
     """Appends one image's measurements to the ``{id: Feature}`` map ``features`` (new ids get
     a new Feature): ``ids`` (N,) ints, ``uv`` / ``uv_norm`` (N,2) float64, all at float
-    ``timestamp`` from ``cam_id``. The bulk form of :meth:`Feature.add_measurement` (the same
-    lists, counts and oldest / newest times), with the per-measurement work inlined; a
+    ``timestamp`` from ``cam_id``. The one append path (:meth:`Feature.add_measurement` is the
+    one-measurement call), with the per-measurement work inlined; a
     measurement older than the camera's last one is a ValueError, as there."""
     it_uv = iter(uv.ravel().tolist())      # u0, v0, u1, v1, ...: zip takes them in pairs
     it_uvn = iter(uv_norm.ravel().tolist())

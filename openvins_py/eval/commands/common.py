@@ -170,3 +170,14 @@ def timing_summary(path):
     data = load_timing(path)
     stats = timing_stats(data)
     return data, format_timing_lines(data, stats), timing_json(data, stats)
+
+
+def timing_report(path):
+    """``(data, report)`` of the timing file ``path``: the per-component lines printed and the
+    JSON record set (the start of every single-file timing command)."""
+    data, lines, rep_json = timing_summary(path)
+    rep = Report()
+    for ln in lines:
+        rep.line(ln)
+    rep.data = rep_json
+    return data, rep

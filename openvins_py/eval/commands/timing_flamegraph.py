@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .. import plotting as P
-from .common import Report, script, make_parser, save_plot, timing_summary
+from .common import make_parser, save_plot, script, timing_report
 
 
 @script
@@ -12,11 +12,7 @@ def timing_flamegraph(argv=None):
     ap = make_parser("timing_flamegraph", timing_flamegraph.__doc__)
     ap.add_argument("timing")
     args = ap.parse_args(argv)
-    data, lines, rep_json = timing_summary(args.timing)
-    rep = Report()
-    for ln in lines:
-        rep.line(ln)
-    rep.data = rep_json
+    data, rep = timing_report(args.timing)
     if args.plot_dir:
         rep.data["plots"] = [save_plot(P.plot_timing_flamegraph(data), args,
                                    f"timing_flamegraph_{data.name}")]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .. import plotting as P
-from .common import Report, script, make_parser, save_plot, timing_summary
+from .common import make_parser, save_plot, script, timing_report
 
 
 @script
@@ -13,11 +13,7 @@ def timing_histogram(argv=None):
     ap.add_argument("timing")
     ap.add_argument("--bins", type=int, default=50)
     args = ap.parse_args(argv)
-    data, lines, rep_json = timing_summary(args.timing)
-    rep = Report()
-    for ln in lines:
-        rep.line(ln)
-    rep.data = rep_json
+    data, rep = timing_report(args.timing)
     if args.plot_dir:
         rep.data["plots"] = [save_plot(P.plot_timing_histogram(data, args.bins), args,
                                    f"timing_histogram_{data.name}")]
