@@ -3,7 +3,7 @@ delayed initialization, with covariance health checks."""
 import functools
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg.lapack import dtrtrs
 
 from ..types import Type
 from ..utils.kernels import givens_qr_inplace
@@ -55,6 +55,23 @@ def _indices(variables, what):
     for a, b in zip(starts, stops):
         idx.extend(range(a, b))
     return np.asarray(idx, dtype=np.int64)
+
+
+def _solve_lower(L, B):
+    """``L^-1 B`` for a lower-triangular float64 ``L`` (m x m) and ``B`` (m,) or (m, k).
+
+    The LAPACK call of ``scipy.linalg.solve_triangular(L, B, lower=True)`` (``dtrtrs``, on the
+    transposed system for a C-ordered ``L``, as scipy does), so the same numbers, without its
+    per-call wrapper cost (~0.1 ms, twice per EKF update)."""
+    if B.shape[0] == 0:
+        return np.zeros(B.shape)
+    if L.flags.f_contiguous:
+        x, info = dtrtrs(L, B, lower=1, trans=0)
+    else:
+        x, info = dtrtrs(L.T, B, lower=0, trans=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"triangular solve failed (LAPACK info {info})")
+    return x
 
 
 def _find_owner(state, var):
@@ -223,8 +240,8 @@ class StateHelper:
         except np.linalg.LinAlgError as exc:
             raise CovarianceError("innovation not positive definite", 0, 0, "EKFUpdate",
                                   "EKFUpdate", str(exc)) from exc
-        W = scipy.linalg.solve_triangular(L, M.T, lower=True, check_finite=False).T  # n x m
-        z = scipy.linalg.solve_triangular(L, res, lower=True, check_finite=False)
+        W = _solve_lower(L, M.T).T  # n x m
+        z = _solve_lower(L, res)
         dx = W @ z
         P -= W @ W.T
         StateHelper.check_covariance(state, "EKFUpdate")

@@ -359,3 +359,19 @@ def test_stacked_correction_matches_per_variable_updates():
             n = state.max_covariance_size()
     with pytest.raises(ValueError, match="not finite"):
         StateHelper._apply_correction(state, np.full(n, np.nan))
+
+
+def test_lower_triangular_solve_matches_scipy():
+    import scipy.linalg
+    from openvins_py.state.state_helper import _solve_lower
+    rng = np.random.default_rng(22)
+    A = rng.normal(size=(6, 6))
+    L = np.linalg.cholesky(A @ A.T + 6 * np.eye(6))
+    B = rng.normal(size=(6, 4))
+    for Lx in (L, np.asfortranarray(L)):
+        for Bx in (B, B[:, 0], np.ascontiguousarray(B.T).T):
+            ref = scipy.linalg.solve_triangular(Lx, Bx, lower=True)
+            # The same LAPACK routine on the same system: equal to the last bit; 1e-14 would be
+            # the conditioning bound (cond(L) < 10) if scipy ever changed its call.
+            np.testing.assert_allclose(_solve_lower(Lx, Bx), ref, rtol=0, atol=1e-14)
+    assert _solve_lower(L[:0, :0], np.zeros((0, 3))).shape == (0, 3)
