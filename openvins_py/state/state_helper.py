@@ -290,8 +290,14 @@ class StateHelper:
             raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
         i0, size = marg.id, marg.size
         n = state.Cov.shape[0]
-        keep = np.concatenate([np.arange(0, i0), np.arange(i0 + size, n)])
-        state.Cov = np.ascontiguousarray(state.Cov[np.ix_(keep, keep)])
+        # The four blocks around the removed rows / columns, copied (same values as a gather).
+        P, j = state.Cov, i0 + size
+        out = np.empty((n - size, n - size))
+        out[:i0, :i0] = P[:i0, :i0]
+        out[:i0, i0:] = P[:i0, j:]
+        out[i0:, :i0] = P[j:, :i0]
+        out[i0:, i0:] = P[j:, j:]
+        state.Cov = out
         remaining = []
         for var in state.variables:
             if var is marg:
