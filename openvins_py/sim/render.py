@@ -569,7 +569,7 @@ def write_asl(renderer, out, info=None, progress=None):
         fh.write("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
                  "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n")
         for k in range(t.shape[0]):
-            fh.write(f"{_ns(t[k])},{w[k, 0]!r},{w[k, 1]!r},{w[k, 2]!r},{a[k, 0]!r},{a[k, 1]!r},{a[k, 2]!r}\n")
+            fh.write(f"{_ns(t[k])}," + ",".join(repr(float(v)) for v in (*w[k], *a[k])) + "\n")
     (imu_dir / "sensor.yaml").write_text(_imu_sensor_yaml(o.imu_noises, o.sim_freq_imu))
     # Ground truth in the IMU frame at the IMU times (EuRoC columns).
     gt_dir = mav0 / "state_groundtruth_estimate0"
