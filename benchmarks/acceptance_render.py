@@ -1,0 +1,305 @@
+"""Acceptance of the photometric renderer (issue 12): the image pipeline on long rendered
+sequences with truth, against the feature-level simulation of the same trajectory, seed and noise.
+
+    nice -n 10 python benchmarks/acceptance_render.py [--out DIR] [--duration 60] [--seed 0]
+                                                       [--cases NAME ...] [--renders DIR] [--list]
+
+Cases (``--list``): ``{handheld_walk, drone_figure8} x {mono, stereo} x {klt, orb}`` with the
+EuRoC cameras (``configs/euroc_mav``, 752x480 radtan) and ``tumvi_handheld_walk_mono_klt``
+(``configs/tum_vi``, 512x512 equidistant, cam0 only). Every case:
+
+1. renders the sequence once per (config, trajectory) with ``scripts/render_sequence.py``'s code
+   into ``DIR/render_<config>_<traj>`` (kept; a folder whose ``render_info.json`` matches the
+   duration and seed is reused; mono cases use cam0 of the stereo rendering);
+2. runs ``run_euroc`` (``--init groundtruth``) on it, in process, with the tracker's epipolar
+   RANSAC calls and published tracks recorded (no tracker code changed);
+3. runs ``run_simulation`` (``--init groundtruth``) on the same config, trajectory, seed and
+   duration (the IMU readings are identical; the feature-level front-end is exact association
+   with ``up_msckf_sigma_px`` noise);
+4. reports: ATE (position, orientation) of both and their ratio (criterion <= 2.0), NEES
+   (criterion [0.5, 6]), median track length [frames], fraction of temporal-RANSAC-rejected
+   tracks, stereo match rate (fraction of cam0 features with a cam1 match), median pixel error
+   of tracks 10 frames after their first observation against the true projection of the surface
+   point seen at that first observation (ray cast in the scene: the renderer's depth; KLT
+   criterion < 0.5 px), and ms per frame of rendering, tracking and filter.
+
+Results: ``DIR/results.json`` and a markdown table ``DIR/results.md`` (printed).
+"""
+import argparse
+import copy
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from openvins_py.cli.render_sequence import main as render_main  # noqa: E402
+from openvins_py.core.options import load_config  # noqa: E402
+from openvins_py.datasets.euroc import EurocDataset  # noqa: E402
+from openvins_py.runs import dataset_run  # noqa: E402
+from openvins_py.runs.simulation_run import build_simulation, run_estimator_on_simulation  # noqa: E402
+from openvins_py.sim.render import RENDER_INFO, Renderer  # noqa: E402
+from openvins_py.utils.threads import limit_blas_threads  # noqa: E402
+
+TRAJS = ("handheld_walk", "drone_figure8")
+PIX_ERR_AFTER = 10
+KLT_PIX_LIMIT = 0.5
+ATE_RATIO_LIMIT = 2.0
+NEES_RANGE = (0.5, 6.0)
+
+
+def all_cases():
+    cases = []
+    for traj in TRAJS:
+        for mode in ("mono", "stereo"):
+            for trk in ("klt", "orb"):
+                cases.append(dict(name=f"{traj}_{mode}_{trk}", config="euroc_mav", traj=traj,
+                                  stereo=mode == "stereo", klt=trk == "klt"))
+    cases.append(dict(name="tumvi_handheld_walk_mono_klt", config="tum_vi", traj="handheld_walk",
+                      stereo=False, klt=True))
+    return cases
+
+
+def config_path(name):
+    return REPO / "configs" / name / "estimator_config.yaml"
+
+
+RENDERS = None   # --renders: folder of the renderings (default: --out)
+
+
+def render_dir(out, case):
+    return (RENDERS or out) / f"render_{case['config']}_{case['traj']}"
+
+
+def ensure_render(out, case, duration, seed):
+    d = render_dir(out, case)
+    info = d / RENDER_INFO
+    if info.is_file():
+        meta = json.loads(info.read_text())
+        cmd = meta.get("command", [])
+        if (meta.get("sim_seed_measurements") == seed and "--duration" in cmd
+                and float(cmd[cmd.index("--duration") + 1]) == duration):
+            return meta
+    argv = [str(config_path(case["config"])), "--traj", str(REPO / "data" / "trajectories" / f"{case['traj']}.txt"),
+            "--seed", str(seed), "--duration", str(duration), "--out", str(d)]
+    if case["config"] == "tum_vi":
+        argv += ["--set", "max_cameras=1"]
+    rc = render_main(argv)
+    if rc != 0:
+        raise RuntimeError(f"render_sequence failed for {case['name']} ({rc})")
+    return json.loads(info.read_text())
+
+
+def overrides(case):
+    return {"max_cameras": 2 if case["stereo"] else 1, "use_stereo": bool(case["stereo"]),
+            "use_klt": bool(case["klt"])}
+
+
+class Recorder:
+    """Records the tracker's epipolar RANSAC calls and published observations."""
+
+    def __init__(self):
+        self.ransac = {"temporal": [0, 0], "stereo": [0, 0]}   # [points in, points rejected]
+        self.frames = []                                       # {cam: (ids, uv)} per frame
+        self.times = []                                        # tracker time of each frame
+        self.tracker = None
+
+    def make_tracker(self, cameras, options=None, **kw):
+        from openvins_py.track import make_tracker
+        tr = make_tracker(cameras, options, **kw)
+        orig_ransac = tr._ransac_inliers
+        orig_obs = tr.get_last_obs
+        orig_mono, orig_stereo = tr.feed_monocular, tr.feed_stereo
+        rec = self
+
+        def mono(t, img, cam_id):
+            rec._t = t
+            return orig_mono(t, img, cam_id)
+
+        def stereo(t, *a, **k):
+            rec._t = t
+            return orig_stereo(t, *a, **k)
+
+        def ransac(uvn0, uvn1, cam_id0, cam_id1, scale=1.0):
+            inl = orig_ransac(uvn0, uvn1, cam_id0, cam_id1, scale)
+            key = "temporal" if cam_id0 == cam_id1 else "stereo"
+            rec.ransac[key][0] += int(inl.shape[0])
+            rec.ransac[key][1] += int(inl.shape[0] - np.count_nonzero(inl))
+            return inl
+
+        def last_obs():
+            obs = orig_obs()
+            rec.frames.append(obs)
+            rec.times.append(rec._t)
+            return obs
+        tr._ransac_inliers = ransac
+        tr.get_last_obs = last_obs
+        tr.feed_monocular = mono
+        tr.feed_stereo = stereo
+        self.tracker = tr
+        return tr
+
+
+def frontend_stats(rec, frame_times_imu, renderer, stereo):
+    """Track length, stereo rate and the 10-frame pixel error of cam0 tracks."""
+    n = len(rec.frames)
+    first = {}        # id -> (frame index, uv)
+    count = {}
+    pos = [dict() for _ in range(n)]
+    stereo_rates = []
+    for k, obs in enumerate(rec.frames):
+        ids0, uv0 = obs.get(0, (np.zeros(0, np.int64), np.zeros((0, 2))))
+        for i, uv in zip(ids0.tolist(), uv0):
+            count[i] = count.get(i, 0) + 1
+            first.setdefault(i, (k, uv.copy()))
+            pos[k][i] = uv
+        if stereo and ids0.size:
+            ids1 = obs.get(1, (np.zeros(0, np.int64), None))[0]
+            stereo_rates.append(np.isin(ids0, ids1).mean())
+    errs = []
+    by_start = {}
+    for i, (k0, uv) in first.items():
+        if k0 + PIX_ERR_AFTER < n and i in pos[k0 + PIX_ERR_AFTER]:
+            by_start.setdefault(k0, []).append((i, uv))
+    for k0, items in by_start.items():
+        uv0 = np.array([u for _, u in items])
+        pts = renderer.surface_points(0, frame_times_imu[k0], uv0)
+        k1 = k0 + PIX_ERR_AFTER
+        proj = renderer.project(0, frame_times_imu[k1], pts)
+        got = np.array([pos[k1][i] for i, _ in items])
+        e = np.linalg.norm(proj - got, axis=1)
+        errs.extend(e[np.isfinite(e)].tolist())
+    t_in, t_rej = rec.ransac["temporal"]
+    s_in, s_rej = rec.ransac["stereo"]
+    return {
+        "tracks": len(count),
+        "median_track_length": float(np.median(list(count.values()))) if count else float("nan"),
+        "ransac_temporal_rejected": t_rej / t_in if t_in else float("nan"),
+        "ransac_stereo_rejected": s_rej / s_in if s_in else float("nan"),
+        "stereo_match_rate": float(np.mean(stereo_rates)) if stereo_rates else float("nan"),
+        "pix_err_tracks": len(errs),
+        "median_pix_err_10": float(np.median(errs)) if errs else float("nan"),
+        "p90_pix_err_10": float(np.percentile(errs, 90)) if errs else float("nan"),
+    }
+
+
+def run_case(case, out, duration, seed):
+    meta = ensure_render(out, case, duration, seed)
+    folder = render_dir(out, case)
+    cfg = config_path(case["config"])
+    ov = overrides(case)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        # --- image pipeline
+        opts = load_config(cfg, overrides=ov)
+        ds = dataset_run.open_euroc(folder, opts)
+        opts = dataset_run.prepare_options(opts)
+        rec = Recorder()
+        orig = dataset_run.make_tracker
+        dataset_run.make_tracker = rec.make_tracker
+        try:
+            t0 = time.perf_counter()
+            img = dataset_run.run_euroc(opts, ds, out / f"run_{case['name']}", init="groundtruth")
+            wall_img = time.perf_counter() - t0
+        finally:
+            dataset_run.make_tracker = orig
+        # --- feature-level reference, same trajectory, seed, duration, noise
+        sim_ov = dict(ov)
+        est_opts, sim = build_simulation(cfg, REPO / "data" / "trajectories" / f"{case['traj']}.txt",
+                                         seed, duration, sim_ov)
+        t0 = time.perf_counter()
+        ref = run_estimator_on_simulation(est_opts, sim, out / f"sim_{case['name']}", init="groundtruth")
+        wall_sim = time.perf_counter() - t0
+    # frames the tracker saw, in the IMU clock
+    tracked_t = np.array(rec.times) + opts.calib_camimu_dt
+    renderer = Renderer(sim)   # same scene (deterministic from sim_render_seed and the trajectory)
+    fe = frontend_stats(rec, tracked_t, renderer, case["stereo"])
+    comps = img.extra.get("ms_components", {})
+    track_ms = comps.get("tracking", float("nan"))
+    ncam = 2 if case["stereo"] else 1
+    render_ms = (meta["ms_per_image_render"] + meta["ms_per_image_noise"]) * ncam
+    res = {
+        "case": case["name"], "frames": img.frames, "error": img.error or ref.error,
+        "ate_pos": img.ate_pos, "ate_ori": img.ate_ori, "nees_pos": img.nees_pos, "nees_ori": img.nees_ori,
+        "sim_ate_pos": ref.ate_pos, "sim_ate_ori": ref.ate_ori, "sim_nees_pos": ref.nees_pos,
+        "sim_nees_ori": ref.nees_ori,
+        "ate_pos_ratio": img.ate_pos / ref.ate_pos, "ate_ori_ratio": img.ate_ori / ref.ate_ori,
+        "render_ms_per_frame": render_ms, "png_ms_per_frame": meta["ms_per_image_png"] * ncam,
+        "tracking_ms_per_frame": track_ms, "filter_ms_per_frame": img.ms_per_frame - track_ms,
+        "sim_filter_ms_per_frame": ref.ms_per_frame, "wall_image_run_s": wall_img, "wall_sim_run_s": wall_sim,
+        **fe,
+    }
+    res["ate_ok"] = bool(res["ate_pos_ratio"] <= ATE_RATIO_LIMIT and res["ate_ori_ratio"] <= ATE_RATIO_LIMIT)
+    res["nees_ok"] = bool(NEES_RANGE[0] <= img.nees_pos <= NEES_RANGE[1]
+                          and NEES_RANGE[0] <= img.nees_ori <= NEES_RANGE[1])
+    res["pix_ok"] = bool(res["median_pix_err_10"] < KLT_PIX_LIMIT) if case["klt"] else None
+    return res
+
+
+def table(results):
+    head = ("| case | ATE pos img / sim [m] (ratio) | ATE ori img / sim [deg] (ratio) | NEES pos / ori | "
+            "track len | RANSAC rej | stereo rate | pix err @10 med / p90 | render / track / filter ms |")
+    lines = [head, "|" + "---|" * 9]
+    for r in results:
+        if "skipped" in r:
+            lines.append(f"| {r['case']} | not run: {r['skipped']} |" + " |" * 7)
+            continue
+        lines.append(
+            f"| {r['case']} | {r['ate_pos']:.3f} / {r['sim_ate_pos']:.3f} ({r['ate_pos_ratio']:.2f}) | "
+            f"{r['ate_ori']:.2f} / {r['sim_ate_ori']:.2f} ({r['ate_ori_ratio']:.2f}) | "
+            f"{r['nees_pos']:.2f} / {r['nees_ori']:.2f} | {r['median_track_length']:.0f} | "
+            f"{r['ransac_temporal_rejected']:.3f} | {r['stereo_match_rate']:.2f} | "
+            f"{r['median_pix_err_10']:.2f} / {r['p90_pix_err_10']:.2f} | "
+            f"{r['render_ms_per_frame']:.0f} / {r['tracking_ms_per_frame']:.0f} / {r['filter_ms_per_frame']:.0f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="output/acceptance_render")
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cases", nargs="*", help="case names (default: all)")
+    ap.add_argument("--renders", help="folder of the renderings (default: --out); lets several "
+                    "processes with different --cases and --out share them")
+    ap.add_argument("--list", action="store_true")
+    args = ap.parse_args(argv)
+    global RENDERS
+    RENDERS = Path(args.renders) if args.renders else None
+    limit_blas_threads()
+    cases = all_cases()
+    if args.list:
+        print("\n".join(c["name"] for c in cases))
+        return 0
+    if args.cases:
+        unknown = set(args.cases) - {c["name"] for c in cases}
+        if unknown:
+            print(f"acceptance_render: unknown case(s) {sorted(unknown)}; see --list", file=sys.stderr)
+            return 2
+        cases = [c for c in cases if c["name"] in args.cases]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res_path = out / "results.json"
+    results = json.loads(res_path.read_text()) if res_path.is_file() else {}
+    for case in cases:
+        print(f"acceptance_render: {case['name']} ...", flush=True)
+        r = run_case(case, out, args.duration, args.seed)
+        r["duration_s"] = args.duration
+        r["seed"] = args.seed
+        results[case["name"]] = r
+        res_path.write_text(json.dumps(results, indent=1))
+        print(table([r]), flush=True)
+    ordered = [results[c["name"]] for c in all_cases() if c["name"] in results]
+    text = table(ordered)
+    (out / "results.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
