@@ -267,6 +267,8 @@ def main(argv=None):
     ap.add_argument("--cases", nargs="*", help="case names (default: all)")
     ap.add_argument("--renders", help="folder of the renderings (default: --out); lets several "
                     "processes with different --cases and --out share them")
+    ap.add_argument("--collect", nargs="+", metavar="DIR",
+                    help="only merge the results.json of these --out folders into --out")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
     global RENDERS
@@ -286,6 +288,11 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     res_path = out / "results.json"
     results = json.loads(res_path.read_text()) if res_path.is_file() else {}
+    if args.collect:
+        for d in args.collect:
+            results.update(json.loads((Path(d) / "results.json").read_text()))
+        res_path.write_text(json.dumps(results, indent=1))
+        cases = []
     for case in cases:
         print(f"acceptance_render: {case['name']} ...", flush=True)
         r = run_case(case, out, args.duration, args.seed)

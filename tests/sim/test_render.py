@@ -277,3 +277,45 @@ def test_rendered_stereo_sequence_runs_through_run_euroc(tmp_path):
     # Started from the truth, 3 s of tracked stereo keep the pose within centimetres (an IMU-only
     # run drifts similarly little, so this is a smoke bound: it fails on broken tracks / frames).
     assert s["ate_pos"] < 0.1 and s["ate_ori"] < 2.0
+
+
+def test_rendered_aruco_tags_are_detected_at_their_true_corners():
+    class O:
+        sim_render_box_min_size = 0.5
+        sim_render_box_max_size = 0.5
+        sim_render_room_size = np.array([10.0, 8.0, 4.0])
+        sim_render_room_margin = 1.0
+        sim_render_floor_below = 1.5
+        sim_render_texel_size = 0.02
+        sim_render_seed = 4
+        sim_render_num_boxes = 0
+        sim_render_clearance = 0.5
+        sim_render_aruco_tags = 4
+        sim_render_aruco_size = 0.25
+        sim_render_ambient = 0.4
+        sim_render_diffuse = 0.6
+    sc = build_scene(O, np.zeros((2, 3)))
+    assert [t for t, _ in sc.tags] == [0, 1, 2, 3]
+    calib = CameraCalib(model="radtan", intrinsics=np.array([458.654, 457.296, 367.215, 248.375]),
+                        distortion=np.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]),
+                        resolution=(752, 480))
+    cam = RenderCamera(calib)
+    # camera 2.5 m in front of the tag wall (x = xmax), looking along +x, image "down" = -z
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    p = np.array([sc.room[3] - 2.5, 0.0, 0.0])
+    rad = np.empty((cam.height, cam.width), np.float32)
+    rk.render_radiance(cam.rays, cam.ang, cam.vig, R[None].copy(), p[None].copy(), sc.quads, sc.groups,
+                       sc.texdata, sc.tex_levels, sc.tex_nlev, sc.light, sc.ambient, sc.diffuse, rad)
+    img = np.clip(rad * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_1000), params)
+    corners, ids, _ = det.detectMarkers(img)
+    assert ids is not None and sorted(ids.ravel().tolist()) == [0, 1, 2, 3]
+    for c, i in zip(corners, ids.ravel()):
+        true = dict(sc.tags)[int(i)]
+        uv = cam.project(true, R, p)
+        # sub-pixel refined corners of a ~45 px tag, hard geometric tag edges without
+        # anti-aliasing (pixel quantization up to ~0.3 px): half a pixel separates a right
+        # corner from a convention offset (0.5 px) or a wrong corner order (tens of pixels)
+        np.testing.assert_allclose(c.reshape(4, 2), uv, atol=0.5)
