@@ -17,7 +17,8 @@ EuRoC cameras (``configs/euroc_mav``, 752x480 radtan) and ``tumvi_handheld_walk_
    duration (the IMU readings are identical; the feature-level front-end is exact association
    with ``up_msckf_sigma_px`` noise);
 4. reports: ATE (position, orientation) of both and their ratio (criterion <= 2.0), NEES
-   (criterion [0.5, 6]), median track length [frames], fraction of temporal-RANSAC-rejected
+   (criterion [0.5, 6]), median track length [frames] (over tracks, and over observations:
+   the length of the track a typical observation belongs to), fraction of temporal-RANSAC-rejected
    tracks, stereo match rate (fraction of cam0 features with a cam1 match), median pixel error
    of tracks 10 frames after their first observation against the true projection of the surface
    point seen at that first observation (ray cast in the scene: the renderer's depth; KLT
@@ -145,6 +146,17 @@ class Recorder:
         return tr
 
 
+def save_tracks(path, rec, times_imu):
+    """The recorded tracks (per frame and camera ids and pixels) and RANSAC counts."""
+    arrays = {"times_imu": np.asarray(times_imu), "ransac": np.array(
+        [rec.ransac["temporal"], rec.ransac["stereo"]], dtype=np.int64)}
+    for k, obs in enumerate(rec.frames):
+        for c, (ids, uv) in obs.items():
+            arrays[f"f{k}_c{c}_ids"] = ids
+            arrays[f"f{k}_c{c}_uv"] = uv
+    np.savez_compressed(path, **arrays)
+
+
 def frontend_stats(rec, frame_times_imu, renderer, stereo):
     """Track length, stereo rate and the 10-frame pixel error of cam0 tracks."""
     n = len(rec.frames)
@@ -161,6 +173,7 @@ def frontend_stats(rec, frame_times_imu, renderer, stereo):
         if stereo and ids0.size:
             ids1 = obs.get(1, (np.zeros(0, np.int64), None))[0]
             stereo_rates.append(np.isin(ids0, ids1).mean())
+    L = np.array(list(count.values()), dtype=np.int64)
     errs = []
     by_start = {}
     for i, (k0, uv) in first.items():
@@ -179,6 +192,8 @@ def frontend_stats(rec, frame_times_imu, renderer, stereo):
     return {
         "tracks": len(count),
         "median_track_length": float(np.median(list(count.values()))) if count else float("nan"),
+        # the length of the track a typical observation belongs to (what the filter sees)
+        "median_track_length_per_obs": float(np.median(np.repeat(L, L))) if count else float("nan"),
         "ransac_temporal_rejected": t_rej / t_in if t_in else float("nan"),
         "ransac_stereo_rejected": s_rej / s_in if s_in else float("nan"),
         "stereo_match_rate": float(np.mean(stereo_rates)) if stereo_rates else float("nan"),
@@ -217,6 +232,7 @@ def run_case(case, out, duration, seed):
         wall_sim = time.perf_counter() - t0
     # frames the tracker saw, in the IMU clock
     tracked_t = np.array(rec.times) + opts.calib_camimu_dt
+    save_tracks(out / f"tracks_{case['name']}.npz", rec, tracked_t)
     renderer = Renderer(sim)   # same scene (deterministic from sim_render_seed and the trajectory)
     fe = frontend_stats(rec, tracked_t, renderer, case["stereo"])
     comps = img.extra.get("ms_components", {})
@@ -243,7 +259,7 @@ def run_case(case, out, duration, seed):
 
 def table(results):
     head = ("| case | ATE pos img / sim [m] (ratio) | ATE ori img / sim [deg] (ratio) | NEES pos / ori | "
-            "track len | RANSAC rej | stereo rate | pix err @10 med / p90 | render / track / filter ms |")
+            "track len (per obs) | RANSAC rej | stereo rate | pix err @10 med / p90 | render / track / filter ms |")
     lines = [head, "|" + "---|" * 9]
     for r in results:
         if "skipped" in r:
@@ -252,7 +268,8 @@ def table(results):
         lines.append(
             f"| {r['case']} | {r['ate_pos']:.3f} / {r['sim_ate_pos']:.3f} ({r['ate_pos_ratio']:.2f}) | "
             f"{r['ate_ori']:.2f} / {r['sim_ate_ori']:.2f} ({r['ate_ori_ratio']:.2f}) | "
-            f"{r['nees_pos']:.2f} / {r['nees_ori']:.2f} | {r['median_track_length']:.0f} | "
+            f"{r['nees_pos']:.2f} / {r['nees_ori']:.2f} | {r['median_track_length']:.0f} "
+            f"({r.get('median_track_length_per_obs', float('nan')):.0f}) | "
             f"{r['ransac_temporal_rejected']:.3f} | {r['stereo_match_rate']:.2f} | "
             f"{r['median_pix_err_10']:.2f} / {r['p90_pix_err_10']:.2f} | "
             f"{r['render_ms_per_frame']:.0f} / {r['tracking_ms_per_frame']:.0f} / {r['filter_ms_per_frame']:.0f} |")
