@@ -16,7 +16,8 @@ END = "<!-- END GENERATED KEY TABLES -->"
 GROUP_TITLES = (("estimator", "Estimator and state"), ("inputs", "Input ranges (IMU readings)"),
                 ("priors", "Calibration priors"), ("updaters", "Updaters"), ("zupt", "Zero-velocity update"),
                 ("init", "Initialization"), ("tracker", "Visual front-end (tracker)"),
-                ("featinit", "Feature triangulation"), ("sim", "Simulator"), ("output", "Output"))
+                ("featinit", "Feature triangulation"), ("sim", "Simulator"),
+                ("sim_render", "Photometric renderer (docs/renderer.md)"), ("output", "Output"))
 
 
 def _type(kind, rng):
