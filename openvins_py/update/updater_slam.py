@@ -474,6 +474,23 @@ class UpdaterSLAM:
                                           old_ext.Rot(), old_ext.pos(), rot(new_clone),
                                           pos(new_clone), new_ext.Rot(), new_ext.pos())
         lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = change(False)
+        if state.options.do_fej:
+            # Jacobians at the first-estimate anchor poses (OpenVINS): the estimate's global
+            # point seen from the FEJ old and new anchors. Every visual Jacobian keeps the
+            # first estimates' global yaw unobservable; with the current anchors here, the
+            # re-anchored landmark would move along it (Phi N != 0) and the next updates
+            # would take yaw information the images do not carry.
+            p_best = global_from_lambda(
+                rep, np.ascontiguousarray(np.atleast_1d(lm.value), dtype=np.float64),
+                old_clone.Rot(), old_clone.pos(), old_ext.Rot(), old_ext.pos(),
+                np.zeros(3) if bearing is None else bearing)
+            R_of, p_of = old_clone.Rot_fej(), old_clone.pos_fej()
+            b_lin = np.zeros(3) if bearing is None else bearing
+            lam_lin = lambda_from_global(rep, p_best, R_of, p_of, old_ext.Rot(), old_ext.pos(),
+                                         b_lin)
+            _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
+                rep, lam_lin, bearing, R_of, p_of, old_ext.Rot(), old_ext.pos(),
+                new_clone.Rot_fej(), new_clone.pos_fej(), new_ext.Rot(), new_ext.pos())
         p_new = None
         if rep in (ANCHORED_MSCKF_INVERSE_DEPTH, ANCHORED_INVERSE_DEPTH_SINGLE):
             p_new = global_from_lambda(rep, np.atleast_1d(lam_new), np.eye(3), np.zeros(3),
