@@ -1,14 +1,10 @@
 """Options of the filter state (YAML keys of estimator_config.yaml in comments)."""
 from dataclasses import dataclass
 
-FEATURE_REPRESENTATIONS = (
-    "GLOBAL_3D",
-    "GLOBAL_FULL_INVERSE_DEPTH",
-    "ANCHORED_3D",
-    "ANCHORED_FULL_INVERSE_DEPTH",
-    "ANCHORED_MSCKF_INVERSE_DEPTH",
-    "ANCHORED_INVERSE_DEPTH_SINGLE",
-)
+from ..types.representation import REPRESENTATION_NAMES
+
+# The feat_rep_* values: the names of the one representation enum (types/representation.py).
+FEATURE_REPRESENTATIONS = REPRESENTATION_NAMES
 INTEGRATION_METHODS = ("discrete", "rk4", "analytical")
 # How the visual updates (MSCKF, SLAM, SLAM delayed init) are linearized with use_fej: at the
 # first estimates (OpenVINS), or at the current estimates with the first estimates' unobservable

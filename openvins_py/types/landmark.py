@@ -2,32 +2,38 @@
 Representations")."""
 import numpy as np
 
-from ..state.options import FEATURE_REPRESENTATIONS
+from .representation import REPRESENTATION_NAMES, Representation
 from .vec import Vec
 
-_SINGLE = "ANCHORED_INVERSE_DEPTH_SINGLE"
-_FULL_ID = ("GLOBAL_FULL_INVERSE_DEPTH", "ANCHORED_FULL_INVERSE_DEPTH")
-_XYZ = ("GLOBAL_3D", "ANCHORED_3D")
+_SINGLE = Representation.ANCHORED_INVERSE_DEPTH_SINGLE
+_FULL_ID = (Representation.GLOBAL_FULL_INVERSE_DEPTH, Representation.ANCHORED_FULL_INVERSE_DEPTH)
+_XYZ = (Representation.GLOBAL_3D, Representation.ANCHORED_3D)
+
+
+def _parse(feat_representation):
+    try:
+        return Representation.parse(feat_representation)
+    except ValueError:
+        raise ValueError(f"unknown feature representation {feat_representation!r}; valid: "
+                         f"{REPRESENTATION_NAMES}") from None
 
 
 def representation_size(feat_representation):
     """Error-state size of a representation (1 for the single-depth one, else 3)."""
-    if feat_representation not in FEATURE_REPRESENTATIONS:
-        raise ValueError(f"unknown feature representation {feat_representation!r}; valid: "
-                         f"{FEATURE_REPRESENTATIONS}")
-    return 1 if feat_representation == _SINGLE else 3
+    return _parse(feat_representation).size
 
 
 def is_relative_representation(feat_representation):
     """True for the anchored representations (expressed in the anchor camera frame)."""
-    return feat_representation.startswith("ANCHORED")
+    return _parse(feat_representation).anchored
 
 
 class Landmark(Vec):
     """A feature kept in the state.
 
-    ``Landmark(feat_representation="GLOBAL_3D", featid=-1)``; an int first argument is read as
-    the dimension (3, or 1 for ``ANCHORED_INVERSE_DEPTH_SINGLE``). Parameters:
+    ``Landmark(feat_representation="GLOBAL_3D", featid=-1)``: a name or a
+    :class:`Representation` member; a plain int first argument is read as the dimension (3, or
+    1 for ``ANCHORED_INVERSE_DEPTH_SINGLE``). Parameters:
 
     - ``GLOBAL_3D`` / ``ANCHORED_3D``: ``[x, y, z]``;
     - ``*_FULL_INVERSE_DEPTH``: ``[theta, phi, rho]``, ``p = 1/rho [cos t sin p, sin t sin p, cos p]``;
@@ -40,13 +46,15 @@ class Landmark(Vec):
     """
 
     def __init__(self, feat_representation="GLOBAL_3D", featid=-1):
-        if isinstance(feat_representation, (int, np.integer)):
+        if isinstance(feat_representation, (int, np.integer)) and \
+                not isinstance(feat_representation, Representation):
             dim = int(feat_representation)
             if dim not in (1, 3):
                 raise ValueError(f"Landmark: dimension must be 1 or 3, got {dim}")
-            feat_representation = _SINGLE if dim == 1 else "GLOBAL_3D"
-        super().__init__(representation_size(feat_representation))
-        self._feat_representation = feat_representation
+            feat_representation = _SINGLE if dim == 1 else Representation.GLOBAL_3D
+        rep = _parse(feat_representation)
+        super().__init__(rep.size)
+        self._rep = rep
         self.featid = int(featid)
         self.unique_camera_id = -1
         self.anchor_cam_id = -1
@@ -58,28 +66,35 @@ class Landmark(Vec):
         self.bearing_single = None
 
     @property
+    def rep(self):
+        """The :class:`~openvins_py.types.representation.Representation` member."""
+        return self._rep
+
+    @property
     def feat_representation(self):
-        return self._feat_representation
+        """The representation's name (the ``feat_rep_*`` config value)."""
+        return self._rep.name
 
     @feat_representation.setter
     def feat_representation(self, rep):
-        if representation_size(rep) != self._size:
-            raise ValueError(f"Landmark {self.featid}: representation {rep!r} needs size "
-                             f"{representation_size(rep)}, this landmark has size {self._size}")
-        self._feat_representation = rep
+        rep = _parse(rep)
+        if rep.size != self._size:
+            raise ValueError(f"Landmark {self.featid}: representation {rep.name!r} needs size "
+                             f"{rep.size}, this landmark has size {self._size}")
+        self._rep = rep
 
     # ------------------------------------------------------------------ conversions
     def get_xyz(self, getfej=False):
         """3D position in the representation's own frame (global or anchor camera)."""
         lam = self._fej if getfej else self._value
-        rep = self._feat_representation
+        rep = self._rep
         if rep in _XYZ:
             return np.array(lam, dtype=np.float64)
         if rep in _FULL_ID:
             theta, phi, rho = lam
             return np.array([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi),
                              np.cos(phi)]) / rho
-        if rep == "ANCHORED_MSCKF_INVERSE_DEPTH":
+        if rep == Representation.ANCHORED_MSCKF_INVERSE_DEPTH:
             alpha, beta, rho = lam
             return np.array([alpha, beta, 1.0]) / rho
         if self.bearing_single is None:
@@ -97,7 +112,7 @@ class Landmark(Vec):
         if p.shape[0] != 3 or not np.all(np.isfinite(p)):
             raise ValueError(f"Landmark {self.featid}: set_from_xyz needs a finite 3-vector, "
                              f"got {p_FinX!r}")
-        rep = self._feat_representation
+        rep = self._rep
         if rep in _XYZ:
             lam = p
         elif rep in _FULL_ID:
@@ -106,7 +121,7 @@ class Landmark(Vec):
                 raise ValueError(f"Landmark {self.featid}: zero position has no inverse depth")
             lam = np.array([np.arctan2(p[1], p[0]), np.arctan2(np.hypot(p[0], p[1]), p[2]),
                             1.0 / norm])
-        elif rep == "ANCHORED_MSCKF_INVERSE_DEPTH":
+        elif rep == Representation.ANCHORED_MSCKF_INVERSE_DEPTH:
             if p[2] == 0.0:
                 raise ValueError(f"Landmark {self.featid}: MSCKF inverse depth needs z != 0")
             lam = np.array([p[0] / p[2], p[1] / p[2], 1.0 / p[2]])
@@ -127,7 +142,7 @@ class Landmark(Vec):
             self.set_value(lam)
 
     def clone(self):
-        out = Landmark(self._feat_representation, self.featid)
+        out = Landmark(self._rep, self.featid)
         out.set_value(self._value)
         out.set_fej(self._fej)
         out.set_local_id(self._id)

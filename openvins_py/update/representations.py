@@ -1,6 +1,7 @@
 """Point-feature representations: ``p_FinG = f(lambda, anchor, extrinsics)`` and its Jacobians.
 
-Six representations (seed: "Point Feature Representations"), with integer codes:
+Six representations (seed: "Point Feature Representations"); the codes are those of the one
+enum :class:`openvins_py.types.representation.Representation`:
 
 ====================================  ====  ==========================  ===========================
 name                                  code  lambda                      point in its frame
@@ -39,50 +40,35 @@ import math
 import numpy as np
 from numba import njit
 
+from openvins_py.types.representation import Representation
 from openvins_py.utils.kernels import mat3T_vec, mat3_vec, mat_mat
 from openvins_py.utils.quat_ops import skew_x
 
-GLOBAL_3D = 0
-GLOBAL_FULL_INVERSE_DEPTH = 1
-ANCHORED_3D = 2
-ANCHORED_FULL_INVERSE_DEPTH = 3
-ANCHORED_MSCKF_INVERSE_DEPTH = 4
-ANCHORED_INVERSE_DEPTH_SINGLE = 5
+# Integer codes of the one representation enum (the kernels take plain ints).
+GLOBAL_3D = int(Representation.GLOBAL_3D)
+GLOBAL_FULL_INVERSE_DEPTH = int(Representation.GLOBAL_FULL_INVERSE_DEPTH)
+ANCHORED_3D = int(Representation.ANCHORED_3D)
+ANCHORED_FULL_INVERSE_DEPTH = int(Representation.ANCHORED_FULL_INVERSE_DEPTH)
+ANCHORED_MSCKF_INVERSE_DEPTH = int(Representation.ANCHORED_MSCKF_INVERSE_DEPTH)
+ANCHORED_INVERSE_DEPTH_SINGLE = int(Representation.ANCHORED_INVERSE_DEPTH_SINGLE)
 
-REP_CODES = {
-    "GLOBAL_3D": GLOBAL_3D,
-    "GLOBAL_FULL_INVERSE_DEPTH": GLOBAL_FULL_INVERSE_DEPTH,
-    "ANCHORED_3D": ANCHORED_3D,
-    "ANCHORED_FULL_INVERSE_DEPTH": ANCHORED_FULL_INVERSE_DEPTH,
-    "ANCHORED_MSCKF_INVERSE_DEPTH": ANCHORED_MSCKF_INVERSE_DEPTH,
-    "ANCHORED_INVERSE_DEPTH_SINGLE": ANCHORED_INVERSE_DEPTH_SINGLE,
-}
-REP_NAMES = {code: name for name, code in REP_CODES.items()}
-REP_SIZES = {GLOBAL_3D: 3, GLOBAL_FULL_INVERSE_DEPTH: 3, ANCHORED_3D: 3,
-             ANCHORED_FULL_INVERSE_DEPTH: 3, ANCHORED_MSCKF_INVERSE_DEPTH: 3,
-             ANCHORED_INVERSE_DEPTH_SINGLE: 1}
+REP_CODES = {r.name: int(r) for r in Representation}
+REP_NAMES = {int(r): r.name for r in Representation}
+REP_SIZES = {int(r): r.size for r in Representation}
 
 
 def rep_code(name):
-    """Integer code of a representation name (case-insensitive, e.g. ``"ANCHORED_3D"``).
+    """Integer code of a representation name (case-insensitive, e.g. ``"ANCHORED_3D"``), code
+    or :class:`Representation` member.
 
     Raises ``ValueError`` listing the valid names for an unknown name.
     """
-    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
-        if int(name) in REP_NAMES:
-            return int(name)
-        raise ValueError(f"unknown feature representation code {name!r}; valid codes: "
-                         + ", ".join(f"{c}={n}" for c, n in REP_NAMES.items()))
-    key = str(name).strip().upper()
-    if key not in REP_CODES:
-        raise ValueError(f"unknown feature representation {name!r}; valid names: "
-                         + ", ".join(REP_CODES))
-    return REP_CODES[key]
+    return int(Representation.parse(name))
 
 
 def rep_name(code):
     """Name of a representation code (inverse of :func:`rep_code`)."""
-    return REP_NAMES[rep_code(code)]
+    return Representation.parse(code).name
 
 
 @njit(cache=True)

@@ -20,8 +20,8 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
   linear-Gaussian result as initializing the full 3D point and marginalizing the bearing.
 - Linearization (:meth:`UpdaterSLAM._linearize`): residuals at the estimate, Jacobians at
   first estimates: clones at their FEJ poses; a global landmark at its first estimate; an
-  anchored landmark (invariant to a global motion) at its estimate, placed by the anchor's
-  FEJ pose. With the landmark's current value instead, a global landmark gains spurious yaw
+  anchored landmark (invariant to a global motion) at the global point of its estimate, seen
+  from the anchor's FEJ pose (OpenVINS). With the landmark's current value instead, a global landmark gains spurious yaw
   information (orientation NEES ~18 instead of ~1.5 on a 40 s simulation).
 - :meth:`UpdaterSLAM.change_anchors`: before the oldest clone leaves the window, landmarks
   anchored in it move to the newest clone (same camera) with a covariance-correct change
@@ -56,7 +56,7 @@ def _unobservable(window, landmarks):
     """:func:`~.updater_helper.unobservable_basis` over ``[window columns | landmarks]`` at the
     first estimates."""
     rows = [window.unobservable_directions()]
-    rows += [landmark_unobservable_rows(rep_code(lm.feat_representation), lm.fej)
+    rows += [landmark_unobservable_rows(int(lm.rep), lm.fej)
              for lm in landmarks]
     return np.vstack(rows)
 
@@ -122,6 +122,19 @@ def anchor_change_jacobian(rep, lam_old, bearing_old, R_GtoI_old, p_IinG_old, R_
         F_inv = np.linalg.inv(F_new)
     return (lam_new, bearing_new, F_inv @ F_old, F_inv @ A_old, -F_inv @ A_new,
             F_inv @ E_old, -F_inv @ E_new)
+
+
+def anchored_linearization_lambda(rep, lam, bearing, R_GtoIa, p_IainG, R_GtoIa_lin,
+                                  p_IainG_lin, R_ItoC, p_IinC):
+    """Linearization parameters of an anchored landmark with FEJ (OpenVINS): the estimate's
+    global point ``p_FinG = f(lam, anchor)`` expressed in the first-estimate anchor,
+    ``lambda_from_global(p_FinG, anchor_lin)``. Its value in the anchor frame does not matter
+    for the unobservable directions (an anchored landmark is invariant to a global motion);
+    this way the Jacobians are taken where the estimate puts the point. ``rep`` is one of the
+    3-parameter anchored representations (the single depth is linearized as
+    ANCHORED_MSCKF_INVERSE_DEPTH)."""
+    p_FinG = global_from_lambda(rep, lam, R_GtoIa, p_IainG, R_ItoC, p_IinC, bearing)
+    return lambda_from_global(rep, p_FinG, R_GtoIa_lin, p_IainG_lin, R_ItoC, p_IinC, bearing)
 
 
 class UpdaterSLAM:
@@ -255,7 +268,7 @@ class UpdaterSLAM:
         are too few observations or a point is behind a camera.
         """
         obs = window.observations(feat)
-        rep = rep_code(lm.feat_representation)
+        rep = int(lm.rep)
         need = 2 if rep == ANCHORED_INVERSE_DEPTH_SINGLE else 1
         if obs is None or obs[0].size < need:
             return None
@@ -292,8 +305,9 @@ class UpdaterSLAM:
 
         Clones use their first-estimate poses (as in the MSCKF). A global landmark enters
         the unobservable directions itself, so its Jacobians use its first estimate
-        ``lam_fej``. An anchored landmark is invariant to a global motion of all poses: its
-        current ``lam`` is used, placed by the anchor's first-estimate pose.
+        ``lam_fej``. An anchored landmark is invariant to a global motion of all poses: the
+        global point of its estimate is used, seen from the anchor's first-estimate pose
+        (:func:`anchored_linearization_lambda`).
         """
         bearing = np.zeros(3)
         common = (window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv, window.R_ItoC,
@@ -306,7 +320,13 @@ class UpdaterSLAM:
             return None
         if window.R_GtoI_lin is window.R_GtoI:
             return r, H_f, H_x
-        lam_lin = lam if is_anchored(rep) else lam_fej
+        if is_anchored(rep):
+            lam_lin = anchored_linearization_lambda(
+                rep, lam, bearing, window.R_GtoI[anchor_clone], window.p_IinG[anchor_clone],
+                window.R_GtoI_lin[anchor_clone], window.p_IinG_lin[anchor_clone],
+                window.R_ItoC[anchor_cam], window.p_IinC[anchor_cam])
+        else:
+            lam_lin = lam_fej
         _, H_f, H_x, ok = feature_jacobian_kernel(
             rep, lam_lin, bearing, anchor_clone, anchor_cam, window.R_GtoI_lin,
             window.p_IinG_lin, window.R_GtoI_lin, window.p_IinG_lin, *common)
@@ -333,7 +353,7 @@ class UpdaterSLAM:
             if lm is None:
                 continue
             n = f.num_measurements()
-            need = 2 if lm.feat_representation == REP_NAMES[ANCHORED_INVERSE_DEPTH_SINGLE] else 1
+            need = 2 if lm.rep == ANCHORED_INVERSE_DEPTH_SINGLE else 1
             if n < 1:
                 f.to_delete = True
             elif n < need:
@@ -388,7 +408,7 @@ class UpdaterSLAM:
         lm_cols = np.empty(L, dtype=np.int64)
         col = window.num_cols
         for i, (f, lm) in enumerate(cand):
-            rep = rep_code(lm.feat_representation)
+            rep = int(lm.rep)
             reps[i] = rep
             if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
                 bearing = np.asarray(lm.bearing_single, dtype=np.float64)
@@ -420,6 +440,15 @@ class UpdaterSLAM:
         idx = np.concatenate(idx)
         P_big = np.ascontiguousarray(state.Cov[np.ix_(idx, idx)])
         relinearize = window.R_GtoI_lin is not window.R_GtoI
+        if relinearize:
+            for i in np.nonzero(anchored)[0]:
+                krep = ANCHORED_MSCKF_INVERSE_DEPTH if reps[i] == ANCHORED_INVERSE_DEPTH_SINGLE \
+                    else int(reps[i])
+                a, c = anchor_clone[i], anchor_cam[i]
+                lam_lin[i] = anchored_linearization_lambda(
+                    krep, lam_all[i], bearing_all[i], window.R_GtoI[a], window.p_IinG[a],
+                    window.R_GtoI_lin[a], window.p_IinG_lin[a], window.R_ItoC[c],
+                    window.p_IinC[c])
         return uk.slam_landmarks_stack(
             reps, lam_all, lam_lin, bearing_all, anchor_clone, anchor_cam,
             window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin, relinearize,
@@ -440,7 +469,7 @@ class UpdaterSLAM:
         t_marg = state.margtimestep()
         drop = []
         for fid, lm in state.features_SLAM.items():
-            if not is_anchored(rep_code(lm.feat_representation)):
+            if not is_anchored(int(lm.rep)):
                 continue
             if lm.anchor_clone_timestamp < t_marg:
                 raise RuntimeError(f"SLAM landmark {fid}: anchor clone {lm.anchor_clone_timestamp} "
@@ -459,7 +488,7 @@ class UpdaterSLAM:
         extrinsics if calibrated]). Returns False (nothing changed) when a depth
         representation would put the point behind the new anchor camera.
         """
-        rep = rep_code(lm.feat_representation)
+        rep = int(lm.rep)
         old_clone = state.clones_IMU[lm.anchor_clone_timestamp]
         new_clone = state.clones_IMU[new_anchor_timestamp]
         old_ext = state.calib_IMUtoCAM[lm.anchor_cam_id]

@@ -226,3 +226,52 @@ def test_oc_delayed_init_system_annihilates_the_first_estimates_yaw(rep, monkeyp
                        [landmark_unobservable_rows(rp.rep_code(lm.feat_representation),
                                                    lm.fej)[:, 0]])
     assert np.abs(H @ n).max() < 1e-9 * np.abs(H).max()
+
+
+# ------------------------------------------------------------------------------ anchor change
+def _yaw_information(st, n):
+    return n @ np.linalg.solve(st.Cov, n)
+
+
+@pytest.mark.parametrize("rep", [rp.ANCHORED_3D, rp.ANCHORED_FULL_INVERSE_DEPTH,
+                                 rp.ANCHORED_MSCKF_INVERSE_DEPTH,
+                                 rp.ANCHORED_INVERSE_DEPTH_SINGLE])
+def test_anchor_change_adds_no_information_along_the_first_estimates_yaw(rep):
+    """Issue 14: with FEJ the anchor change ``lambda_new = g(lambda, anchor_old, anchor_new)``
+    must map the first estimates' global yaw (clones turned, anchored landmark unchanged) onto
+    itself, or the following updates take yaw information the images do not carry. The
+    change is an invertible map ``Phi``, so the information ``n^T P^-1 n`` along that yaw is
+    unchanged exactly when ``Phi n = n``. Reference: ``Phi`` built densely from
+    :func:`anchor_change_jacobian` at the *current* anchors (the pre-fix linearization) does
+    change it, so this test can fail."""
+    from openvins_py.update.updater_slam import anchor_change_jacobian
+    st, upd, _, _ = _slam_state(rep, "fej")
+    lm = st.features_SLAM[10]
+    times = sorted(st.clones_IMU)
+    assert upd.perform_anchor_change(st, lm, times[0], 0)
+    n = _yaw_vector(st)
+    assert not np.any(n[lm.id:lm.id + lm.size])  # anchored: invariant to the yaw
+    info0 = _yaw_information(st, n)
+    P0 = st.Cov.copy()
+    old, new, ext = st.clones_IMU[times[0]], st.clones_IMU[times[-1]], st.calib_IMUtoCAM[0]
+    lam0 = np.array(lm.value)
+    bearing0 = None if lm.bearing_single is None else np.array(lm.bearing_single)
+    assert upd.perform_anchor_change(st, lm, times[-1], 0)
+    # relative to info0; the covariance is well conditioned (cond ~ 1e2), so round-off of
+    # the solve is ~1e-13
+    assert abs(_yaw_information(st, n) - info0) < 1e-9 * info0
+    _, _, J_lam, J_ao, J_an, _, _ = anchor_change_jacobian(
+        rep, lam0, bearing0, old.Rot(), old.pos(), ext.Rot(), ext.pos(), new.Rot(), new.pos(),
+        ext.Rot(), ext.pos())
+    Phi = np.eye(P0.shape[0])
+    rows = np.arange(lm.id, lm.id + lm.size)
+    Phi[rows, :] = 0.0
+    Phi[np.ix_(rows, rows)] = J_lam
+    Phi[np.ix_(rows, np.arange(old.id, old.id + 6))] += J_ao
+    Phi[np.ix_(rows, np.arange(new.id, new.id + 6))] += J_an
+    P_cur = Phi @ P0 @ Phi.T
+    if rep != rp.ANCHORED_INVERSE_DEPTH_SINGLE:
+        # the estimates were moved by ~0.01 rad / 5 cm from their first estimates: the
+        # current-anchor Phi moves the landmark along the yaw by ~1e-2 of its size (the
+        # single depth has one row only, along the bearing, which the yaw hardly moves)
+        assert abs(n @ np.linalg.solve(P_cur, n) - info0) > 1e-4 * info0
