@@ -495,31 +495,36 @@ class UpdaterSLAM:
         new_ext = state.calib_IMUtoCAM[new_cam_id]
         bearing = None if lm.bearing_single is None else np.array(lm.bearing_single)
 
-        def change(getfej):
-            rot = (lambda c: c.Rot_fej()) if getfej else (lambda c: c.Rot())
-            pos = (lambda c: c.pos_fej()) if getfej else (lambda c: c.pos())
-            lam = lm.fej if getfej else lm.value
-            return anchor_change_jacobian(rep, lam, bearing, rot(old_clone), pos(old_clone),
-                                          old_ext.Rot(), old_ext.pos(), rot(new_clone),
-                                          pos(new_clone), new_ext.Rot(), new_ext.pos())
-        lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = change(False)
+        f64 = lambda a: np.ascontiguousarray(np.atleast_1d(a), dtype=np.float64)
+        b_arg = np.zeros(3) if bearing is None else bearing
+        ext = (old_ext.Rot(), old_ext.pos(), new_ext.Rot(), new_ext.pos())
+
+        def value(lam, R_o, p_o, R_n, p_n):
+            """``(lambda_new, bearing_new)`` of the same global point in the new anchor."""
+            p_FinG = global_from_lambda(rep, f64(lam), R_o, p_o, ext[0], ext[1], b_arg)
+            p_Cn = ext[2] @ (R_n @ (p_FinG - p_n)) + ext[3]
+            b_new = p_Cn / np.linalg.norm(p_Cn)
+            return lambda_from_global(rep, p_FinG, R_n, p_n, ext[2], ext[3], b_new), b_new
+
         if state.options.do_fej:
             # Jacobians at the first-estimate anchor poses (OpenVINS): the estimate's global
             # point seen from the FEJ old and new anchors. Every visual Jacobian keeps the
             # first estimates' global yaw unobservable; with the current anchors here, the
             # re-anchored landmark would move along it (Phi N != 0) and the next updates
             # would take yaw information the images do not carry.
-            p_best = global_from_lambda(
-                rep, np.ascontiguousarray(np.atleast_1d(lm.value), dtype=np.float64),
-                old_clone.Rot(), old_clone.pos(), old_ext.Rot(), old_ext.pos(),
-                np.zeros(3) if bearing is None else bearing)
+            lam_new, bearing_new = value(lm.value, old_clone.Rot(), old_clone.pos(),
+                                         new_clone.Rot(), new_clone.pos())
+            p_best = global_from_lambda(rep, f64(lm.value), old_clone.Rot(), old_clone.pos(),
+                                        ext[0], ext[1], b_arg)
             R_of, p_of = old_clone.Rot_fej(), old_clone.pos_fej()
-            b_lin = np.zeros(3) if bearing is None else bearing
-            lam_lin = lambda_from_global(rep, p_best, R_of, p_of, old_ext.Rot(), old_ext.pos(),
-                                         b_lin)
+            lam_lin = lambda_from_global(rep, p_best, R_of, p_of, ext[0], ext[1], b_arg)
             _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
-                rep, lam_lin, bearing, R_of, p_of, old_ext.Rot(), old_ext.pos(),
-                new_clone.Rot_fej(), new_clone.pos_fej(), new_ext.Rot(), new_ext.pos())
+                rep, lam_lin, bearing, R_of, p_of, ext[0], ext[1], new_clone.Rot_fej(),
+                new_clone.pos_fej(), ext[2], ext[3])
+        else:
+            lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
+                rep, lm.value, bearing, old_clone.Rot(), old_clone.pos(), ext[0], ext[1],
+                new_clone.Rot(), new_clone.pos(), ext[2], ext[3])
         p_new = None
         if rep in (ANCHORED_MSCKF_INVERSE_DEPTH, ANCHORED_INVERSE_DEPTH_SINGLE):
             p_new = global_from_lambda(rep, np.atleast_1d(lam_new), np.eye(3), np.zeros(3),
@@ -542,7 +547,8 @@ class UpdaterSLAM:
             add(new_ext, J_en)
         Phi = np.hstack(blocks)
         StateHelper.EKFPropagation(state, [lm], order_old, Phi, np.zeros((lm.size, lm.size)))
-        lam_fej, bearing_fej = change(True)[:2]
+        lam_fej, bearing_fej = value(lm.fej, old_clone.Rot_fej(), old_clone.pos_fej(),
+                                     new_clone.Rot_fej(), new_clone.pos_fej())
         lm.anchor_clone_timestamp = float(new_anchor_timestamp)
         lm.anchor_cam_id = int(new_cam_id)
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:

@@ -228,10 +228,12 @@ def test_single_depth_projection_uses_the_rho_column():
     np.testing.assert_allclose(np.abs(r).max(), 0.0, atol=1e-9)
 
 
+@pytest.mark.parametrize("do_fej", [True, False])
 @pytest.mark.parametrize("rep", ANCHORED)
-def test_perform_anchor_change_covariance_and_value(rep):
+def test_perform_anchor_change_covariance_and_value(rep, do_fej):
     rng = np.random.default_rng(50 + rep)
     st = _make_state(rng, calib_ext=True)
+    st.options.do_fej = do_fej
     st.options.feat_rep_slam = rp.REP_NAMES[rep]
     upd = _updater()
     feat = _feature(st, rng, 11, [-0.3, 0.2, 4.5])
@@ -255,10 +257,21 @@ def test_perform_anchor_change_covariance_and_value(rep):
     assert upd.perform_anchor_change(st, lm, times[-1], 0)
     assert lm.anchor_clone_timestamp == times[-1]
     np.testing.assert_allclose(p_FinG(lm, new_clone), p_before, atol=1e-9)
-    # dense reference: Phi = I except the landmark rows
+    # dense reference: Phi = I except the landmark rows. With FEJ, the Jacobians are taken
+    # at the first-estimate anchors, at the estimate's global point (OpenVINS); the delayed
+    # init's update moved the clones away from their first estimates, so the two differ.
+    if do_fej:
+        R_o, p_o, R_n, p_n = (old_clone.Rot_fej(), old_clone.pos_fej(), new_clone.Rot_fej(),
+                              new_clone.pos_fej())
+        b = np.zeros(3) if bearing_before is None else bearing_before
+        lam_lin = rp.lambda_from_global(rep, p_before, R_o, p_o, ext.Rot(), ext.pos(), b)
+    else:
+        R_o, p_o, R_n, p_n = old_clone.Rot(), old_clone.pos(), new_clone.Rot(), new_clone.pos()
+        lam_lin = lam_before
+    assert np.abs(old_clone.Rot_fej() - old_clone.Rot()).max() > 1e-6  # the cases differ
     _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
-        rep, lam_before, bearing_before, old_clone.Rot(), old_clone.pos(), ext.Rot(), ext.pos(),
-        new_clone.Rot(), new_clone.pos(), ext.Rot(), ext.pos())
+        rep, lam_lin, bearing_before, R_o, p_o, ext.Rot(), ext.pos(), R_n, p_n, ext.Rot(),
+        ext.pos())
     n = P_before.shape[0]
     Phi = np.eye(n)
     rows = np.arange(lm.id, lm.id + lm.size)
