@@ -21,11 +21,14 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
 - Linearization (:meth:`UpdaterSLAM._linearize`): residuals at the estimate, Jacobians at
   first estimates: clones at their FEJ poses; a global landmark at its first estimate; an
   anchored landmark (invariant to a global motion) at the global point of its estimate, seen
-  from the anchor's FEJ pose (OpenVINS). With the landmark's current value instead, a global landmark gains spurious yaw
-  information (orientation NEES ~18 instead of ~1.5 on a 40 s simulation).
+  from the anchor's FEJ pose (OpenVINS). With the landmark's current value instead, a global
+  landmark gains spurious yaw information (orientation NEES ~18 instead of ~1.5 on a 40 s
+  simulation).
 - :meth:`UpdaterSLAM.change_anchors`: before the oldest clone leaves the window, landmarks
   anchored in it move to the newest clone (same camera) with a covariance-correct change
-  ``lambda_new = g(lambda_old, anchor_old, anchor_new, extrinsics)``.
+  ``lambda_new = g(lambda_old, anchor_old, anchor_new, extrinsics)``; with FEJ its Jacobians
+  are taken at the anchors' first estimates (issue 14: at the current anchors the change moved
+  landmarks along the unobservable yaw, and SLAM on a real IMU became overconfident).
 """
 import numpy as np
 
