@@ -19,12 +19,15 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
   linear-Gaussian result as initializing the full 3D point and marginalizing the bearing.
 - Linearization (:meth:`UpdaterSLAM._linearize`): residuals at the estimate, Jacobians at
   first estimates: clones at their FEJ poses; a global landmark at its first estimate; an
-  anchored landmark (invariant to a global motion) at its estimate, placed by the anchor's
-  FEJ pose. With the landmark's current value instead, a global landmark gains spurious yaw
-  information (orientation NEES ~18 instead of ~1.5 on a 40 s simulation).
+  anchored landmark (invariant to a global motion) at the global point of its estimate, seen
+  from the anchor's FEJ pose (OpenVINS). With the landmark's current value instead, a global
+  landmark gains spurious yaw information (orientation NEES ~18 instead of ~1.5 on a 40 s
+  simulation).
 - :meth:`UpdaterSLAM.change_anchors`: before the oldest clone leaves the window, landmarks
   anchored in it move to the newest clone (same camera) with a covariance-correct change
-  ``lambda_new = g(lambda_old, anchor_old, anchor_new, extrinsics)``.
+  ``lambda_new = g(lambda_old, anchor_old, anchor_new, extrinsics)``; with FEJ its Jacobians
+  are taken at the anchors' first estimates (issue 14: at the current anchors the change moved
+  landmarks along the unobservable yaw, and SLAM on a real IMU became overconfident).
 """
 import numpy as np
 
@@ -55,7 +58,7 @@ def _unobservable(window, landmarks):
     """:func:`~.updater_helper.unobservable_basis` over ``[window columns | landmarks]`` at the
     first estimates."""
     rows = [window.unobservable_directions()]
-    rows += [landmark_unobservable_rows(rep_code(lm.feat_representation), lm.fej)
+    rows += [landmark_unobservable_rows(int(lm.rep), lm.fej)
              for lm in landmarks]
     return np.vstack(rows)
 
@@ -121,6 +124,19 @@ def anchor_change_jacobian(rep, lam_old, bearing_old, R_GtoI_old, p_IinG_old, R_
         F_inv = np.linalg.inv(F_new)
     return (lam_new, bearing_new, F_inv @ F_old, F_inv @ A_old, -F_inv @ A_new,
             F_inv @ E_old, -F_inv @ E_new)
+
+
+def anchored_linearization_lambda(rep, lam, bearing, R_GtoIa, p_IainG, R_GtoIa_lin,
+                                  p_IainG_lin, R_ItoC, p_IinC):
+    """Linearization parameters of an anchored landmark with FEJ (OpenVINS): the estimate's
+    global point ``p_FinG = f(lam, anchor)`` expressed in the first-estimate anchor,
+    ``lambda_from_global(p_FinG, anchor_lin)``. Its value in the anchor frame does not matter
+    for the unobservable directions (an anchored landmark is invariant to a global motion);
+    this way the Jacobians are taken where the estimate puts the point. ``rep`` is one of the
+    3-parameter anchored representations (the single depth is linearized as
+    ANCHORED_MSCKF_INVERSE_DEPTH)."""
+    p_FinG = global_from_lambda(rep, lam, R_GtoIa, p_IainG, R_ItoC, p_IinC, bearing)
+    return lambda_from_global(rep, p_FinG, R_GtoIa_lin, p_IainG_lin, R_ItoC, p_IinC, bearing)
 
 
 class UpdaterSLAM:
@@ -256,8 +272,9 @@ class UpdaterSLAM:
 
         Clones use their first-estimate poses (as in the MSCKF). A global landmark enters
         the unobservable directions itself, so its Jacobians use its first estimate
-        ``lam_fej``. An anchored landmark is invariant to a global motion of all poses: its
-        current ``lam`` is used, placed by the anchor's first-estimate pose.
+        ``lam_fej``. An anchored landmark is invariant to a global motion of all poses: the
+        global point of its estimate is used, seen from the anchor's first-estimate pose
+        (:func:`anchored_linearization_lambda`).
         """
         bearing = np.zeros(3)
         common = (window.zeros_K3, window.zeros_K3, obs_clone, obs_cam, uv, window.R_ItoC,
@@ -270,7 +287,13 @@ class UpdaterSLAM:
             return None
         if window.R_GtoI_lin is window.R_GtoI:
             return r, H_f, H_x
-        lam_lin = lam if is_anchored(rep) else lam_fej
+        if is_anchored(rep):
+            lam_lin = anchored_linearization_lambda(
+                rep, lam, bearing, window.R_GtoI[anchor_clone], window.p_IinG[anchor_clone],
+                window.R_GtoI_lin[anchor_clone], window.p_IinG_lin[anchor_clone],
+                window.R_ItoC[anchor_cam], window.p_IinC[anchor_cam])
+        else:
+            lam_lin = lam_fej
         _, H_f, H_x, ok = feature_jacobian_kernel(
             rep, lam_lin, bearing, anchor_clone, anchor_cam, window.R_GtoI_lin,
             window.p_IinG_lin, window.R_GtoI_lin, window.p_IinG_lin, *common)
@@ -297,7 +320,7 @@ class UpdaterSLAM:
             if lm is None:
                 continue
             n = f.num_measurements()
-            need = 2 if lm.feat_representation == REP_NAMES[ANCHORED_INVERSE_DEPTH_SINGLE] else 1
+            need = 2 if lm.rep == ANCHORED_INVERSE_DEPTH_SINGLE else 1
             if n < 1:
                 f.to_delete = True
             elif n < need:
@@ -352,7 +375,7 @@ class UpdaterSLAM:
         lm_cols = np.empty(L, dtype=np.int64)
         col = window.num_cols
         for i, (f, lm) in enumerate(cand):
-            rep = rep_code(lm.feat_representation)
+            rep = int(lm.rep)
             reps[i] = rep
             if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
                 bearing = np.asarray(lm.bearing_single, dtype=np.float64)
@@ -384,6 +407,15 @@ class UpdaterSLAM:
         idx = np.concatenate(idx)
         P_big = np.ascontiguousarray(state.Cov[np.ix_(idx, idx)])
         relinearize = window.R_GtoI_lin is not window.R_GtoI
+        if relinearize:
+            for i in np.nonzero(anchored)[0]:
+                krep = ANCHORED_MSCKF_INVERSE_DEPTH if reps[i] == ANCHORED_INVERSE_DEPTH_SINGLE \
+                    else int(reps[i])
+                a, c = anchor_clone[i], anchor_cam[i]
+                lam_lin[i] = anchored_linearization_lambda(
+                    krep, lam_all[i], bearing_all[i], window.R_GtoI[a], window.p_IinG[a],
+                    window.R_GtoI_lin[a], window.p_IinG_lin[a], window.R_ItoC[c],
+                    window.p_IinC[c])
         return uk.slam_landmarks_stack(
             reps, lam_all, lam_lin, bearing_all, anchor_clone, anchor_cam,
             window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin, relinearize,
@@ -404,7 +436,7 @@ class UpdaterSLAM:
         t_marg = state.margtimestep()
         drop = []
         for fid, lm in state.features_SLAM.items():
-            if not is_anchored(rep_code(lm.feat_representation)):
+            if not is_anchored(int(lm.rep)):
                 continue
             if lm.anchor_clone_timestamp < t_marg:
                 raise RuntimeError(f"SLAM landmark {fid}: anchor clone {lm.anchor_clone_timestamp} "
@@ -423,21 +455,43 @@ class UpdaterSLAM:
         extrinsics if calibrated]). Returns False (nothing changed) when a depth
         representation would put the point behind the new anchor camera.
         """
-        rep = rep_code(lm.feat_representation)
+        rep = int(lm.rep)
         old_clone = state.clones_IMU[lm.anchor_clone_timestamp]
         new_clone = state.clones_IMU[new_anchor_timestamp]
         old_ext = state.calib_IMUtoCAM[lm.anchor_cam_id]
         new_ext = state.calib_IMUtoCAM[new_cam_id]
         bearing = None if lm.bearing_single is None else np.array(lm.bearing_single)
 
-        def change(getfej):
-            rot = (lambda c: c.Rot_fej()) if getfej else (lambda c: c.Rot())
-            pos = (lambda c: c.pos_fej()) if getfej else (lambda c: c.pos())
-            lam = lm.fej if getfej else lm.value
-            return anchor_change_jacobian(rep, lam, bearing, rot(old_clone), pos(old_clone),
-                                          old_ext.Rot(), old_ext.pos(), rot(new_clone),
-                                          pos(new_clone), new_ext.Rot(), new_ext.pos())
-        lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = change(False)
+        f64 = lambda a: np.ascontiguousarray(np.atleast_1d(a), dtype=np.float64)
+        b_arg = np.zeros(3) if bearing is None else bearing
+        ext = (old_ext.Rot(), old_ext.pos(), new_ext.Rot(), new_ext.pos())
+
+        def value(lam, R_o, p_o, R_n, p_n):
+            """``(lambda_new, bearing_new)`` of the same global point in the new anchor."""
+            p_FinG = global_from_lambda(rep, f64(lam), R_o, p_o, ext[0], ext[1], b_arg)
+            p_Cn = ext[2] @ (R_n @ (p_FinG - p_n)) + ext[3]
+            b_new = p_Cn / np.linalg.norm(p_Cn)
+            return lambda_from_global(rep, p_FinG, R_n, p_n, ext[2], ext[3], b_new), b_new
+
+        if state.options.do_fej:
+            # Jacobians at the first-estimate anchor poses (OpenVINS): the estimate's global
+            # point seen from the FEJ old and new anchors. Every visual Jacobian keeps the
+            # first estimates' global yaw unobservable; with the current anchors here, the
+            # re-anchored landmark would move along it (Phi N != 0) and the next updates
+            # would take yaw information the images do not carry.
+            lam_new, bearing_new = value(lm.value, old_clone.Rot(), old_clone.pos(),
+                                         new_clone.Rot(), new_clone.pos())
+            p_best = global_from_lambda(rep, f64(lm.value), old_clone.Rot(), old_clone.pos(),
+                                        ext[0], ext[1], b_arg)
+            R_of, p_of = old_clone.Rot_fej(), old_clone.pos_fej()
+            lam_lin = lambda_from_global(rep, p_best, R_of, p_of, ext[0], ext[1], b_arg)
+            _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
+                rep, lam_lin, bearing, R_of, p_of, ext[0], ext[1], new_clone.Rot_fej(),
+                new_clone.pos_fej(), ext[2], ext[3])
+        else:
+            lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
+                rep, lm.value, bearing, old_clone.Rot(), old_clone.pos(), ext[0], ext[1],
+                new_clone.Rot(), new_clone.pos(), ext[2], ext[3])
         p_new = None
         if rep in (ANCHORED_MSCKF_INVERSE_DEPTH, ANCHORED_INVERSE_DEPTH_SINGLE):
             p_new = global_from_lambda(rep, np.atleast_1d(lam_new), np.eye(3), np.zeros(3),
@@ -460,7 +514,8 @@ class UpdaterSLAM:
             add(new_ext, J_en)
         Phi = np.hstack(blocks)
         StateHelper.EKFPropagation(state, [lm], order_old, Phi, np.zeros((lm.size, lm.size)))
-        lam_fej, bearing_fej = change(True)[:2]
+        lam_fej, bearing_fej = value(lm.fej, old_clone.Rot_fej(), old_clone.pos_fej(),
+                                     new_clone.Rot_fej(), new_clone.pos_fej())
         lm.anchor_clone_timestamp = float(new_anchor_timestamp)
         lm.anchor_cam_id = int(new_cam_id)
         if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
