@@ -30,7 +30,7 @@ def main(argv=None):
     setup_logging(args.verbose)
     try:
         opts = load_config(args.config, overrides=parse_overrides(args.set))
-        rec = load_recording(args.recording)
+        rec = load_recording(args.recording, imu_max_gap=opts.state.imu_max_gap)
     except (ConfigError, RecordingError, FileNotFoundError) as exc:
         print(f"run_recording: {exc}", file=sys.stderr)
         return 2

@@ -15,6 +15,8 @@ from ..state.propagator import Propagator
 from ..state.state import State
 from ..state.state_helper import StateHelper
 from ..types import PoseJPL
+from ..update.innovation_monitor import InnovationMonitor
+from ..update.options import RobustOptions
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
 from ..update.updater_zupt import UpdaterZeroVelocity
@@ -48,9 +50,12 @@ class VioManager:
         limit_blas_threads()
         self.state = State(options.state, options.cameras, options.calib_camimu_dt)
         self.propagator = Propagator(options.imu_noises, options.gravity_mag,
-                                     options.state.integration, options.state.do_fej)
+                                     options.state.integration, options.state.do_fej,
+                                     options.state.imu_max_gap)
         self.featdb = FeatureDatabase()
-        self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit)
+        robust = getattr(options, "robust", None) or RobustOptions()
+        self.monitor = InnovationMonitor(robust)
+        self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit, robust, self.monitor)
         self.updater_slam = UpdaterSLAM(options.slam, options.featinit, options.aruco,
                                         options.tracker.use_aruco)
         self.startup_time = None  # first clone time: SLAM features wait dt_slam_delay after it
@@ -317,6 +322,7 @@ class VioManager:
         batch = max(1, st.options.max_slam_in_update)
         for i in range(0, len(feats_slam_update), batch):
             self.updater_slam.update(st, feats_slam_update[i:i + batch])
+            self.monitor.observe_counts(self.updater_slam.last_stats)
         timing["slam_update"] = t_slam + time.perf_counter() - t0
         t0 = time.perf_counter()
         self.updater_slam.delayed_init(st, feats_slam_new)
@@ -366,6 +372,13 @@ class VioManager:
         return [f for f in feats_marg if f.featid not in new_ids], new
 
     # ------------------------------------------------------------------ outputs
+    def fault_summary(self):
+        """The innovation monitor's and the robust gating's counts (run summary)."""
+        out = self.monitor.summary()
+        out.update({f"msckf_{k}": v for k, v in self.updater_msckf.totals.items()})
+        out.update(self.propagator.gap_summary())
+        return out
+
     def imu_time(self):
         return self.state.timestamp + self.state.calib_dt_CAMtoIMU.value[0]
 

@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 import yaml
 
+from .imu_gaps import IMU_GAP_PERIODS, IMU_MAX_GAP, check_imu_gaps
+
 __all__ = ["EurocDataset", "EurocError", "EurocCamera", "EurocGroundTruth", "read_sensor_yaml"]
 
 GAP_FACTOR = 5.0   # an IMU gap larger than this many nominal periods is an error
@@ -190,14 +192,17 @@ class EurocDataset:
         images past its end) and raises otherwise; ``"error"`` always raises; ``"drop"`` always
         drops with a warning. Messages name the csv line and the first missing path.
     gap_factor : IMU samples further apart than ``gap_factor`` nominal periods
-        (``1 / rate_hz`` of ``imu0/sensor.yaml``) are an error.
+        (``1 / rate_hz`` of ``imu0/sensor.yaml``) are a gap.
+    imu_max_gap : gaps up to this many seconds are accepted with a WARNING (the propagator
+        runs through them with inflated noise); longer ones are an error.
 
     Attributes: ``imu`` (N,7) ``[t_s, wx, wy, wz, ax, ay, az]``, ``imu_timestamps_ns``,
     ``imu_sensor`` (the yaml dict), ``cameras`` ({cam_id: :class:`EurocCamera`}),
     ``groundtruth`` (:class:`EurocGroundTruth` or None when the folder is absent).
     """
 
-    def __init__(self, root, cameras=None, missing_images="trailing", gap_factor=GAP_FACTOR):
+    def __init__(self, root, cameras=None, missing_images="trailing", gap_factor=GAP_FACTOR,
+                 imu_max_gap=IMU_MAX_GAP):
         root = Path(root)
         mav0 = root if root.name == "mav0" else root / "mav0"
         if not mav0.is_dir():
@@ -205,7 +210,7 @@ class EurocDataset:
         if missing_images not in ("trailing", "error", "drop"):
             raise EurocError(f"missing_images must be 'trailing', 'error' or 'drop', got {missing_images!r}")
         self.root = mav0
-        self._load_imu(mav0 / "imu0", float(gap_factor))
+        self._load_imu(mav0 / "imu0", float(gap_factor), float(imu_max_gap))
         if cameras is None:
             cameras = sorted(int(p.name[3:]) for p in mav0.glob("cam*")
                              if p.is_dir() and p.name[3:].isdigit())
@@ -216,7 +221,7 @@ class EurocDataset:
         self.groundtruth = self._load_groundtruth(mav0 / "state_groundtruth_estimate0")
 
     # ------------------------------------------------------------------ loading
-    def _load_imu(self, folder, gap_factor):
+    def _load_imu(self, folder, gap_factor, imu_max_gap=IMU_MAX_GAP):
         csv = folder / "data.csv"
         t_ns, vals, lines = _read_csv(csv, 7)
         self.imu_sensor = read_sensor_yaml(folder / "sensor.yaml")
@@ -226,14 +231,9 @@ class EurocDataset:
         self.imu_rate_hz = float(rate)
         if t_ns.size < 2:
             raise EurocError(f"{csv}: need at least two IMU samples, got {t_ns.size}")
-        max_gap_ns = gap_factor * 1e9 / self.imu_rate_hz
-        dt = np.diff(t_ns)
-        gaps = np.flatnonzero(dt > max_gap_ns)
-        if gaps.size:
-            k = gaps[0] + 1
-            raise EurocError(f"{csv}:{lines[k]}: IMU gap of {dt[gaps[0]] * 1e-9:.4f} s before this "
-                             f"sample (nominal period {1.0 / self.imu_rate_hz:.4f} s, limit "
-                             f"{gap_factor:g}x); {gaps.size} gap(s) in total")
+        # steps over gap_factor periods are gaps: up to imu_max_gap s logged, longer refused
+        self.imu_gaps = check_imu_gaps(csv, t_ns, lines, gap_factor / (IMU_GAP_PERIODS * self.imu_rate_hz),
+                                       imu_max_gap, EurocError)
         self.imu_timestamps_ns = t_ns
         self.imu = np.column_stack([t_ns * 1e-9, vals])
 

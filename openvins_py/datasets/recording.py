@@ -30,6 +30,7 @@ import yaml
 
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..utils.sensor_calib import CameraCalib
+from .imu_gaps import IMU_GAP_PERIODS, IMU_MAX_GAP, check_imu_gaps
 
 __all__ = ["Recording", "CameraTracks", "RecordingError", "load_recording", "write_recording",
            "calibration_yaml_dict", "parse_calibration_yaml", "IMU_HEADER", "TRACKS_HEADER",
@@ -327,20 +328,16 @@ def _check_increasing(path, ns, lines, strict=True):
                              f"(previous {int(ns[r - 1])} at line {lines[r - 1]})")
 
 
-IMU_GAP_FACTOR = 5.0  # an IMU gap longer than this many median periods is an error
+IMU_GAP_FACTOR = IMU_GAP_PERIODS  # a step longer than this many median periods is a gap
 
 
-def _check_imu_gaps(path, ns, lines, factor=IMU_GAP_FACTOR):
+def _check_imu_gaps(path, ns, lines, max_gap_s=IMU_MAX_GAP):
+    """Gaps over ``max_gap_s`` are refused (file, line, time), shorter ones logged
+    (:func:`~openvins_py.datasets.imu_gaps.check_imu_gaps`, the median period as nominal)."""
     d = np.diff(ns)
     if d.size == 0:
-        return
-    limit = factor * float(np.median(d))
-    bad = d > limit
-    if np.any(bad):
-        r = int(np.argmax(bad)) + 1
-        raise RecordingError(f"{path}:{lines[r]}: IMU gap of {d[r - 1] * 1e-9:.4f} s before this "
-                             f"reading (more than {factor:g} times the median period "
-                             f"{np.median(d) * 1e-9:.4f} s)")
+        return []
+    return check_imu_gaps(path, ns, lines, float(np.median(d)) * 1e-9, max_gap_s, RecordingError)
 
 
 def _load_tracks(path, cam_id):
@@ -368,8 +365,9 @@ def _load_tracks(path, cam_id):
                         np.ascontiguousarray(floats))
 
 
-def load_recording(directory):
-    """Read and validate a recording folder written by :func:`write_recording`."""
+def load_recording(directory, imu_max_gap=IMU_MAX_GAP):
+    """Read and validate a recording folder written by :func:`write_recording`; IMU gaps up
+    to ``imu_max_gap`` seconds are accepted with a WARNING (longer ones refused)."""
     d = Path(directory)
     if not d.is_dir():
         raise RecordingError(f"{d}: recording folder not found")
@@ -378,7 +376,7 @@ def load_recording(directory):
     if imu_ns.size < 2:
         raise RecordingError(f"{d / 'imu.csv'}: needs at least 2 IMU readings, got {imu_ns.size}")
     _check_increasing(d / "imu.csv", imu_ns, lines)
-    _check_imu_gaps(d / "imu.csv", imu_ns, lines)
+    _check_imu_gaps(d / "imu.csv", imu_ns, lines, imu_max_gap)
 
     track_files = sorted(d.glob("tracks_cam*.csv"), key=lambda p: p.name)
     cam_ids = []

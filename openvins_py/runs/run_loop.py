@@ -221,5 +221,6 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     if nees_pos:
         summary.nees_pos = float(np.mean(nees_pos))
         summary.nees_ori = float(np.mean(nees_ori))
+    summary.extra["monitor"] = vio.fault_summary()
     summary.extra["vio"] = vio
     return summary

@@ -21,6 +21,9 @@ class StateOptions:
     do_fej: bool = True                      # use_fej
     update_jacobians: str = "fej"            # update_jacobians: fej | oc
     integration: str = "rk4"                 # integration: discrete | rk4 | analytical
+    # IMU gaps up to this long [s] are propagated through with a WARNING and inflated noise;
+    # longer ones are refused (loaders: file and line; propagator: the times).
+    imu_max_gap: float = 0.5                 # imu_max_gap [s]
     do_calib_camera_pose: bool = False       # calib_cam_extrinsics
     do_calib_camera_intrinsics: bool = False  # calib_cam_intrinsics
     do_calib_camera_timeoffset: bool = False  # calib_cam_timeoffset

@@ -1,4 +1,5 @@
 """IMU propagation of the state mean and covariance (discrete / RK4 / analytical, FEJ)."""
+import logging
 import math
 import warnings
 from collections import namedtuple
@@ -9,6 +10,8 @@ from ..utils.sensor_calib import ImuNoises
 from . import kernels
 from .options import INTEGRATION_METHODS
 from .state_helper import StateHelper
+
+log = logging.getLogger("openvins_py")
 
 ImuData = namedtuple("ImuData", ["t", "wm", "am"])
 ImuData.__doc__ = "IMU readings: times (N,), gyroscope (N,3) and accelerometer (N,3)."
@@ -65,12 +68,20 @@ def select_imu_readings(imu_data, t0, t1, warn=True):
                    np.ascontiguousarray(a_sel[keep]))
 
 
-# Readings further apart than this many periods of the IMU update_rate are a gap (an error).
+# Readings further apart than this many periods of the IMU update_rate are a gap: propagated
+# through with inflated noise up to imu_max_gap seconds, an error beyond.
 IMU_GAP_PERIODS = 5.0
+IMU_MAX_GAP = 0.5
+# Readings on each side of a gap whose spread sets the inflated noise [s].
+GAP_NOISE_SPAN = 0.5
 
 
 class ImuGapError(ValueError):
-    """Missing IMU data inside a propagation interval."""
+    """Missing IMU data inside a propagation interval (longer than ``imu_max_gap``)."""
+
+
+class ImuEndedError(ValueError):
+    """The IMU data ends before the time to propagate to (not a gap: the IMU stopped)."""
 
 
 class Propagator:
@@ -82,7 +93,12 @@ class Propagator:
     ``state.timestamp + last_prop_time_offset``.
     """
 
-    def __init__(self, noises=None, gravity_mag=9.81, integration="rk4", do_fej=True):
+    def __init__(self, noises=None, gravity_mag=9.81, integration="rk4", do_fej=True,
+                 imu_max_gap=IMU_MAX_GAP):
+        if not (np.isfinite(imu_max_gap) and imu_max_gap >= 0):
+            raise ValueError(f"Propagator: imu_max_gap must be >= 0, got {imu_max_gap}")
+        self.imu_max_gap = float(imu_max_gap)
+        self.gaps = []  # (t_start, length) of the gaps propagated through
         self.noises = noises if noises is not None else ImuNoises()
         if integration not in INTEGRATION_METHODS:
             raise ValueError(f"Propagator: integration {integration!r} not in {INTEGRATION_METHODS}")
@@ -205,18 +221,77 @@ class Propagator:
                              f"to {timestamp}")
         return state.timestamp + t_off_old, timestamp + t_off_new, t_off_new
 
-    def _check_gaps(self, ts):
-        """Raise :class:`ImuGapError` if readings of the interval are further apart than
-        ``IMU_GAP_PERIODS`` periods of the Kalibr ``update_rate``."""
+    def _gap_limit(self, ts):
         rate = float(self.noises.update_rate)
-        if ts.shape[0] < 2 or not rate > 0:
-            return
+        if rate > 0:
+            return IMU_GAP_PERIODS / rate
+        return IMU_GAP_PERIODS * float(np.median(np.diff(ts))) if ts.shape[0] > 2 else np.inf
+
+    def _check_ended(self, t_end):
+        """Raise :class:`ImuEndedError` when the buffer ends before ``t_end`` by more than
+        ``IMU_GAP_PERIODS`` periods (the IMU stopped: not a gap)."""
+        buf = self._t[self._start:self._end]
+        if buf.shape[0] and t_end - buf[-1] > self._gap_limit(buf):
+            raise ImuEndedError(f"propagate: the IMU data ends at t={buf[-1]:.6f}, "
+                                f"{t_end - buf[-1]:.4f} s before the time to propagate to "
+                                f"(t={t_end:.6f}): the IMU stopped early")
+
+    def _check_gaps(self, ts):
+        """The steps of ``ts`` longer than ``IMU_GAP_PERIODS`` periods of the Kalibr
+        ``update_rate``, as a list of indices ``k`` (gap between ``ts[k]`` and ``ts[k+1]``).
+        Raises :class:`ImuGapError` for a gap longer than ``imu_max_gap``."""
+        if ts.shape[0] < 2:
+            return []
+        limit = self._gap_limit(ts)
         d = np.diff(ts)
-        k = int(np.argmax(d))
-        if d[k] > IMU_GAP_PERIODS / rate:
+        gaps = np.flatnonzero(d > limit)
+        if gaps.size == 0:
+            return []
+        k = int(gaps[np.argmax(d[gaps])])
+        if d[k] > self.imu_max_gap:
             raise ImuGapError(f"propagate: IMU gap of {d[k]:.4f} s between t={ts[k]:.6f} and "
-                              f"t={ts[k + 1]:.6f} (more than {IMU_GAP_PERIODS:g} periods of the "
-                              f"IMU update_rate {rate:g} Hz of kalibr_imu_chain.yaml)")
+                              f"t={ts[k + 1]:.6f} (longer than imu_max_gap {self.imu_max_gap:g} s; "
+                              f"IMU update_rate {float(self.noises.update_rate):g} Hz)")
+        return gaps.tolist()
+
+    def _gap_noise(self, state, ts, gaps):
+        """Inflate the IMU covariance for the gaps ``gaps`` of ``ts`` (one WARNING per gap):
+        over a gap of length ``T`` the unmeasured motion is modelled as an unknown constant
+        angular-rate and acceleration error with the spread (std per axis) of the readings
+        within ``GAP_NOISE_SPAN`` s around it: ``sigma_th = s_w T``, ``[p, v]`` with covariance
+        ``s_a^2 [[T^4/4, T^3/2], [T^3/2, T^2]]`` (PSD blocks added: P stays PSD)."""
+        buf_t = self._t[self._start:self._end]
+        i0 = state.imu.id
+        for k in gaps:
+            a, b = float(ts[k]), float(ts[k + 1])
+            T = b - a
+            lo = int(np.searchsorted(buf_t, a - GAP_NOISE_SPAN))
+            hi = int(np.searchsorted(buf_t, b + GAP_NOISE_SPAN, side="right"))
+            w = self._w[self._start + lo:self._start + hi]
+            acc = self._a[self._start + lo:self._start + hi]
+            s_w = float(np.max(np.std(w, axis=0))) if w.shape[0] > 1 else 0.0
+            s_a = float(np.max(np.std(acc, axis=0))) if acc.shape[0] > 1 else 0.0
+            s_w = max(s_w, 10 * self.noises.sigma_w)
+            s_a = max(s_a, 10 * self.noises.sigma_a)
+            C = state.Cov
+            C[i0:i0 + 3, i0:i0 + 3] += (s_w * T) ** 2 * np.eye(3)
+            pv = s_a ** 2 * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
+            for r, rr in ((0, 3), (1, 6)):
+                for c, cc in ((0, 3), (1, 6)):
+                    C[i0 + rr:i0 + rr + 3, i0 + cc:i0 + cc + 3] += pv[r, c] * np.eye(3)
+            key = round(a, 6)
+            if not any(abs(g[0] - key) < 1e-9 or (g[0] <= a < g[0] + g[1]) for g in self.gaps):
+                log.warning("IMU gap of %.4f s from t=%.6f (IMU clock): propagated through with "
+                            "inflated noise (orientation +%.4f rad, velocity +%.3f m/s std; "
+                            "imu_max_gap %g s)", T, a, s_w * T, s_a * T, self.imu_max_gap)
+            self.gaps.append((key, T))
+
+    def gap_summary(self):
+        """``{"imu_gaps": count, "imu_gap_max_s": longest}`` of the gaps propagated through."""
+        starts = {}
+        for t, T in self.gaps:
+            starts[t] = max(starts.get(t, 0.0), T)
+        return {"imu_gaps": len(starts), "imu_gap_max_s": max(starts.values()) if starts else 0.0}
 
     def propagate(self, state, timestamp):
         """Propagate the state (mean and covariance) to camera-clock time ``timestamp``
@@ -225,13 +300,16 @@ class Propagator:
         if not t1 > t0:
             raise ValueError(f"propagate: IMU-clock interval [{t0}, {t1}] is empty (time "
                              "offset change larger than the frame interval)")
+        self._check_ended(t1)
         data = select_imu_readings(self.imu_data, t0, t1)
-        self._check_gaps(data.t)
+        gaps = self._check_gaps(data.t)
         imu = state.imu
         x_new, Phi, Qd = kernels.propagate_imu_interval(
             imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
             self.do_fej, self.noise_vector)
         kernels.apply_imu_propagation(state.Cov, imu.id, Phi, Qd)
+        if gaps:
+            self._gap_noise(state, data.t, gaps)
         imu.set_value(x_new)
         imu.set_fej(x_new)
         state.timestamp = float(timestamp)

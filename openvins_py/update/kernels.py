@@ -31,6 +31,7 @@ from .representations import rep_size
 FEATURE_USED = 0
 FEATURE_CHI2_REJECTED = 1
 FEATURE_SKIPPED = 2  # fewer than two observations, a point behind a camera, or no rows left
+FEATURE_REPROJ_REJECTED = 3  # msckf_features_gate: the track does not fit its triangulated point
 
 
 @njit(cache=True)
@@ -319,18 +320,44 @@ def msckf_features_stack(rep, lam_all, bearing_all, anchor_clone, anchor_cam,
     columns, ``chi2_thresholds`` must cover the largest ``dof``). Returns
     ``(H (rows, n_x), res (rows,), status (F,))`` with the accepted rows stacked in feature
     order and ``status`` one of ``FEATURE_USED``, ``FEATURE_CHI2_REJECTED``, ``FEATURE_SKIPPED``.
+    (:func:`msckf_features_gate` with the reprojection check off.)
     """
+    H, r, status, _, _, _ = msckf_features_gate(
+        rep, lam_all, bearing_all, anchor_clone, anchor_cam, R_GtoI, p_IinG, R_GtoI_lin,
+        p_IinG_lin, zeros_K3, obs_offsets, obs_clone, obs_cam, uv, R_ItoC, p_IinC, calib8,
+        model_codes, calib_extrinsics, calib_intrinsics, P_win, sigma_px_sq, chi2_mult,
+        chi2_thresholds, np.inf, np.ones(obs_offsets.shape[0] - 1, dtype=np.bool_))
+    return H, r, status
+
+
+@njit(cache=True)
+def msckf_features_gate(rep, lam_all, bearing_all, anchor_clone, anchor_cam,
+                        R_GtoI, p_IinG, R_GtoI_lin, p_IinG_lin, zeros_K3,
+                        obs_offsets, obs_clone, obs_cam, uv,
+                        R_ItoC, p_IinC, calib8, model_codes, calib_extrinsics, calib_intrinsics,
+                        P_win, sigma_px_sq, chi2_mult, chi2_thresholds, max_reproj_px, stack):
+    """:func:`msckf_features_stack` with the feature-level residual check and the gate's
+    figures: a feature whose largest reprojection residual through its triangulated point
+    (raw pixels, before the nullspace projection) exceeds ``max_reproj_px`` is
+    ``FEATURE_REPROJ_REJECTED`` (its track does not fit one point, whatever the state
+    covariance); only features with ``stack[f]`` have their rows stacked (the others get their
+    figures and status only). Returns ``(H, res, status, chi2 (F,), dof (F,), reproj (F,))``:
+    the Mahalanobis distance and its degrees of freedom (0 where not computed) and the largest
+    absolute reprojection residual [px] (NaN where not computed)."""
     F = obs_offsets.shape[0] - 1
     n_f = rep_size(rep)
     n_x = P_win.shape[0]
     max_rows = 0
     for f in range(F):
         m2 = 2 * (obs_offsets[f + 1] - obs_offsets[f])
-        if m2 > n_f:
+        if m2 > n_f and stack[f]:
             max_rows += m2 - n_f
     H_all = np.empty((max_rows, n_x))
     r_all = np.empty(max_rows)
     status = np.empty(F, dtype=np.int64)
+    chi2_all = np.zeros(F)
+    dof_all = np.zeros(F, dtype=np.int64)
+    reproj = np.full(F, np.nan)
     row = 0
     for f in range(F):
         a = obs_offsets[f]
@@ -345,6 +372,10 @@ def msckf_features_stack(rep, lam_all, bearing_all, anchor_clone, anchor_cam,
             calib_extrinsics, calib_intrinsics, False)
         if not ok:
             continue
+        worst = 0.0
+        for i in range(r.shape[0]):
+            worst = max(worst, abs(r[i]))
+        reproj[f] = worst
         Hp, rp = nullspace_project_inplace(H_f, H_x, r)
         m = rp.shape[0]
         if m == 0:
@@ -352,16 +383,23 @@ def msckf_features_stack(rep, lam_all, bearing_all, anchor_clone, anchor_cam,
         if m >= chi2_thresholds.shape[0]:
             raise ValueError("update.kernels.msckf_features_stack: chi2_thresholds too short")
         chi2 = _chi2_on_touched_columns(rp, Hp, P_win, sigma_px_sq)
+        chi2_all[f] = chi2
+        dof_all[f] = m
+        if worst > max_reproj_px:
+            status[f] = FEATURE_REPROJ_REJECTED
+            continue
         if chi2 > chi2_mult * chi2_thresholds[m]:
             status[f] = FEATURE_CHI2_REJECTED
             continue
         status[f] = FEATURE_USED
+        if not stack[f]:
+            continue
         for i in range(m):
             for j in range(n_x):
                 H_all[row + i, j] = Hp[i, j]
             r_all[row + i] = rp[i]
         row += m
-    return H_all[:row], r_all[:row], status
+    return H_all[:row], r_all[:row], status, chi2_all, dof_all, reproj
 
 
 # ---------------------------------------------------------------------------------------------

@@ -20,3 +20,21 @@ class ZuptOptions:
     zupt_noise_multiplier: float = 1.0  # zupt_noise_multiplier
     zupt_max_disparity: float = 1.0     # zupt_max_disparity [px] (0: IMU-only)
     zupt_only_at_beginning: bool = False  # zupt_only_at_beginning
+
+
+@dataclass
+class RobustOptions:
+    """Fault handling of the visual updates (issue 15): the innovation monitor
+    (:mod:`openvins_py.update.innovation_monitor`) and the MSCKF's robust gating."""
+    monitor_enabled: bool = True          # monitor_enabled
+    monitor_window: int = 5               # monitor_window [updates]
+    monitor_nis_threshold: float = 2.5    # monitor_nis_threshold (median chi2/dof)
+    monitor_min_features: int = 20        # monitor_min_features
+    monitor_cooldown: int = 3             # monitor_cooldown [updates]
+    monitor_inflation: float = 4.0        # monitor_inflation (k of k dx dx^T)
+    # A track whose largest reprojection residual through its triangulated point exceeds this
+    # many sigma_px is refused before the chi2 gate (inf: off).
+    max_reproj_sigma: float = 8.0         # up_msckf_max_reproj_sigma
+    # Features rejected by the chi2 gate below this multiple of their threshold are re-tested
+    # against the state after the update with the accepted ones (0: off).
+    retest_mult: float = 4.0              # up_msckf_retest_mult

@@ -1,0 +1,197 @@
+"""Innovation-consistency monitor: detects a filter drifting away from its measurements and
+recovers it by inflating the covariance of the states that explain the drift.
+
+A consistent filter's per-feature gate statistic ``chi2_f / dof_f`` (the Mahalanobis distance
+of the feature's nullspace-projected residual, ``r^T (H P H^T + R)^-1 r``) has mean 1 and a
+median a little below 1. After an unmodelled change (an accelerometer or gyroscope bias step,
+a calibration or time-offset error) the state is wrong by more than its covariance says: the
+distances of *most* features grow and the chi2 gate starts to reject good tracks, which cuts
+the filter off from the measurements that could correct it (the baseline of issue 15: an
+accelerometer step of 0.3 m/s^2 diverged to 4.6 m without a log line).
+
+The monitor keeps the normalized distances of the last ``monitor_window`` updates (MSCKF, and
+the SLAM gate when its updater reports them) and the rejection fraction. It judges on the
+*median* normalized distance, which outlier tracks (a minority) do not move: an alarm is raised
+when the median exceeds ``monitor_nis_threshold`` with at least ``monitor_min_features``
+features in the window. On an alarm the caller gives it the stacked system of all the frame's
+features (the rejected ones too, the reprojection outliers excluded) and the monitor
+
+1. diagnoses: the correction ``dx = P H^T S^-1 r`` that system asks for, per state group, in
+   units of the group's own standard deviation (``z_g = sqrt(dx_g^T P_gg^-1 dx_g / dim_g)``).
+   The bias, calibration and time-offset groups in the state compete; the largest ``z`` names
+   the likely cause (a calibration or time offset that is not estimated cannot be named; the
+   warning then says the cause is unclear);
+2. recovers: adds ``k dx_g dx_g^T + floor_g^2 I`` (``k = monitor_inflation``) to the diagonal
+   block of the named group and of the IMU orientation and velocity, whose errors the fault
+   built up (adding a PSD block keeps ``P`` PSD). The caller then re-gates the frame's features
+   against the inflated covariance.
+
+It logs one WARNING per alarm (time, median distance, rejection fraction, cause, inflation)
+and keeps the counts for the run summary (:meth:`summary`). ``cooldown`` updates must pass
+before the next alarm.
+"""
+import logging
+from collections import deque
+
+import numpy as np
+
+log = logging.getLogger("openvins_py")
+
+# Standard-deviation floors [unit of the state] added on recovery, per group.
+INFLATION_FLOOR = {"accel bias": 0.05, "gyro bias": 2e-3, "velocity": 0.05, "orientation": 5e-3,
+                   "camera extrinsics": 5e-3, "camera intrinsics": 1.0, "time offset": 2e-3}
+# Below this z (corrections in standard deviations) no group is named.
+MIN_CAUSE_Z = 2.0
+
+
+class InnovationMonitor:
+    """Windowed consistency of the visual updates (see the module docstring)."""
+
+    def __init__(self, options):
+        self.options = options
+        self._nis = deque()      # per update: array of chi2_f / dof_f
+        self._counts = deque()   # per update: (used, rejected)
+        self.updates = 0
+        self.alarms = []         # dicts: t, median, reject, cause, z
+        self._since_alarm = 10 ** 9
+
+    @property
+    def enabled(self):
+        return bool(self.options.monitor_enabled)
+
+    # ------------------------------------------------------------------ statistics
+    def observe(self, chi2, dof, used, rejected):
+        """One update's gate figures: ``chi2``/``dof`` of the features whose distance was
+        computed (outliers rejected on their reprojection excluded), and the counts."""
+        chi2 = np.asarray(chi2, dtype=np.float64)
+        dof = np.asarray(dof, dtype=np.float64)
+        ok = dof > 0
+        self._nis.append(chi2[ok] / dof[ok])
+        self._counts.append((int(used), int(rejected)))
+        W = max(1, int(self.options.monitor_window))
+        while len(self._nis) > W:
+            self._nis.popleft()
+            self._counts.popleft()
+        self.updates += 1
+        self._since_alarm += 1
+
+    def observe_counts(self, stats):
+        """Counts (and, when present, ``chi2``/``dof`` arrays) from an updater's
+        ``last_stats`` dict (the SLAM updater)."""
+        if not stats:
+            return
+        if "chi2" in stats and "dof" in stats:
+            self.observe(stats["chi2"], stats["dof"], stats.get("used", 0),
+                         stats.get("chi2_rejected", 0))
+            return
+        if stats.get("used", 0) or stats.get("chi2_rejected", 0):
+            u, r = self._counts.pop() if self._counts else (0, 0)
+            self._counts.append((u + int(stats.get("used", 0)), r + int(stats.get("chi2_rejected", 0))))
+
+    def window_stats(self, current=None):
+        """``(median chi2/dof, rejection fraction, features)`` over the window (plus the
+        ``current`` array of normalized distances not observed yet)."""
+        parts = list(self._nis) + ([np.asarray(current, dtype=np.float64)] if current is not None else [])
+        vals = np.concatenate(parts) if parts else np.zeros(0)
+        used = sum(c[0] for c in self._counts)
+        rej = sum(c[1] for c in self._counts)
+        med = float(np.median(vals)) if vals.size else float("nan")
+        frac = rej / (used + rej) if used + rej else 0.0
+        return med, frac, int(vals.size)
+
+    def should_diagnose(self, chi2, dof):
+        """True when the window with this frame's distances is inconsistent and the last alarm
+        is ``monitor_cooldown`` updates back."""
+        if not self.enabled or self._since_alarm < int(self.options.monitor_cooldown):
+            return False
+        dof = np.asarray(dof, dtype=np.float64)
+        ok = dof > 0
+        cur = np.asarray(chi2, dtype=np.float64)[ok] / dof[ok]
+        med, _, n = self.window_stats(cur)
+        return n >= int(self.options.monitor_min_features) and med > float(self.options.monitor_nis_threshold)
+
+    # ------------------------------------------------------------------ diagnosis, recovery
+    @staticmethod
+    def candidate_groups(state):
+        """``{name: (first column, size)}`` of the state groups that can explain a drift."""
+        imu = state.imu
+        g = {"orientation": (imu.id, 3), "velocity": (imu.id + 6, 3),
+             "gyro bias": (imu.id + 9, 3), "accel bias": (imu.id + 12, 3)}
+        opts = state.options
+        if opts.do_calib_camera_timeoffset and state.calib_dt_CAMtoIMU.id >= 0:
+            g["time offset"] = (state.calib_dt_CAMtoIMU.id, 1)
+        if opts.do_calib_camera_pose:
+            for c, v in state.calib_IMUtoCAM.items():
+                if v.id >= 0:
+                    g[f"camera extrinsics cam{c}"] = (v.id, v.size)
+        if opts.do_calib_camera_intrinsics:
+            for c, v in state.cam_intrinsics.items():
+                if v.id >= 0:
+                    g[f"camera intrinsics cam{c}"] = (v.id, v.size)
+        return g
+
+    @staticmethod
+    def requested_correction(Cov, cols, H, res, sigma2):
+        """``dx = P[:, cols] H^T (H P[cols, cols] H^T + sigma2 I)^-1 res`` over the whole state."""
+        P_xc = Cov[:, cols]
+        S = H @ P_xc[cols] @ H.T + sigma2 * np.eye(H.shape[0])
+        return P_xc @ (H.T @ np.linalg.solve(S, res))
+
+    def diagnose_and_recover(self, state, H_cols, H, res, sigma2, chi2, dof, rejected):
+        """Name the likely cause from the correction that ``(H, res)`` (all the frame's
+        features, columns ``H_cols`` of ``state.Cov``) asks for, inflate the covariance
+        (module docstring), log one WARNING. Returns the alarm dict."""
+        dof_a = np.asarray(dof, dtype=np.float64)
+        ok = dof_a > 0
+        med, frac, n = self.window_stats(np.asarray(chi2, dtype=np.float64)[ok] / dof_a[ok])
+        Cov = state.Cov
+        dx = self.requested_correction(Cov, np.asarray(H_cols, dtype=np.int64), H, res, sigma2)
+        z = {}
+        groups = self.candidate_groups(state)
+        for name, (i, m) in groups.items():
+            P_gg = Cov[i:i + m, i:i + m]
+            d = dx[i:i + m]
+            try:
+                z[name] = float(np.sqrt(max(d @ np.linalg.solve(P_gg, d), 0.0) / m))
+            except np.linalg.LinAlgError:
+                z[name] = 0.0
+        causes = {k: v for k, v in z.items() if k not in ("orientation", "velocity")}
+        cause = max(causes, key=causes.get) if causes else None
+        if cause is not None and causes[cause] < MIN_CAUSE_Z:
+            cause = None
+        k = float(self.options.monitor_inflation)
+        inflate = ["orientation", "velocity"] + ([cause] if cause else [])
+        if cause is None:  # no state explains it: open both biases a little
+            inflate += ["accel bias", "gyro bias"]
+        for name in inflate:
+            i, m = groups[name]
+            d = dx[i:i + m]
+            floor = next(v for key, v in INFLATION_FLOOR.items() if name.startswith(key))
+            Cov[i:i + m, i:i + m] += k * np.outer(d, d) + floor ** 2 * np.eye(m)
+        alarm = {"t": float(state.timestamp), "median_nis": med, "reject_fraction": frac,
+                 "features": n, "cause": cause or "unclear", "z": z, "rejected_now": int(rejected)}
+        self.alarms.append(alarm)
+        self._since_alarm = 0
+        zs = ", ".join(f"{kk} {vv:.1f}" for kk, vv in sorted(z.items(), key=lambda kv: -kv[1]))
+        if cause:
+            log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
+                        "(median NIS/dof %.1f over %d features, %.0f %% rejected); likely cause: "
+                        "%s (corrections in std: %s); inflated the covariance of %s",
+                        state.timestamp, med, n, 100 * frac, cause, zs, ", ".join(inflate))
+        else:
+            log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
+                        "(median NIS/dof %.1f over %d features, %.0f %% rejected); cause unclear "
+                        "(no estimated state explains it: an unestimated calibration or time "
+                        "offset?; corrections in std: %s); inflated the covariance of %s",
+                        state.timestamp, med, n, 100 * frac, zs, ", ".join(inflate))
+        return alarm
+
+    def summary(self):
+        """Counts for the run summary."""
+        med, frac, n = self.window_stats()
+        causes = {}
+        for a in self.alarms:
+            causes[a["cause"]] = causes.get(a["cause"], 0) + 1
+        return {"enabled": self.enabled, "updates": self.updates, "alarms": len(self.alarms),
+                "causes": causes, "first_alarm_t": self.alarms[0]["t"] if self.alarms else None,
+                "last_window_median_nis": med, "last_window_reject_fraction": frac}
