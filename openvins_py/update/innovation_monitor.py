@@ -23,8 +23,10 @@ features (the rejected ones too, the reprojection outliers excluded) and the mon
    warning then says the cause is unclear);
 2. recovers: adds ``k dx_g dx_g^T + floor_g^2 I`` (``k = monitor_inflation``) to the diagonal
    block of the named group and of the IMU orientation and velocity, whose errors the fault
-   built up (adding a PSD block keeps ``P`` PSD). The caller then re-gates the frame's features
-   against the inflated covariance.
+   built up, and ``floor_g^2 I`` to both biases (the diagnosis can be wrong in the first
+   updates after a fault); adding PSD blocks keeps ``P`` PSD. An alarm soon after the previous
+   one doubles the floors (up to 8x). The caller then re-gates the frame's features against
+   the inflated covariance.
 
 It logs one WARNING per alarm (time, median distance, rejection fraction, cause, inflation)
 and keeps the counts for the run summary (:meth:`summary`). ``cooldown`` updates must pass
@@ -38,8 +40,13 @@ import numpy as np
 log = logging.getLogger("openvins_py")
 
 # Standard-deviation floors [unit of the state] added on recovery, per group.
-INFLATION_FLOOR = {"accel bias": 0.05, "gyro bias": 2e-3, "velocity": 0.05, "orientation": 5e-3,
+INFLATION_FLOOR = {"accel bias": 0.2, "gyro bias": 0.01, "velocity": 0.1, "orientation": 0.01,
                    "camera extrinsics": 5e-3, "camera intrinsics": 1.0, "time offset": 2e-3}
+# An alarm within this many updates of the previous one doubles the floors (up to 8x): the
+# first inflation was not enough.
+ESCALATION_UPDATES = 20
+# Updates whose medians set the run's own consistency level (threshold()).
+BASELINE_UPDATES = 200
 # Below this z (corrections in standard deviations) no group is named.
 MIN_CAUSE_Z = 2.0
 
@@ -50,10 +57,12 @@ class InnovationMonitor:
     def __init__(self, options):
         self.options = options
         self._nis = deque()      # per update: array of chi2_f / dof_f
+        self._medians = deque(maxlen=BASELINE_UPDATES)  # per update: median chi2_f / dof_f
         self._counts = deque()   # per update: (used, rejected)
         self.updates = 0
         self.alarms = []         # dicts: t, median, reject, cause, z
         self._since_alarm = 10 ** 9
+        self.history = None  # list of (update, median, reject fraction, n) when set to []
 
     @property
     def enabled(self):
@@ -67,6 +76,8 @@ class InnovationMonitor:
         dof = np.asarray(dof, dtype=np.float64)
         ok = dof > 0
         self._nis.append(chi2[ok] / dof[ok])
+        if self._nis[-1].size and self._since_alarm >= BASELINE_UPDATES // 4:
+            self._medians.append(float(np.median(self._nis[-1])))
         self._counts.append((int(used), int(rejected)))
         W = max(1, int(self.options.monitor_window))
         while len(self._nis) > W:
@@ -74,6 +85,8 @@ class InnovationMonitor:
             self._counts.popleft()
         self.updates += 1
         self._since_alarm += 1
+        if self.history is not None:
+            self.history.append((self.updates,) + self.window_stats())
 
     def observe_counts(self, stats):
         """Counts (and, when present, ``chi2``/``dof`` arrays) from an updater's
@@ -108,7 +121,15 @@ class InnovationMonitor:
         ok = dof > 0
         cur = np.asarray(chi2, dtype=np.float64)[ok] / dof[ok]
         med, _, n = self.window_stats(cur)
-        return n >= int(self.options.monitor_min_features) and med > float(self.options.monitor_nis_threshold)
+        return n >= int(self.options.monitor_min_features) and med > self.threshold()
+
+    def threshold(self):
+        """``monitor_nis_threshold`` times the run's own level: the median of the per-update
+        medians of the last ``BASELINE_UPDATES`` updates outside alarms, at least 1 (a real
+        front-end whose ``sigma_px`` is set conservatively sits below 1; one set too small
+        sits above, and is then judged against its own level)."""
+        base = float(np.median(self._medians)) if len(self._medians) >= 20 else 1.0
+        return float(self.options.monitor_nis_threshold) * max(1.0, base)
 
     # ------------------------------------------------------------------ diagnosis, recovery
     @staticmethod
@@ -160,15 +181,22 @@ class InnovationMonitor:
         if cause is not None and causes[cause] < MIN_CAUSE_Z:
             cause = None
         k = float(self.options.monitor_inflation)
-        inflate = ["orientation", "velocity"] + ([cause] if cause else [])
-        if cause is None:  # no state explains it: open both biases a little
-            inflate += ["accel bias", "gyro bias"]
+        recent = [a for a in self.alarms if self.updates - a["update"] <= ESCALATION_UPDATES]
+        scale = min(2.0 ** len(recent), 8.0)
+        # the named cause gets k dx dx^T + floor^2; orientation, velocity and both biases get
+        # their floor (the diagnosis can be wrong in the first updates after a fault)
+        inflate = ["orientation", "velocity", "accel bias", "gyro bias"]
+        if cause and cause not in inflate:
+            inflate.append(cause)
         for name in inflate:
             i, m = groups[name]
             d = dx[i:i + m]
-            floor = next(v for key, v in INFLATION_FLOOR.items() if name.startswith(key))
-            Cov[i:i + m, i:i + m] += k * np.outer(d, d) + floor ** 2 * np.eye(m)
-        alarm = {"t": float(state.timestamp), "median_nis": med, "reject_fraction": frac,
+            floor = scale * next(v for key, v in INFLATION_FLOOR.items() if name.startswith(key))
+            add = floor ** 2 * np.eye(m)
+            if name == cause or name in ("orientation", "velocity"):
+                add += k * np.outer(d, d)
+            Cov[i:i + m, i:i + m] += add
+        alarm = {"t": float(state.timestamp), "update": self.updates, "scale": scale, "median_nis": med, "reject_fraction": frac,
                  "features": n, "cause": cause or "unclear", "z": z, "rejected_now": int(rejected)}
         self.alarms.append(alarm)
         self._since_alarm = 0
