@@ -42,9 +42,13 @@ log = logging.getLogger("openvins_py")
 # Standard-deviation floors [unit of the state] added on recovery, per group.
 INFLATION_FLOOR = {"accel bias": 0.2, "gyro bias": 0.01, "velocity": 0.1, "orientation": 0.01,
                    "camera extrinsics": 5e-3, "camera intrinsics": 1.0, "time offset": 2e-3}
+# Floors [rad, m] added to the orientation and position of every clone on recovery.
+CLONE_FLOOR = (0.005, 0.03)
 # An alarm within this many updates of the previous one doubles the floors (up to 8x): the
 # first inflation was not enough.
 ESCALATION_UPDATES = 20
+# The frame alone raises an alarm when its median exceeds this many times the threshold.
+CURRENT_FACTOR = 1.25
 # Updates whose medians set the run's own consistency level (threshold()).
 BASELINE_UPDATES = 200
 # Below this z (corrections in standard deviations) no group is named.
@@ -62,7 +66,8 @@ class InnovationMonitor:
         self.updates = 0
         self.alarms = []         # dicts: t, median, reject, cause, z
         self._since_alarm = 10 ** 9
-        self.history = None  # list of (update, median, reject fraction, n) when set to []
+        self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
+        self._state_t = np.nan
 
     @property
     def enabled(self):
@@ -86,7 +91,9 @@ class InnovationMonitor:
         self.updates += 1
         self._since_alarm += 1
         if self.history is not None:
-            self.history.append((self.updates,) + self.window_stats())
+            cur = self._nis[-1]
+            self.history.append((self.updates,) + self.window_stats()
+                                + (float(np.median(cur)) if cur.size else np.nan, float(self._state_t)))
 
     def observe_counts(self, stats):
         """Counts (and, when present, ``chi2``/``dof`` arrays) from an updater's
@@ -121,7 +128,12 @@ class InnovationMonitor:
         ok = dof > 0
         cur = np.asarray(chi2, dtype=np.float64)[ok] / dof[ok]
         med, _, n = self.window_stats(cur)
-        return n >= int(self.options.monitor_min_features) and med > self.threshold()
+        if n < int(self.options.monitor_min_features):
+            return False
+        thr = self.threshold()
+        # the window, or this frame alone by CURRENT_FACTOR more (an abrupt fault)
+        return med > thr or (cur.size >= int(self.options.monitor_min_features)
+                             and float(np.median(cur)) > CURRENT_FACTOR * thr)
 
     def threshold(self):
         """``monitor_nis_threshold`` times the run's own level: the median of the per-update
@@ -196,6 +208,12 @@ class InnovationMonitor:
             if name == cause or name in ("orientation", "velocity"):
                 add += k * np.outer(d, d)
             Cov[i:i + m, i:i + m] += add
+        # the clones carry the error built up since the fault (their relative poses come from
+        # the faulty IMU): their pose blocks get a floor too
+        cf = scale * np.concatenate([np.full(3, CLONE_FLOOR[0]), np.full(3, CLONE_FLOOR[1])]) ** 2
+        for c in state.clones_IMU.values():
+            if c.id >= 0:
+                Cov[c.id:c.id + 6, c.id:c.id + 6] += np.diag(cf)
         alarm = {"t": float(state.timestamp), "update": self.updates, "scale": scale, "median_nis": med, "reject_fraction": frac,
                  "features": n, "cause": cause or "unclear", "z": z, "rejected_now": int(rejected)}
         self.alarms.append(alarm)

@@ -135,6 +135,7 @@ class UpdaterMSCKF:
         stats["chi2_rejected"] = int(np.count_nonzero(rejected))
         stats["used"] = int(np.count_nonzero(status == uk.FEATURE_USED))
         if mon is not None:
+            mon._state_t = state.timestamp
             mon.observe(chi2[counted], dof[counted], stats["used"], stats["chi2_rejected"])
         self._apply(state, window, H, res, oc)
 
