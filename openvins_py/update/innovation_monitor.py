@@ -43,7 +43,7 @@ log = logging.getLogger("openvins_py")
 INFLATION_FLOOR = {"accel bias": 0.2, "gyro bias": 0.01, "velocity": 0.1, "orientation": 0.01,
                    "camera extrinsics": 5e-3, "camera intrinsics": 1.0, "time offset": 2e-3}
 # Floors [rad, m] added to the orientation and position of every clone on recovery.
-CLONE_FLOOR = (0.005, 0.03)
+CLONE_FLOOR = (0.01, 0.05)
 # An alarm within this many updates of the previous one doubles the floors (up to 8x): the
 # first inflation was not enough.
 ESCALATION_UPDATES = 20
@@ -66,6 +66,8 @@ class InnovationMonitor:
         self.updates = 0
         self.alarms = []         # dicts: t, median, reject, cause, z
         self._since_alarm = 10 ** 9
+        self._drift = deque()    # per update: (dx of [v, bg, ba] (9,), its covariance (9,9))
+        self.last_drift = {}
         self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
         self._state_t = np.nan
 
@@ -93,7 +95,10 @@ class InnovationMonitor:
         if self.history is not None:
             cur = self._nis[-1]
             self.history.append((self.updates,) + self.window_stats()
-                                + (float(np.median(cur)) if cur.size else np.nan, float(self._state_t)))
+                                + (float(np.median(cur)) if cur.size else np.nan, float(self._state_t),
+                                   self.last_drift.get("velocity", np.nan),
+                                   self.last_drift.get("gyro bias", np.nan),
+                                   self.last_drift.get("accel bias", np.nan)))
 
     def observe_counts(self, stats):
         """Counts (and, when present, ``chi2``/``dof`` arrays) from an updater's
@@ -192,6 +197,33 @@ class InnovationMonitor:
         cause = max(causes, key=causes.get) if causes else None
         if cause is not None and causes[cause] < MIN_CAUSE_Z:
             cause = None
+        inflate = self._recover(state, cause, dx)
+        alarm = {"t": float(state.timestamp), "update": self.updates, "kind": "nis",
+                 "median_nis": med, "reject_fraction": frac, "features": n,
+                 "cause": cause or "unclear", "z": z, "rejected_now": int(rejected)}
+        self.alarms.append(alarm)
+        self._since_alarm = 0
+        self._drift.clear()
+        zs = ", ".join(f"{kk} {vv:.1f}" for kk, vv in sorted(z.items(), key=lambda kv: -kv[1]))
+        if cause:
+            log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
+                        "(median NIS/dof %.1f over %d features, %.0f %% rejected); likely cause: "
+                        "%s (corrections in std: %s); inflated the covariance of %s",
+                        state.timestamp, med, n, 100 * frac, cause, zs, ", ".join(inflate))
+        else:
+            log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
+                        "(median NIS/dof %.1f over %d features, %.0f %% rejected); cause unclear "
+                        "(no estimated state explains it: an unestimated calibration or time "
+                        "offset?; corrections in std: %s); inflated the covariance of %s",
+                        state.timestamp, med, n, 100 * frac, zs, ", ".join(inflate))
+        return alarm
+
+    def _recover(self, state, cause, dx):
+        """Inflate the covariance (module docstring, step 2); ``dx``: the requested correction
+        over the whole state (entries of the groups that get ``k dx dx^T``). Returns the names
+        of the inflated groups."""
+        Cov = state.Cov
+        groups = self.candidate_groups(state)
         k = float(self.options.monitor_inflation)
         recent = [a for a in self.alarms if self.updates - a["update"] <= ESCALATION_UPDATES]
         scale = min(2.0 ** len(recent), 8.0)
@@ -214,23 +246,73 @@ class InnovationMonitor:
         for c in state.clones_IMU.values():
             if c.id >= 0:
                 Cov[c.id:c.id + 6, c.id:c.id + 6] += np.diag(cf)
-        alarm = {"t": float(state.timestamp), "update": self.updates, "scale": scale, "median_nis": med, "reject_fraction": frac,
-                 "features": n, "cause": cause or "unclear", "z": z, "rejected_now": int(rejected)}
-        self.alarms.append(alarm)
+        return inflate
+
+    # ------------------------------------------------------------------ correction drift
+    def observe_correction(self, state, H_cols, H, res, sigma2):
+        """The correction an update applies to the biases and the velocity, and its
+        covariance: for a consistent filter the corrections ``dx_k = K_k r_k`` are zero-mean
+        with ``Cov(dx_k) = P_k H^T S^-1 H P_k`` (the covariance the update removes), nearly
+        independent from update to update. Their sum over ``monitor_drift_window`` updates,
+        ``Z``, gives ``T_g = Z^T (sum Cov)^-1 Z``, chi2 with 3 dof; a fault too small to move
+        the NIS (a bias step the filter follows slowly) shows as corrections of one sign, a
+        large ``T``. Returns ``{group: T}`` once the window is full."""
+        if not self.enabled:
+            return {}
+        cols = np.asarray(H_cols, dtype=np.int64)
+        i0 = state.imu.id
+        gidx = np.concatenate([np.arange(i0 + 6, i0 + 9), np.arange(i0 + 9, i0 + 12),
+                               np.arange(i0 + 12, i0 + 15)])
+        Cov = state.Cov
+        P_gc = Cov[np.ix_(gidx, cols)]
+        S = H @ Cov[np.ix_(cols, cols)] @ H.T + sigma2 * np.eye(H.shape[0])
+        try:
+            L = np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            return {}
+        A = np.linalg.solve(L, H @ P_gc.T)          # L^-1 H P_cg
+        w = np.linalg.solve(L, res)
+        dx = A.T @ w
+        C = A.T @ A
+        self._drift.append((dx, C))
+        W = max(2, int(self.options.monitor_drift_window))
+        while len(self._drift) > W:
+            self._drift.popleft()
+        if len(self._drift) < W:
+            return {}
+        Z = sum(d for d, _ in self._drift)
+        CZ = sum(c for _, c in self._drift)
+        out = {}
+        for name, sl in (("velocity", slice(0, 3)), ("gyro bias", slice(3, 6)),
+                         ("accel bias", slice(6, 9))):
+            z, c = Z[sl], CZ[sl, sl]
+            try:
+                out[name] = float(z @ np.linalg.solve(c + 1e-12 * np.trace(c) * np.eye(3), z))
+            except np.linalg.LinAlgError:
+                out[name] = 0.0
+        self.last_drift = out
+        bias = {k: v for k, v in out.items() if k != "velocity"}
+        cause = max(bias, key=bias.get)
+        if (bias[cause] > float(self.options.monitor_drift_threshold)
+                and self._since_alarm >= int(self.options.monitor_cooldown)):
+            self._drift_alarm(state, cause, Z, out)
+        return out
+
+    def _drift_alarm(self, state, cause, Z, T):
+        i0 = state.imu.id
+        dx = np.zeros(state.Cov.shape[0])
+        dx[i0 + 6:i0 + 15] = Z   # the summed corrections of [v, bg, ba]
+        inflate = self._recover(state, cause, dx)
+        self.alarms.append({"t": float(state.timestamp), "update": self.updates, "kind": "drift",
+                            "cause": cause, "T": dict(T)})
         self._since_alarm = 0
-        zs = ", ".join(f"{kk} {vv:.1f}" for kk, vv in sorted(z.items(), key=lambda kv: -kv[1]))
-        if cause:
-            log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
-                        "(median NIS/dof %.1f over %d features, %.0f %% rejected); likely cause: "
-                        "%s (corrections in std: %s); inflated the covariance of %s",
-                        state.timestamp, med, n, 100 * frac, cause, zs, ", ".join(inflate))
-        else:
-            log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
-                        "(median NIS/dof %.1f over %d features, %.0f %% rejected); cause unclear "
-                        "(no estimated state explains it: an unestimated calibration or time "
-                        "offset?; corrections in std: %s); inflated the covariance of %s",
-                        state.timestamp, med, n, 100 * frac, zs, ", ".join(inflate))
-        return alarm
+        self._drift.clear()
+        ts = ", ".join(f"{k} {v:.0f}" for k, v in sorted(T.items(), key=lambda kv: -kv[1]))
+        log.warning("innovation monitor at t=%.3f: the updates keep correcting the %s the same "
+                    "way (corrections over %d updates against their covariance, chi2 3 dof: %s; "
+                    "threshold %g); likely cause: %s step; inflated the covariance of %s",
+                    state.timestamp, cause, int(self.options.monitor_drift_window), ts,
+                    float(self.options.monitor_drift_threshold), cause, ", ".join(inflate))
 
     def summary(self):
         """Counts for the run summary."""

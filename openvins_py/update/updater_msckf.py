@@ -86,6 +86,9 @@ class UpdaterMSCKF:
             H, res = uk.measurement_compress_householder_inplace(H, res)
         if oc:  # after the compression (Q^T H P = (Q^T H) P), which keeps H's sparsity
             H = project_out(H, window.unobservable_directions())
+        if self.monitor is not None:
+            cols = np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])
+            self.monitor.observe_correction(state, cols, H, res, self.options.sigma_pix_sq)
         R = self.options.sigma_pix_sq * np.eye(res.size)
         StateHelper.EKFUpdate(state, window.H_order, H, res, R)
 
