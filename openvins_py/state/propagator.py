@@ -76,6 +76,15 @@ IMU_MAX_GAP = 0.5
 GAP_NOISE_SPAN = 0.5
 
 
+def _trend_spread(t, x):
+    """Largest per-axis std of ``x (N,3)`` about its least-squares line in ``t`` (0 if N < 3)."""
+    if t.shape[0] < 3:
+        return 0.0
+    A = np.column_stack([np.ones_like(t), t - t.mean()])
+    coef, *_ = np.linalg.lstsq(A, x, rcond=None)
+    return float(np.max(np.std(x - A @ coef, axis=0)))
+
+
 class ImuGapError(ValueError):
     """Missing IMU data inside a propagation interval (longer than ``imu_max_gap``)."""
 
@@ -247,51 +256,65 @@ class Propagator:
         gaps = np.flatnonzero(d > limit)
         if gaps.size == 0:
             return []
-        k = int(gaps[np.argmax(d[gaps])])
-        if d[k] > self.imu_max_gap:
-            raise ImuGapError(f"propagate: IMU gap of {d[k]:.4f} s between t={ts[k]:.6f} and "
-                              f"t={ts[k + 1]:.6f} (longer than imu_max_gap {self.imu_max_gap:g} s; "
-                              f"IMU update_rate {float(self.noises.update_rate):g} Hz)")
+        for k in gaps.tolist():
+            a, b = self._buffer_gap(ts, k)
+            if b - a > self.imu_max_gap:
+                raise ImuGapError(f"propagate: IMU gap of {b - a:.4f} s between t={a:.6f} and "
+                                  f"t={b:.6f} (longer than imu_max_gap {self.imu_max_gap:g} s; "
+                                  f"IMU update_rate {float(self.noises.update_rate):g} Hz)")
         return gaps.tolist()
 
+    def _buffer_gap(self, ts, k):
+        """``(a, b)``: the buffered readings around the step ``ts[k] .. ts[k+1]`` (the whole
+        gap, of which a propagation interval may cover a part)."""
+        buf_t = self._t[self._start:self._end]
+        j = int(np.searchsorted(buf_t, ts[k + 1] - 1e-9))
+        j = min(max(j, 1), buf_t.shape[0] - 1)
+        return float(buf_t[j - 1]), float(buf_t[j])
+
     def _gap_noise(self, state, ts, gaps):
-        """Inflate the IMU covariance for the gaps ``gaps`` of ``ts`` (one WARNING per gap):
-        over a gap of length ``T`` the unmeasured motion is modelled as an unknown constant
-        angular-rate and acceleration error with the spread (std per axis) of the readings
-        within ``GAP_NOISE_SPAN`` s around it: ``sigma_th = s_w T``, ``[p, v]`` with covariance
-        ``s_a^2 [[T^4/4, T^3/2], [T^3/2, T^2]]`` (PSD blocks added: P stays PSD)."""
+        """Inflate the IMU covariance for the gaps ``gaps`` of ``ts`` (one WARNING per gap).
+
+        A gap seen for the first time (the buffer holds the reading after it: frames wait for
+        it) gets its whole noise at once, whatever part of it this interval covers, so the
+        updates between the intervals across it see the inflated covariance already. Over a
+        gap of length ``T`` the unmeasured angular rate and acceleration are modelled as
+        white noise of intensity ``s^2 T`` (``s``: the spread about a straight line, largest
+        std per axis, of the readings within ``GAP_NOISE_SPAN`` s around the gap: what the
+        linear interpolation across the gap misses), so that the velocity std grows
+        to ``s_a T``: ``sigma_th = s_w T`` and ``[p, v]`` per axis with covariance
+        ``s_a^2 [[T^4/3, T^3/2], [T^3/2, T^2]]`` (full rank: the interpolation error inside the
+        gap is not a constant offset; PSD blocks are added, ``P`` stays PSD)."""
         buf_t = self._t[self._start:self._end]
         i0 = state.imu.id
         for k in gaps:
-            a, b = float(ts[k]), float(ts[k + 1])
+            a, b = self._buffer_gap(ts, k)
+            if any(abs(g[0] - a) < 1e-9 for g in self.gaps):
+                continue
             T = b - a
             lo = int(np.searchsorted(buf_t, a - GAP_NOISE_SPAN))
             hi = int(np.searchsorted(buf_t, b + GAP_NOISE_SPAN, side="right"))
-            w = self._w[self._start + lo:self._start + hi]
-            acc = self._a[self._start + lo:self._start + hi]
-            s_w = float(np.max(np.std(w, axis=0))) if w.shape[0] > 1 else 0.0
-            s_a = float(np.max(np.std(acc, axis=0))) if acc.shape[0] > 1 else 0.0
-            s_w = max(s_w, 10 * self.noises.sigma_w)
-            s_a = max(s_a, 10 * self.noises.sigma_a)
+            t_near = buf_t[lo:hi]
+            s_w = max(_trend_spread(t_near, self._w[self._start + lo:self._start + hi]),
+                      10 * self.noises.sigma_w)
+            s_a = max(_trend_spread(t_near, self._a[self._start + lo:self._start + hi]),
+                      10 * self.noises.sigma_a)
             C = state.Cov
             C[i0:i0 + 3, i0:i0 + 3] += (s_w * T) ** 2 * np.eye(3)
-            pv = s_a ** 2 * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
+            pv = s_a ** 2 * np.array([[T ** 4 / 3, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
             for r, rr in ((0, 3), (1, 6)):
                 for c, cc in ((0, 3), (1, 6)):
                     C[i0 + rr:i0 + rr + 3, i0 + cc:i0 + cc + 3] += pv[r, c] * np.eye(3)
-            key = round(a, 6)
-            if not any(abs(g[0] - key) < 1e-9 or (g[0] <= a < g[0] + g[1]) for g in self.gaps):
-                log.warning("IMU gap of %.4f s from t=%.6f (IMU clock): propagated through with "
-                            "inflated noise (orientation +%.4f rad, velocity +%.3f m/s std; "
-                            "imu_max_gap %g s)", T, a, s_w * T, s_a * T, self.imu_max_gap)
-            self.gaps.append((key, T))
+            log.warning("IMU gap of %.4f s from t=%.6f (IMU clock): propagated through with "
+                        "inflated noise (orientation +%.4f rad, velocity +%.3f m/s, position "
+                        "+%.3f m std; imu_max_gap %g s)", T, a, s_w * T, s_a * T,
+                        s_a * T * T / np.sqrt(3.0), self.imu_max_gap)
+            self.gaps.append((a, T))
 
     def gap_summary(self):
         """``{"imu_gaps": count, "imu_gap_max_s": longest}`` of the gaps propagated through."""
-        starts = {}
-        for t, T in self.gaps:
-            starts[t] = max(starts.get(t, 0.0), T)
-        return {"imu_gaps": len(starts), "imu_gap_max_s": max(starts.values()) if starts else 0.0}
+        return {"imu_gaps": len(self.gaps),
+                "imu_gap_max_s": max((T for _, T in self.gaps), default=0.0)}
 
     def propagate(self, state, timestamp):
         """Propagate the state (mean and covariance) to camera-clock time ``timestamp``
