@@ -6,7 +6,7 @@ from ..init.options import InitializerOptions
 from ..sim.options import SimOptions
 from ..state.options import StateOptions
 from ..track.options import TrackerOptions
-from ..update.options import UpdaterOptions, ZuptOptions
+from ..update.options import RobustOptions, UpdaterOptions, ZuptOptions
 from ..utils.sensor_calib import CameraCalib, ImuNoises  # noqa: F401  (CameraCalib re-exported)
 
 
@@ -38,6 +38,7 @@ class VioManagerOptions:
     slam: UpdaterOptions = field(default_factory=UpdaterOptions)   # up_slam_*
     aruco: UpdaterOptions = field(default_factory=UpdaterOptions)  # up_aruco_*
     zupt: ZuptOptions = field(default_factory=ZuptOptions)
+    robust: RobustOptions = field(default_factory=RobustOptions)  # monitor_*, up_msckf_max_reproj_sigma, up_msckf_retest_mult
     init: InitializerOptions = field(default_factory=InitializerOptions)
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     featinit: FeatureInitializerOptions = field(default_factory=FeatureInitializerOptions)
