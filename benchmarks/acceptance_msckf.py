@@ -59,7 +59,7 @@ def main(argv=None):
         sys.exit(f"acceptance_msckf: needs the workspace data in {SHARED}")
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_msckf_"))
     print(f"{'fej':<5}{'seed':>5}{'ATE pos m':>11}{'ATE ori deg':>13}{'NEES pos':>10}"
-          f"{'NEES ori':>10}{'ms/frame':>10}")
+          f"{'NEES ori':>10}{'ms/frame':>10}{'alarms':>8}")
     for fej in args.fej:
         rows = []
         for seed in args.seeds:
@@ -67,8 +67,9 @@ def main(argv=None):
             if s.error:
                 print(f"  seed {seed}: stopped early: {s.error}")
             rows.append([s.ate_pos, s.ate_ori, s.nees_pos, s.nees_ori, s.ms_per_frame])
+            alarms = s.extra.get("monitor", {}).get("alarms", "-")  # innovation monitor (false alarms)
             print(f"{fej:<5}{seed:>5}{s.ate_pos:11.3f}{s.ate_ori:13.3f}{s.nees_pos:10.2f}"
-                  f"{s.nees_ori:10.2f}{s.ms_per_frame:10.1f}", flush=True)
+                  f"{s.nees_ori:10.2f}{s.ms_per_frame:10.1f}{alarms!s:>8}", flush=True)
         m = np.mean(np.array(rows), axis=0)
         print(f"{fej:<5}{'mean':>5}{m[0]:11.3f}{m[1]:13.3f}{m[2]:10.2f}{m[3]:10.2f}{m[4]:10.1f}")
     if args.check_recording:
