@@ -83,7 +83,7 @@ class InnovationMonitor:
         dof = np.asarray(dof, dtype=np.float64)
         ok = dof > 0
         self._nis.append(chi2[ok] / dof[ok])
-        if self._nis[-1].size and self._since_alarm >= BASELINE_UPDATES // 4:
+        if self._nis[-1].size and self._since_alarm >= 1:  # not the alarm update itself
             self._medians.append(float(np.median(self._nis[-1])))
         self._counts.append((int(used), int(rejected)))
         W = max(1, int(self.options.monitor_window))
@@ -142,9 +142,12 @@ class InnovationMonitor:
 
     def threshold(self):
         """``monitor_nis_threshold`` times the run's own level: the median of the per-update
-        medians of the last ``BASELINE_UPDATES`` updates outside alarms, at least 1 (a real
-        front-end whose ``sigma_px`` is set conservatively sits below 1; one set too small
-        sits above, and is then judged against its own level)."""
+        medians of the last ``BASELINE_UPDATES`` updates (the alarm updates excluded), at least
+        1 (a real front-end whose ``sigma_px`` is set conservatively sits below 1; one set too
+        small sits above, and is then judged against its own level after its first 20
+        updates). A fault that persists for about half of ``BASELINE_UPDATES`` becomes the
+        level: the monitor recovers from sudden changes and stops repeating itself on a
+        permanent one."""
         base = float(np.median(self._medians)) if len(self._medians) >= 20 else 1.0
         return float(self.options.monitor_nis_threshold) * max(1.0, base)
 

@@ -1,0 +1,98 @@
+"""Innovation monitor on synthetic gate statistics and corrections (references: chi2 draws of
+NumPy, the chi2 distribution of a consistent filter's summed corrections)."""
+import logging
+
+import numpy as np
+
+from openvins_py.state import State
+from openvins_py.state.options import StateOptions
+from openvins_py.update.innovation_monitor import InnovationMonitor
+from openvins_py.update.options import RobustOptions
+
+
+def _feed(mon, rng, scale, updates, n=40, dof=12):
+    """``updates`` frames of ``n`` features whose chi2 are ``scale`` times chi2(dof) draws."""
+    fired = 0
+    for _ in range(updates):
+        chi2 = scale * rng.chisquare(dof, n)
+        d = np.full(n, dof)
+        if mon.should_diagnose(chi2, d):
+            fired += 1
+            mon._since_alarm = 0
+        mon.observe(chi2, d, n, 0)
+    return fired
+
+
+def test_nis_alarm_only_when_inconsistent():
+    """Consistent distances (chi2/dof with median ~0.95 for 12 dof) never raise the alarm over
+    2000 frames; distances twice too large raise it at once (the window median ~1.9 > 1.35)."""
+    rng = np.random.default_rng(3)
+    mon = InnovationMonitor(RobustOptions())
+    assert _feed(mon, rng, 1.0, 2000) == 0
+    assert mon.should_diagnose(2.0 * rng.chisquare(12, 40), np.full(40, 12))
+    # outliers: 30 % of features with 20x distances move the mean, not the median
+    chi2 = rng.chisquare(12, 40)
+    chi2[:12] *= 20
+    assert not mon.should_diagnose(chi2, np.full(40, 12))
+    # a run whose own level is 1.6 (sigma_px set too small) is judged against that level
+    mon2 = InnovationMonitor(RobustOptions())
+    assert _feed(mon2, rng, 1.7, 300) <= 10   # alarms only until the level is learned
+    assert _feed(mon2, rng, 1.7, 1000) == 0
+
+
+def _state():
+    st = State(StateOptions(), None, 0.0)
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(15, 15))
+    st.Cov[0:15, 0:15] = 1e-4 * (A @ A.T / 15 + np.eye(15))
+    return st
+
+
+def _correction_run(rng, bias, W=30):
+    """One window of ``W`` updates of a fixed linear system ``r = H x_err + noise`` on the IMU
+    columns; ``bias`` is a constant error of the accelerometer bias (else x_err ~ N(0, P))."""
+    st = _state()
+    opts = RobustOptions(monitor_drift_window=W, monitor_drift_threshold=np.inf)
+    mon = InnovationMonitor(opts)
+    cols = np.arange(15)
+    H = np.random.default_rng(1).normal(size=(8, 15))
+    P = st.Cov[0:15, 0:15].copy()
+    L = np.linalg.cholesky(P)
+    T = None
+    for _ in range(W):
+        x_err = L @ rng.normal(size=15)
+        x_err[12:15] += bias
+        r = H @ x_err + 0.01 * rng.normal(size=8)
+        T = mon.observe_correction(st, cols, H, r, 1e-4)
+    return T
+
+
+def test_correction_drift_statistic_is_chi2_3_when_consistent():
+    """For a consistent filter each update's correction is zero-mean with the covariance the
+    update removes; the window sum against its covariance is chi2 with 3 dof: over 150
+    independent windows the mean of T is 3 (std of the mean 0.2, bound 4 sigma)."""
+    rng = np.random.default_rng(7)
+    Ts = [_correction_run(rng, 0.0)["accel bias"] for _ in range(150)]
+    assert abs(np.mean(Ts) - 3.0) < 0.8
+    # a constant accelerometer-bias error makes the corrections one-signed: T far beyond 30
+    Tb = _correction_run(rng, np.array([0.05, -0.04, 0.05]))
+    assert Tb["accel bias"] > 30.0
+
+
+def test_drift_alarm_names_the_bias_and_inflates(caplog):
+    caplog.set_level(logging.WARNING, logger="openvins_py")
+    rng = np.random.default_rng(11)
+    st = _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=20))
+    H = np.random.default_rng(1).normal(size=(8, 15))
+    L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
+    ba_var = np.trace(st.Cov[12:15, 12:15])
+    for _ in range(20):
+        x_err = L @ rng.normal(size=15)
+        x_err[12:15] += [0.05, -0.04, 0.05]
+        mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+    assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
+    assert np.trace(st.Cov[12:15, 12:15]) > ba_var + 3 * 0.2 ** 2 * 0.99  # the floor at least
+    assert np.all(np.linalg.eigvalsh(st.Cov) > 0)
+    assert any("likely cause: accel bias step" in r.getMessage() for r in caplog.records)
+    assert mon.summary()["alarms"] == 1
