@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 import yaml
 
+from ..utils.input_checks import (DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, MAX_EXTRINSIC_TRANSLATION,
+                                  imu_reading_problem, intrinsics_problem)
 from .imu_gaps import IMU_GAP_PERIODS, IMU_MAX_GAP, check_imu_gaps
 
 __all__ = ["EurocDataset", "EurocError", "EurocCamera", "EurocGroundTruth", "read_sensor_yaml"]
@@ -195,6 +197,8 @@ class EurocDataset:
         (``1 / rate_hz`` of ``imu0/sensor.yaml``) are a gap.
     imu_max_gap : gaps up to this many seconds are accepted with a WARNING (the propagator
         runs through them with inflated noise); longer ones are an error.
+    imu_max_gyro, imu_max_accel : an IMU sample beyond these [rad/s], [m/s^2] on any axis is an
+        error naming its csv line (the config keys of the same names).
 
     Attributes: ``imu`` (N,7) ``[t_s, wx, wy, wz, ax, ay, az]``, ``imu_timestamps_ns``,
     ``imu_sensor`` (the yaml dict), ``cameras`` ({cam_id: :class:`EurocCamera`}),
@@ -202,6 +206,7 @@ class EurocDataset:
     """
 
     def __init__(self, root, cameras=None, missing_images="trailing", gap_factor=GAP_FACTOR,
+                 imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL,
                  imu_max_gap=IMU_MAX_GAP):
         root = Path(root)
         mav0 = root if root.name == "mav0" else root / "mav0"
@@ -210,6 +215,7 @@ class EurocDataset:
         if missing_images not in ("trailing", "error", "drop"):
             raise EurocError(f"missing_images must be 'trailing', 'error' or 'drop', got {missing_images!r}")
         self.root = mav0
+        self._imu_limits = (float(imu_max_gyro), float(imu_max_accel))
         self._load_imu(mav0 / "imu0", float(gap_factor), float(imu_max_gap))
         if cameras is None:
             cameras = sorted(int(p.name[3:]) for p in mav0.glob("cam*")
@@ -231,6 +237,9 @@ class EurocDataset:
         self.imu_rate_hz = float(rate)
         if t_ns.size < 2:
             raise EurocError(f"{csv}: need at least two IMU samples, got {t_ns.size}")
+        bad = imu_reading_problem(vals[:, 0:3], vals[:, 3:6], *self._imu_limits)
+        if bad is not None:
+            raise EurocError(f"{csv}:{lines[bad[0]]}: {bad[1]}")
         # steps over gap_factor periods are gaps: up to imu_max_gap s logged, longer refused
         self.imu_gaps = check_imu_gaps(csv, t_ns, lines, gap_factor / (IMU_GAP_PERIODS * self.imu_rate_hz),
                                        imu_max_gap, EurocError)
@@ -263,10 +272,21 @@ class EurocDataset:
         ypath = folder / "sensor.yaml"
         y = read_sensor_yaml(ypath)
         T = _yaml_numbers(y, "T_BS", 16, ypath).reshape(4, 4)
+        R = T[:3, :3]
+        if (np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0
+                or not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9)):
+            raise EurocError(f"{ypath}: key 'T_BS' is not a rigid transform (orthonormal rotation, "
+                             "last row [0, 0, 0, 1])")
+        if np.linalg.norm(T[:3, 3]) > MAX_EXTRINSIC_TRANSLATION:
+            raise EurocError(f"{ypath}: key 'T_BS': the camera is {np.linalg.norm(T[:3, 3]):.3g} m from the "
+                             f"body frame (at most {MAX_EXTRINSIC_TRANSLATION:g} m)")
         res = _yaml_numbers(y, "resolution", 2, ypath)
         if np.any(res <= 0) or np.any(res != np.round(res)):
             raise EurocError(f"{ypath}: key 'resolution' must be two positive integers, got {res.tolist()}")
         intr = _yaml_numbers(y, "intrinsics", 4, ypath)
+        problem = intrinsics_problem(intr, res)
+        if problem:
+            raise EurocError(f"{ypath}: key 'intrinsics': {problem}")
         dist = _yaml_numbers(y, "distortion_coefficients", 4, ypath)
         model = str(y.get("distortion_model", "")).strip().lower()
         if model not in ("radial-tangential", "radtan", "equidistant", "fisheye"):
