@@ -147,8 +147,12 @@ def test_imu_gap_names_line(tmp_path):
     lines = csv.read_text().splitlines()
     del lines[51:58]     # 7 samples missing: a 40 ms gap (> 5 x 5 ms) before data row 57
     csv.write_text("\n".join(lines) + "\n")
-    with pytest.raises(EurocError, match=r"imu0/data.csv:52: IMU gap of 0.0400 s"):
-        EurocDataset(tmp_path)
+    # a gap up to imu_max_gap (default 0.5 s) is accepted (a WARNING; the propagator runs
+    # through it); over imu_max_gap it is refused with the line and the time
+    assert EurocDataset(tmp_path).imu_gaps[0][1] == pytest.approx(0.04)
+    with pytest.raises(EurocError, match=r"imu0/data.csv:52: IMU gap of 0.0400 s before the "
+                                         r"reading at t=\d+\.\d+ \(longer than imu_max_gap 0.03 s"):
+        EurocDataset(tmp_path, imu_max_gap=0.03)
     # a looser factor accepts it; 4 missing samples (a 25 ms gap = 5 periods) are accepted
     assert EurocDataset(tmp_path, gap_factor=10).imu.shape[0] == 193
     mav0 = _make(tmp_path / "b")

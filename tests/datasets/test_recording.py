@@ -166,5 +166,6 @@ def test_imu_gap_is_rejected(tmp_path):
     lines = (bad / "imu.csv").read_text().splitlines()
     del lines[10:40]  # 30 readings missing: a gap of 31 periods before the new line 11
     (bad / "imu.csv").write_text("\n".join(lines) + "\n")
-    with pytest.raises(RecordingError, match=r"imu\.csv:11: IMU gap of"):
-        load_recording(bad)
+    load_recording(bad)  # up to imu_max_gap (0.5 s): accepted with a WARNING
+    with pytest.raises(RecordingError, match=r"imu\.csv:11: IMU gap of .* \(longer than imu_max_gap"):
+        load_recording(bad, imu_max_gap=1e-6)
