@@ -235,6 +235,10 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     if nees_pos:
         summary.nees_pos = float(np.mean(nees_pos))
         summary.nees_ori = float(np.mean(nees_ori))
-    summary.extra["monitor"] = vio.fault_summary()
+    summary.extra["monitor"] = mon = vio.fault_summary()
+    if mon["alarms"] or mon["imu_gaps"]:
+        log.warning("faults during the run: %d innovation-monitor alarm(s) %s, %d IMU gap(s) "
+                    "propagated through (longest %.3f s)", mon["alarms"], mon["causes"] or "",
+                    mon["imu_gaps"], mon["imu_gap_max_s"])
     summary.extra["vio"] = vio
     return summary
