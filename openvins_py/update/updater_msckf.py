@@ -18,6 +18,11 @@ def chi2_thresholds(max_dof):
     return np.concatenate([chi2_table(), extra])
 
 
+# When more than this fraction of a frame's tracks fail the reprojection check, the check is
+# dropped for the frame (the state is off, not the tracks).
+REPROJ_MAX_FRACTION = 0.5
+
+
 class UpdaterMSCKF:
     """Uses features that left the window (or span all of it) and are then discarded."""
 
@@ -59,7 +64,7 @@ class UpdaterMSCKF:
             for k in self.totals:
                 self.totals[k] += stats.get(k, 0)
 
-    def _gate(self, state, good, oc, stack_all=False):
+    def _gate(self, state, good, oc, stack_all=False, reproj=True):
         """``(window, H, res, status, chi2, dof, thresholds)`` of the triangulated features."""
         window = UpdateWindow(state, current_jacobians=oc)
         rep = rep_code(state.options.feat_rep_msckf)
@@ -75,7 +80,7 @@ class UpdaterMSCKF:
             window.R_GtoI_lin, window.p_IinG_lin, window.zeros_K3, offsets, obs_clone, obs_cam,
             uv, window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
             window.calib_ext, window.calib_intr, P_win, float(sigma2), mult, thr,
-            float(self.robust.max_reproj_sigma) * float(self.options.sigma_pix),
+            float(self.robust.max_reproj_sigma) * float(self.options.sigma_pix) if reproj else np.inf,
             np.ones(len(good), dtype=np.bool_))
         return window, H, res, status, chi2, dof, thr
 
@@ -92,10 +97,10 @@ class UpdaterMSCKF:
         R = self.options.sigma_pix_sq * np.eye(res.size)
         StateHelper.EKFUpdate(state, window.H_order, H, res, R)
 
-    def _diagnose(self, state, good, oc, chi2, dof, status):
+    def _diagnose(self, state, good, oc, chi2, dof, status, reproj=True):
         """The monitor's diagnosis and recovery on the system of all the frame's features
         (the chi2-rejected ones too, the reprojection outliers not)."""
-        window, H, res, st_all, _, _, _ = self._gate(state, good, oc, stack_all=True)
+        window, H, res, st_all, _, _, _ = self._gate(state, good, oc, stack_all=True, reproj=reproj)
         if res.size == 0:
             return
         if H.shape[0] > H.shape[1]:
@@ -128,10 +133,17 @@ class UpdaterMSCKF:
             return
         window, H, res, status, chi2, dof, thr = self._gate(state, good, oc)
         counted = status != uk.FEATURE_REPROJ_REJECTED
+        reproj = True
+        if np.count_nonzero(~counted) > REPROJ_MAX_FRACTION * len(good):
+            # most tracks do not fit their points: the clone poses are inconsistent (a fault),
+            # not the tracks; the chi2 gate and the monitor judge them instead
+            reproj = False
+            window, H, res, status, chi2, dof, thr = self._gate(state, good, oc, reproj=False)
+            counted = status != uk.FEATURE_REPROJ_REJECTED
         mon = self.monitor
         if mon is not None and mon.should_diagnose(chi2[counted], dof[counted]):
-            self._diagnose(state, good, oc, chi2[counted], dof[counted], status)
-            window, H, res, status, chi2, dof, thr = self._gate(state, good, oc)
+            self._diagnose(state, good, oc, chi2[counted], dof[counted], status, reproj)
+            window, H, res, status, chi2, dof, thr = self._gate(state, good, oc, reproj=reproj)
             counted = status != uk.FEATURE_REPROJ_REJECTED
         rejected = status == uk.FEATURE_CHI2_REJECTED
         stats["reproj_rejected"] = int(np.count_nonzero(~counted))

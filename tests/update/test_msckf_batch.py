@@ -14,7 +14,7 @@ from openvins_py.state.options import StateOptions
 from openvins_py.update import kernels as kn
 from openvins_py.update import representations as rp
 from openvins_py.update.chi2 import chi2_threshold
-from openvins_py.update.options import UpdaterOptions
+from openvins_py.update.options import RobustOptions, UpdaterOptions
 from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
 from openvins_py.utils.quat_ops import rot_2_quat
@@ -225,7 +225,8 @@ def test_msckf_update_matches_reference_update(rep, calib):
     options = UpdaterOptions(chi2_multipler=1.0, sigma_pix=1.0)
     featinit = FeatureInitializerOptions()
     used, rejected = _reference_update(st_ref, feats_ref, options, featinit)
-    up = UpdaterMSCKF(options, featinit)
+    # the plain update (OpenVINS's gate): no reprojection check or re-test
+    up = UpdaterMSCKF(options, featinit, RobustOptions(max_reproj_sigma=1e9, retest_mult=0.0))
     up.update(st, feats)
     assert up.last_stats["used"] == len(used) and up.last_stats["chi2_rejected"] == len(rejected)
     assert len(rejected) == 1 and all(f.to_delete for f in feats if f.featid != 201)

@@ -8,7 +8,7 @@ from openvins_py.core.config import ConfigError, load_config
 from openvins_py.feat.options import FeatureInitializerOptions
 from openvins_py.update import kernels as kn
 from openvins_py.update import representations as rp
-from openvins_py.update.options import UpdaterOptions
+from openvins_py.update.options import RobustOptions, UpdaterOptions
 from openvins_py.update.updater_helper import UpdateWindow, project_out, unobservable_basis
 from openvins_py.update.updater_msckf import UpdaterMSCKF, chi2_thresholds
 from openvins_py.utils.quat_ops import exp_so3, rot_2_quat
@@ -118,8 +118,9 @@ def _yaw_information_gain(mode, do_fej=True):
     for k, c in enumerate(clones):
         n[c.id:c.id + 6] = N[6 * k:6 * k + 6, 0]
     info0 = n @ np.linalg.solve(st.Cov, n)
-    UpdaterMSCKF(UpdaterOptions(chi2_multipler=1e9, sigma_pix=1.0),
-                 FeatureInitializerOptions()).update(st, feats)
+    # the plain update: no reprojection check or re-test (robust gating is tested elsewhere)
+    UpdaterMSCKF(UpdaterOptions(chi2_multipler=1e9, sigma_pix=1.0), FeatureInitializerOptions(),
+                 RobustOptions(max_reproj_sigma=1e9, retest_mult=0.0)).update(st, feats)
     return n @ np.linalg.solve(st.Cov, n) - info0, info0
 
 
