@@ -64,6 +64,9 @@ class VioManager:
                                                  options.gravity_mag, self.propagator)
                              if options.zupt.try_zupt else None)
         self.last_zupt = False
+        self._last_tracks = {}    # cam_id -> the previous frame's tracks (frozen-camera check)
+        self._frozen_since = {}
+        self.frozen_frames = 0
         self.is_initialized = False
         self.last_timing = {}
         self.frames_processed = 0
@@ -249,6 +252,8 @@ class VioManager:
                 continue
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"non-finite track values at t={t:.9f} for camera {cam_id}")
+            if self._repeats_last_frame(t, cam_id, arr):
+                continue
             ids = arr[:, 0].astype(np.int64)
             uv = np.ascontiguousarray(arr[:, 1:3])
             uv_norm = self.state.cam_intrinsics_cameras[cam_id].undistort(uv)
@@ -266,6 +271,25 @@ class VioManager:
         processed = self._propagate_and_update(t, timing) is not False
         self.last_timing = timing
         return processed
+
+    def _repeats_last_frame(self, t, cam_id, arr):
+        """True when camera ``cam_id``'s tracks ``arr`` are exactly those of its previous frame
+        (a frozen driver re-sending one image: real pixel positions never repeat to the last
+        bit): the frame's tracks are skipped, with one WARNING per frozen stretch."""
+        prev = self._last_tracks.get(cam_id)
+        self._last_tracks[cam_id] = arr
+        same = prev is not None and prev.shape == arr.shape and np.array_equal(prev, arr)
+        if same:
+            if cam_id not in self._frozen_since:
+                self._frozen_since[cam_id] = t
+                log.warning("camera %d: the frame at t=%.6f repeats the previous one exactly "
+                            "(frozen camera?); its tracks are skipped until the images change",
+                            cam_id, t)
+            self.frozen_frames += 1
+        elif cam_id in self._frozen_since:
+            log.warning("camera %d: images change again at t=%.6f (frozen for %.3f s)", cam_id, t,
+                        t - self._frozen_since.pop(cam_id))
+        return same
 
     # ------------------------------------------------------------------ core step
     def _propagate_and_update(self, t, timing):
@@ -379,6 +403,7 @@ class VioManager:
         out = self.monitor.summary()
         out.update({f"msckf_{k}": v for k, v in self.updater_msckf.totals.items()})
         out.update(self.propagator.gap_summary())
+        out["frozen_frames"] = self.frozen_frames
         return out
 
     def imu_time(self):

@@ -49,6 +49,8 @@ CLONE_FLOOR = (0.01, 0.05)
 ESCALATION_UPDATES = 20
 # The frame alone raises an alarm when its median exceeds this many times the threshold.
 CURRENT_FACTOR = 1.25
+# A frame whose median exceeds this many times the threshold is a camera fault, not a drift.
+IMPLAUSIBLE_FACTOR = 15.0
 # Updates whose medians set the run's own consistency level (threshold()).
 BASELINE_UPDATES = 200
 # Below this z (corrections in standard deviations) no group is named.
@@ -66,6 +68,8 @@ class InnovationMonitor:
         self.updates = 0
         self.alarms = []         # dicts: t, median, reject, cause, z
         self._since_alarm = 10 ** 9
+        self._since_implausible = 10 ** 9
+        self.implausible = 0     # frames judged a camera fault (no inflation)
         self._drift = deque()    # per update: (dx of [v, bg, ba] (9,), its covariance (9,9))
         self.last_drift = {}
         self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
@@ -92,6 +96,7 @@ class InnovationMonitor:
             self._counts.popleft()
         self.updates += 1
         self._since_alarm += 1
+        self._since_implausible += 1
         if self.history is not None:
             cur = self._nis[-1]
             self.history.append((self.updates,) + self.window_stats()
@@ -136,9 +141,20 @@ class InnovationMonitor:
         if n < int(self.options.monitor_min_features):
             return False
         thr = self.threshold()
+        now = float(np.median(cur)) if cur.size else 0.0
+        if cur.size >= int(self.options.monitor_min_features) and now > IMPLAUSIBLE_FACTOR * thr:
+            # nearly every feature far off: the camera's measurements, not the state (a frozen
+            # or wrong camera); inflating would let them in. The chi2 gate keeps them out.
+            if self._since_implausible > 10:
+                log.warning("innovation monitor at t=%.3f: the frame's features disagree with the "
+                            "state entirely (median NIS/dof %.0f): a camera fault (frozen or wrong "
+                            "images?), not a state drift; no inflation", self._state_t, now)
+            self._since_implausible = 0
+            self.implausible += 1
+            return False
         # the window, or this frame alone by CURRENT_FACTOR more (an abrupt fault)
         return med > thr or (cur.size >= int(self.options.monitor_min_features)
-                             and float(np.median(cur)) > CURRENT_FACTOR * thr)
+                             and now > CURRENT_FACTOR * thr)
 
     def threshold(self):
         """``monitor_nis_threshold`` times the run's own level: the median of the per-update
@@ -324,5 +340,5 @@ class InnovationMonitor:
         for a in self.alarms:
             causes[a["cause"]] = causes.get(a["cause"], 0) + 1
         return {"enabled": self.enabled, "updates": self.updates, "alarms": len(self.alarms),
-                "causes": causes, "first_alarm_t": self.alarms[0]["t"] if self.alarms else None,
+                "causes": causes, "camera_fault_frames": self.implausible, "first_alarm_t": self.alarms[0]["t"] if self.alarms else None,
                 "last_window_median_nis": med, "last_window_reject_fraction": frac}

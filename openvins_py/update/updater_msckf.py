@@ -18,11 +18,6 @@ def chi2_thresholds(max_dof):
     return np.concatenate([chi2_table(), extra])
 
 
-# When more than this fraction of a frame's tracks fail the reprojection check, the check is
-# dropped for the frame (the state is off, not the tracks).
-REPROJ_MAX_FRACTION = 0.5
-
-
 class UpdaterMSCKF:
     """Uses features that left the window (or span all of it) and are then discarded."""
 
@@ -134,13 +129,9 @@ class UpdaterMSCKF:
         window, H, res, status, chi2, dof, thr = self._gate(state, good, oc)
         counted = status != uk.FEATURE_REPROJ_REJECTED
         reproj = True
-        if np.count_nonzero(~counted) > REPROJ_MAX_FRACTION * len(good):
-            # most tracks do not fit their points: the clone poses are inconsistent (a fault),
-            # not the tracks; the chi2 gate and the monitor judge them instead
-            reproj = False
-            window, H, res, status, chi2, dof, thr = self._gate(state, good, oc, reproj=False)
-            counted = status != uk.FEATURE_REPROJ_REJECTED
         mon = self.monitor
+        if mon is not None:
+            mon._state_t = float(state.timestamp)
         if mon is not None and mon.should_diagnose(chi2[counted], dof[counted]):
             self._diagnose(state, good, oc, chi2[counted], dof[counted], status, reproj)
             window, H, res, status, chi2, dof, thr = self._gate(state, good, oc, reproj=reproj)
@@ -150,7 +141,6 @@ class UpdaterMSCKF:
         stats["chi2_rejected"] = int(np.count_nonzero(rejected))
         stats["used"] = int(np.count_nonzero(status == uk.FEATURE_USED))
         if mon is not None:
-            mon._state_t = state.timestamp
             mon.observe(chi2[counted], dof[counted], stats["used"], stats["chi2_rejected"])
         self._apply(state, window, H, res, oc)
 
