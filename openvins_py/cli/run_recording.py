@@ -32,7 +32,8 @@ def _body(argv, report):
     setup_logging(args.verbose)
     start_run_folder(report, args.out, args.json)
     opts = load_config(args.config, overrides=parse_overrides(args.set))
-    rec = load_recording(args.recording, imu_max_gyro=opts.imu_max_gyro, imu_max_accel=opts.imu_max_accel)
+    rec = load_recording(args.recording, imu_max_gyro=opts.imu_max_gyro, imu_max_accel=opts.imu_max_accel,
+                         imu_max_gap=opts.state.imu_max_gap)
     prepare_recording_options(opts, rec, args.calib)
     save_config(opts, Path(args.out) / "config")
     summary = run_on_recording(opts, rec, args.out, quiet=args.quiet)

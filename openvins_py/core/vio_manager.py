@@ -22,6 +22,8 @@ from ..state.state import State
 from ..state.state_helper import StateHelper
 from ..track import make_tracker
 from ..types import PoseJPL
+from ..update.innovation_monitor import InnovationMonitor
+from ..update.options import RobustOptions
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
 from ..update.updater_zupt import UpdaterZeroVelocity
@@ -79,9 +81,12 @@ class VioManager:
         limit_blas_threads()
         self.state = State(options.state, options.cameras, options.calib_camimu_dt)
         self.propagator = Propagator(options.imu_noises, options.gravity_mag,
-                                     options.state.integration, options.state.do_fej)
+                                     options.state.integration, options.state.do_fej,
+                                     options.state.imu_max_gap)
         self.featdb = FeatureDatabase()
-        self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit)
+        robust = getattr(options, "robust", None) or RobustOptions()
+        self.monitor = InnovationMonitor(robust)
+        self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit, robust, self.monitor)
         self.updater_slam = UpdaterSLAM(options.slam, options.featinit, options.aruco,
                                         options.tracker.use_aruco)
         self.startup_time = None  # first clone time: SLAM features wait dt_slam_delay after it
@@ -90,6 +95,9 @@ class VioManager:
                                                  options.gravity_mag, self.propagator)
                              if options.zupt.try_zupt else None)
         self.last_zupt = False
+        self._last_tracks = {}    # cam_id -> the previous frame's tracks (frozen-camera check)
+        self._frozen_since = {}
+        self.frozen_frames = 0
         self.is_initialized = False
         self.last_timing = {}
         self.frames_processed = 0
@@ -277,6 +285,8 @@ class VioManager:
                 continue
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"non-finite track values at t={t:.9f} for camera {cam_id}")
+            if self._repeats_last_frame(t, cam_id, arr):
+                continue
             ids = arr[:, 0].astype(np.int64)
             uv = np.ascontiguousarray(arr[:, 1:3])
             uv_norm = self.state.cam_intrinsics_cameras[cam_id].undistort(uv)
@@ -368,6 +378,25 @@ class VioManager:
         self.last_timing = timing
         return processed
 
+    def _repeats_last_frame(self, t, cam_id, arr):
+        """True when camera ``cam_id``'s tracks ``arr`` are exactly those of its previous frame
+        (a frozen driver re-sending one image: real pixel positions never repeat to the last
+        bit): the frame's tracks are skipped, with one WARNING per frozen stretch."""
+        prev = self._last_tracks.get(cam_id)
+        self._last_tracks[cam_id] = arr
+        same = prev is not None and prev.shape == arr.shape and np.array_equal(prev, arr)
+        if same:
+            if cam_id not in self._frozen_since:
+                self._frozen_since[cam_id] = t
+                log.warning("camera %d: the frame at t=%.6f repeats the previous one exactly "
+                            "(frozen camera?); its tracks are skipped until the images change",
+                            cam_id, t)
+            self.frozen_frames += 1
+        elif cam_id in self._frozen_since:
+            log.warning("camera %d: images change again at t=%.6f (frozen for %.3f s)", cam_id, t,
+                        t - self._frozen_since.pop(cam_id))
+        return same
+
     # ------------------------------------------------------------------ core step
     def _propagate_and_update(self, t, timing):
         st = self.state
@@ -425,6 +454,7 @@ class VioManager:
         batch = max(1, st.options.max_slam_in_update)
         for i in range(0, len(feats_slam_update), batch):
             self.updater_slam.update(st, feats_slam_update[i:i + batch])
+            self.monitor.observe_counts(self.updater_slam.last_stats)
         timing["slam_update"] = t_slam + time.perf_counter() - t0
         t0 = time.perf_counter()
         self.updater_slam.delayed_init(st, feats_slam_new)
@@ -474,6 +504,14 @@ class VioManager:
         return [f for f in feats_marg if f.featid not in new_ids], new
 
     # ------------------------------------------------------------------ outputs
+    def fault_summary(self):
+        """The innovation monitor's and the robust gating's counts (run summary)."""
+        out = self.monitor.summary()
+        out.update({f"msckf_{k}": v for k, v in self.updater_msckf.totals.items()})
+        out.update(self.propagator.gap_summary())
+        out["frozen_frames"] = self.frozen_frames
+        return out
+
     def imu_time(self):
         return self.state.timestamp + self.state.calib_dt_CAMtoIMU.value[0]
 

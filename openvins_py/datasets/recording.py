@@ -32,6 +32,7 @@ import yaml
 from ..utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, camera_problem, imu_reading_problem
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..utils.sensor_calib import CameraCalib
+from .imu_gaps import IMU_GAP_PERIODS, IMU_MAX_GAP, check_imu_gaps
 
 log = logging.getLogger("openvins_py")
 
@@ -357,20 +358,16 @@ def _check_increasing(path, ns, lines, strict=True):
                              f"(previous {int(ns[r - 1])} at line {lines[r - 1]})")
 
 
-IMU_GAP_FACTOR = 5.0  # an IMU gap longer than this many median periods is an error
+IMU_GAP_FACTOR = IMU_GAP_PERIODS  # a step longer than this many median periods is a gap
 
 
-def _check_imu_gaps(path, ns, lines, factor=IMU_GAP_FACTOR):
+def _check_imu_gaps(path, ns, lines, max_gap_s=IMU_MAX_GAP):
+    """Gaps over ``max_gap_s`` are refused (file, line, time), shorter ones logged
+    (:func:`~openvins_py.datasets.imu_gaps.check_imu_gaps`, the median period as nominal)."""
     d = np.diff(ns)
     if d.size == 0:
-        return
-    limit = factor * float(np.median(d))
-    bad = d > limit
-    if np.any(bad):
-        r = int(np.argmax(bad)) + 1
-        raise RecordingError(f"{path}:{lines[r]}: IMU gap of {d[r - 1] * 1e-9:.4f} s before this "
-                             f"reading (more than {factor:g} times the median period "
-                             f"{np.median(d) * 1e-9:.4f} s)")
+        return []
+    return check_imu_gaps(path, ns, lines, float(np.median(d)) * 1e-9, max_gap_s, RecordingError)
 
 
 # A tracked pixel lies inside its image. The margin (a fraction of the image size) allows the
@@ -451,11 +448,13 @@ def trim_to_imu(path, tracks, imu_ns, timeshift_cam_imu):
     return out
 
 
-def load_recording(directory, imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL):
+def load_recording(directory, imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL,
+                   imu_max_gap=IMU_MAX_GAP):
     """Read and validate a recording folder written by :func:`write_recording`.
 
     IMU readings beyond ``imu_max_gyro`` [rad/s] / ``imu_max_accel`` [m/s^2] on any axis are
-    refused (file and line). Frames outside the IMU readings are dropped with a WARNING
+    refused (file and line). IMU gaps up to ``imu_max_gap`` seconds are accepted with a
+    WARNING, longer ones refused. Frames outside the IMU readings are dropped with a WARNING
     (:func:`trim_to_imu`)."""
     d = Path(directory)
     if not d.is_dir():
@@ -468,7 +467,7 @@ def load_recording(directory, imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAU
     if bad is not None:
         raise RecordingError(f"{d / 'imu.csv'}:{lines[bad[0]]}: {bad[1]}")
     _check_increasing(d / "imu.csv", imu_ns, lines)
-    _check_imu_gaps(d / "imu.csv", imu_ns, lines)
+    _check_imu_gaps(d / "imu.csv", imu_ns, lines, imu_max_gap)
 
     track_files = sorted(d.glob("tracks_cam*.csv"), key=lambda p: p.name)
     cam_ids = []

@@ -56,7 +56,7 @@ def open_euroc(root, opts):
     n = num_used_cameras(opts)
     cls = TumViDataset if is_tumvi(root) else EurocDataset
     ds = cls(root, cameras=list(range(n)), imu_max_gyro=opts.imu_max_gyro,
-             imu_max_accel=opts.imu_max_accel)
+             imu_max_accel=opts.imu_max_accel, imu_max_gap=opts.state.imu_max_gap)
     for c in range(n):
         have, want = tuple(ds.cameras[c].resolution), tuple(int(v) for v in opts.cameras[c].resolution)
         if have != want:

@@ -224,6 +224,9 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                             uncovered[-1], last_imu_t)
                 summary.extra["frames_without_imu"] = len(uncovered)
         except Exception as exc:  # keep what was estimated; report and let the caller decide
+            if isinstance(exc.__context__, KeyboardInterrupt):
+                # SIGINT inside a compiled kernel comes out as a SystemError: still an interrupt
+                raise exc.__context__ from None
             summary.error = f"{type(exc).__name__}: {exc}"
             log.error("run stopped at an error: %s", summary.error)
         finally:
@@ -251,5 +254,10 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     if nees_pos:
         summary.nees_pos = float(np.mean(nees_pos))
         summary.nees_ori = float(np.mean(nees_ori))
+    summary.extra["monitor"] = mon = vio.fault_summary()
+    if mon["alarms"] or mon["imu_gaps"]:
+        log.warning("faults during the run: %d innovation-monitor alarm(s) %s, %d IMU gap(s) "
+                    "propagated through (longest %.3f s)", mon["alarms"], mon["causes"] or "",
+                    mon["imu_gaps"], mon["imu_gap_max_s"])
     summary.extra["vio"] = vio
     return summary

@@ -1,4 +1,5 @@
 """IMU propagation of the state mean and covariance (discrete / RK4 / analytical, FEJ)."""
+import logging
 import math
 import warnings
 from collections import namedtuple
@@ -9,6 +10,8 @@ from ..utils.sensor_calib import ImuNoises
 from . import kernels
 from .options import INTEGRATION_METHODS
 from .state_helper import StateHelper
+
+log = logging.getLogger("openvins_py")
 
 ImuData = namedtuple("ImuData", ["t", "wm", "am"])
 ImuData.__doc__ = "IMU readings: times (N,), gyroscope (N,3) and accelerometer (N,3)."
@@ -65,12 +68,29 @@ def select_imu_readings(imu_data, t0, t1, warn=True):
                    np.ascontiguousarray(a_sel[keep]))
 
 
-# Readings further apart than this many periods of the IMU update_rate are a gap (an error).
+# Readings further apart than this many periods of the IMU update_rate are a gap: propagated
+# through with inflated noise up to imu_max_gap seconds, an error beyond.
 IMU_GAP_PERIODS = 5.0
+IMU_MAX_GAP = 0.5
+# Readings on each side of a gap whose spread sets the inflated noise [s].
+GAP_NOISE_SPAN = 0.5
+
+
+def _trend_spread(t, x):
+    """Largest per-axis std of ``x (N,3)`` about its least-squares line in ``t`` (0 if N < 3)."""
+    if t.shape[0] < 3:
+        return 0.0
+    A = np.column_stack([np.ones_like(t), t - t.mean()])
+    coef, *_ = np.linalg.lstsq(A, x, rcond=None)
+    return float(np.max(np.std(x - A @ coef, axis=0)))
 
 
 class ImuGapError(ValueError):
-    """Missing IMU data inside a propagation interval."""
+    """Missing IMU data inside a propagation interval (longer than ``imu_max_gap``)."""
+
+
+class ImuEndedError(ValueError):
+    """The IMU data ends before the time to propagate to (not a gap: the IMU stopped)."""
 
 
 class Propagator:
@@ -82,7 +102,12 @@ class Propagator:
     ``state.timestamp + last_prop_time_offset``.
     """
 
-    def __init__(self, noises=None, gravity_mag=9.81, integration="rk4", do_fej=True):
+    def __init__(self, noises=None, gravity_mag=9.81, integration="rk4", do_fej=True,
+                 imu_max_gap=IMU_MAX_GAP):
+        if not (np.isfinite(imu_max_gap) and imu_max_gap >= 0):
+            raise ValueError(f"Propagator: imu_max_gap must be >= 0, got {imu_max_gap}")
+        self.imu_max_gap = float(imu_max_gap)
+        self.gaps = []  # (t_start, length) of the gaps propagated through
         self.noises = noises if noises is not None else ImuNoises()
         if integration not in INTEGRATION_METHODS:
             raise ValueError(f"Propagator: integration {integration!r} not in {INTEGRATION_METHODS}")
@@ -205,18 +230,91 @@ class Propagator:
                              f"to {timestamp}")
         return state.timestamp + t_off_old, timestamp + t_off_new, t_off_new
 
-    def _check_gaps(self, ts):
-        """Raise :class:`ImuGapError` if readings of the interval are further apart than
-        ``IMU_GAP_PERIODS`` periods of the Kalibr ``update_rate``."""
+    def _gap_limit(self, ts):
         rate = float(self.noises.update_rate)
-        if ts.shape[0] < 2 or not rate > 0:
-            return
+        if rate > 0:
+            return IMU_GAP_PERIODS / rate
+        return IMU_GAP_PERIODS * float(np.median(np.diff(ts))) if ts.shape[0] > 2 else np.inf
+
+    def _check_ended(self, t_end):
+        """Raise :class:`ImuEndedError` when the buffer ends before ``t_end`` by more than
+        ``IMU_GAP_PERIODS`` periods (the IMU stopped: not a gap)."""
+        buf = self._t[self._start:self._end]
+        if buf.shape[0] and t_end - buf[-1] > self._gap_limit(buf):
+            raise ImuEndedError(f"propagate: the IMU data ends at t={buf[-1]:.6f}, "
+                                f"{t_end - buf[-1]:.4f} s before the time to propagate to "
+                                f"(t={t_end:.6f}): the IMU stopped early")
+
+    def _check_gaps(self, ts):
+        """The steps of ``ts`` longer than ``IMU_GAP_PERIODS`` periods of the Kalibr
+        ``update_rate``, as a list of indices ``k`` (gap between ``ts[k]`` and ``ts[k+1]``).
+        Raises :class:`ImuGapError` for a gap longer than ``imu_max_gap``."""
+        if ts.shape[0] < 2:
+            return []
+        limit = self._gap_limit(ts)
         d = np.diff(ts)
-        k = int(np.argmax(d))
-        if d[k] > IMU_GAP_PERIODS / rate:
-            raise ImuGapError(f"propagate: IMU gap of {d[k]:.4f} s between t={ts[k]:.6f} and "
-                              f"t={ts[k + 1]:.6f} (more than {IMU_GAP_PERIODS:g} periods of the "
-                              f"IMU update_rate {rate:g} Hz of kalibr_imu_chain.yaml)")
+        gaps = np.flatnonzero(d > limit)
+        if gaps.size == 0:
+            return []
+        for k in gaps.tolist():
+            a, b = self._buffer_gap(ts, k)
+            if b - a > self.imu_max_gap:
+                raise ImuGapError(f"propagate: IMU gap of {b - a:.4f} s between t={a:.6f} and "
+                                  f"t={b:.6f} (longer than imu_max_gap {self.imu_max_gap:g} s; "
+                                  f"IMU update_rate {float(self.noises.update_rate):g} Hz)")
+        return gaps.tolist()
+
+    def _buffer_gap(self, ts, k):
+        """``(a, b)``: the buffered readings around the step ``ts[k] .. ts[k+1]`` (the whole
+        gap, of which a propagation interval may cover a part)."""
+        buf_t = self._t[self._start:self._end]
+        j = int(np.searchsorted(buf_t, ts[k + 1] - 1e-9))
+        j = min(max(j, 1), buf_t.shape[0] - 1)
+        return float(buf_t[j - 1]), float(buf_t[j])
+
+    def _gap_noise(self, state, ts, gaps):
+        """Inflate the IMU covariance for the gaps ``gaps`` of ``ts`` (one WARNING per gap).
+
+        A gap seen for the first time (the buffer holds the reading after it: frames wait for
+        it) gets its whole noise at once, whatever part of it this interval covers, so the
+        updates between the intervals across it see the inflated covariance already. Over a
+        gap of length ``T`` the unmeasured angular rate and acceleration are modelled as
+        white noise of intensity ``s^2 T`` (``s``: the spread about a straight line, largest
+        std per axis, of the readings within ``GAP_NOISE_SPAN`` s around the gap: what the
+        linear interpolation across the gap misses), so that the velocity std grows
+        to ``s_a T``: ``sigma_th = s_w T`` and ``[p, v]`` per axis with covariance
+        ``s_a^2 [[T^4/3, T^3/2], [T^3/2, T^2]]`` (full rank: the interpolation error inside the
+        gap is not a constant offset; PSD blocks are added, ``P`` stays PSD)."""
+        buf_t = self._t[self._start:self._end]
+        i0 = state.imu.id
+        for k in gaps:
+            a, b = self._buffer_gap(ts, k)
+            if any(abs(g[0] - a) < 1e-9 for g in self.gaps):
+                continue
+            T = b - a
+            lo = int(np.searchsorted(buf_t, a - GAP_NOISE_SPAN))
+            hi = int(np.searchsorted(buf_t, b + GAP_NOISE_SPAN, side="right"))
+            t_near = buf_t[lo:hi]
+            s_w = max(_trend_spread(t_near, self._w[self._start + lo:self._start + hi]),
+                      10 * self.noises.sigma_w)
+            s_a = max(_trend_spread(t_near, self._a[self._start + lo:self._start + hi]),
+                      10 * self.noises.sigma_a)
+            C = state.Cov
+            C[i0:i0 + 3, i0:i0 + 3] += (s_w * T) ** 2 * np.eye(3)
+            pv = s_a ** 2 * np.array([[T ** 4 / 3, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
+            for r, rr in ((0, 3), (1, 6)):
+                for c, cc in ((0, 3), (1, 6)):
+                    C[i0 + rr:i0 + rr + 3, i0 + cc:i0 + cc + 3] += pv[r, c] * np.eye(3)
+            log.warning("IMU gap of %.4f s from t=%.6f (IMU clock): propagated through with "
+                        "inflated noise (orientation +%.4f rad, velocity +%.3f m/s, position "
+                        "+%.3f m std; imu_max_gap %g s)", T, a, s_w * T, s_a * T,
+                        s_a * T * T / np.sqrt(3.0), self.imu_max_gap)
+            self.gaps.append((a, T))
+
+    def gap_summary(self):
+        """``{"imu_gaps": count, "imu_gap_max_s": longest}`` of the gaps propagated through."""
+        return {"imu_gaps": len(self.gaps),
+                "imu_gap_max_s": max((T for _, T in self.gaps), default=0.0)}
 
     def propagate(self, state, timestamp):
         """Propagate the state (mean and covariance) to camera-clock time ``timestamp``
@@ -225,13 +323,16 @@ class Propagator:
         if not t1 > t0:
             raise ValueError(f"propagate: IMU-clock interval [{t0}, {t1}] is empty (time "
                              "offset change larger than the frame interval)")
+        self._check_ended(t1)
         data = select_imu_readings(self.imu_data, t0, t1)
-        self._check_gaps(data.t)
+        gaps = self._check_gaps(data.t)
         imu = state.imu
         x_new, Phi, Qd = kernels.propagate_imu_interval(
             imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
             self.do_fej, self.noise_vector)
         kernels.apply_imu_propagation(state.Cov, imu.id, Phi, Qd)
+        if gaps:
+            self._gap_noise(state, data.t, gaps)
         imu.set_value(x_new)
         imu.set_fej(x_new)
         state.timestamp = float(timestamp)

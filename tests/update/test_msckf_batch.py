@@ -12,7 +12,7 @@ from openvins_py.feat.options import FeatureInitializerOptions
 from openvins_py.state import State, StateHelper
 from openvins_py.state.options import StateOptions
 from openvins_py.update import kernels as kn
-from openvins_py.update.options import UpdaterOptions
+from openvins_py.update.options import RobustOptions, UpdaterOptions
 from openvins_py.update.updater_helper import UpdateWindow
 from openvins_py.update.updater_msckf import UpdaterMSCKF
 from openvins_py.utils.quat_ops import rot_2_quat
@@ -179,7 +179,8 @@ def test_msckf_update_matches_dense_numpy_ekf(rep, calib):
     options = UpdaterOptions(chi2_multipler=1.0, sigma_pix=1.0)
     featinit = FeatureInitializerOptions()
     used, rejected, dx_ref, P_ref = _dense_reference_update(st_ref, feats_ref, options, featinit)
-    up = UpdaterMSCKF(options, featinit)
+    # the plain update (OpenVINS's gate): no reprojection check or re-test
+    up = UpdaterMSCKF(options, featinit, RobustOptions(max_reproj_sigma=1e9, retest_mult=0.0))
     up.update(st, feats)
     assert up.last_stats["used"] == len(used) and up.last_stats["chi2_rejected"] == len(rejected)
     assert rejected == [200] and len(used) >= 8

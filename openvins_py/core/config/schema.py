@@ -31,6 +31,7 @@ _CONSUMERS = {
     "aruco": "update/updater_slam.py (ArUco tags)",
     "featinit": "feat/feature_initializer.py",
     "sim": "sim/simulator.py",
+    "robust": "update/innovation_monitor.py, update/updater_msckf.py",
 }
 
 
@@ -118,6 +119,33 @@ KEYS = (
        "largest credible specific force on any axis [m/s^2]; an IMU reading beyond it (or not finite) is "
        "refused with its file and line (160 m/s^2 = 16 g covers consumer and tactical IMUs)",
        consumer=_LOADERS),
+    # fault handling (docs/faults.md)
+    _k("imu_max_gap", "state.imu_max_gap", "float", ge(0, 60.0), "faults",
+       "longest IMU gap [s] propagated through (WARNING, inflated noise); a longer one is refused "
+       "with its file, line and time", consumer="state/propagator.py, " + _LOADERS),
+    _k("monitor_enabled", "robust.monitor_enabled", "bool", None, "faults",
+       "innovation-consistency monitor: detects a filter drifting from its measurements, names the "
+       "likely cause, inflates the covariance"),
+    _k("monitor_window", "robust.monitor_window", "int", ge(1, 1000), "faults",
+       "updates in the monitor's NIS window"),
+    _k("monitor_nis_threshold", "robust.monitor_nis_threshold", "float", gt(1.0, 100.0), "faults",
+       "alarm when the window's median chi2/dof exceeds this times the run's own level"),
+    _k("monitor_min_features", "robust.monitor_min_features", "int", ge(1), "faults",
+       "features the NIS window needs before it judges"),
+    _k("monitor_cooldown", "robust.monitor_cooldown", "int", ge(0), "faults",
+       "updates after an alarm before the next"),
+    _k("monitor_inflation", "robust.monitor_inflation", "float", ge(0, 1000.0), "faults",
+       "k of the k dx dx^T covariance inflation on an alarm"),
+    _k("monitor_drift_window", "robust.monitor_drift_window", "int", ge(2, 10000), "faults",
+       "updates whose bias/velocity corrections the drift test sums"),
+    _k("monitor_drift_threshold", "robust.monitor_drift_threshold", "float", _POS, "faults",
+       "chi2 (3 dof) of the summed corrections that raises the drift alarm"),
+    _k("up_msckf_max_reproj_sigma", "robust.max_reproj_sigma", "float", _POS, "faults",
+       "a track whose largest reprojection residual through its triangulated point exceeds this "
+       "many up_msckf_sigma_px is refused before the chi2 gate (a large value: off)"),
+    _k("up_msckf_retest_mult", "robust.retest_mult", "float", _NONNEG, "faults",
+       "chi2-rejected MSCKF features below this multiple of their threshold are re-tested after "
+       "the update (0: off)"),
     # priors of the calibration states
     _k("prior_std_ext_ori", "state.prior_std_ext_ori", "float", gt(0, 3.2), "priors",
        "initial std of the camera-IMU rotation [rad]"),
