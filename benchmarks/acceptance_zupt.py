@@ -1,32 +1,48 @@
-"""Acceptance benchmark of the zero-velocity update on ``udel_gore_zupt.txt``.
+"""Acceptance benchmark of the zero-velocity update on ``udel_gore_zupt.txt`` (issue 17 item 4).
 
-    .venv/bin/python benchmarks/acceptance_zupt.py [--data DIR] [--duration S]
-        [--variants off,seed,ours-ekf,ours] [--seed N]
+    python benchmarks/acceptance_zupt.py [--seeds 1 2] [--variants ekf,hold] [--case slam]
+        [--duration S] [--data DIR] [--set KEY=VALUE ...]
 
-Simulates the trajectory with the rpng_sim config (mono, no online calibration, no SLAM,
-``max_msckf_in_update=40``) and runs the estimator with ZUPT off, with the seed's synthetic
-measurement only (``seed``: OpenVINS's ZUPT, no velocity constraint, mean not propagated) and
-with ours (synthetic measurement + ``v_IinG = 0``, onset test, pose held as Schmidt consider
-states; ``ours-ekf``: the same measurements with IMU propagation and a plain EKF update). The
-true stationary stretches come from the ground-truth speed (< ``--still-speed`` m/s for over
-1 s). Per stretch it prints how far the estimated position moves over it (end minus start, and the largest excursion from the start), and for the ZUPT runs
-how often the IMU-based detection (chi2 and speed checks) agrees with the truth per frame.
-OpenVINS C++ moved 2.8-4.4 cm per stretch with ZUPT on and 2.9-6.3 cm with it off.
+Case ``slam`` (default, the issue's): the workspace ``rpng_sim`` config, mono (cam0), calibration
+off, ``max_slam 50`` (``ANCHORED_MSCKF_INVERSE_DEPTH``), ``max_msckf_in_update 40``, ZUPT as the
+config sets it (``zupt_chi2_multipler 1``, ``zupt_max_velocity 0.1``, ``zupt_noise_multiplier
+1``, ``zupt_max_disparity 0``); ``msckf``: the same with ``max_slam 0``. Started from the true
+state. Variants:
+
+- ``ekf``: ``zupt_mode ekf`` (the default): plain EKF update of the whole state;
+- ``hold``: ``zupt_mode hold``: the pose held as Schmidt consider states while at rest;
+- ``seed``: OpenVINS's ZUPT (synthetic measurement only, no velocity constraint, no velocity
+  chi2 test, no onset test, mean not propagated, plain EKF update);
+- ``off``: no ZUPT.
+
+Per seed and variant: ATE (SE(3)-aligned position RMSE, as ``run_simulation.py``), NEES, and
+per true stationary stretch (true speed < ``--still-speed`` for over 1 s) how far the estimated
+position moves: ``held`` = largest move after the first ZUPT frame of the stretch (the drift
+while the ZUPT holds it), ``max`` = largest move from the stretch's first frame (includes the
+one-off correction when the stop is first seen). Detection against the truth per frame.
+Pass (issue 17 item 4): mean ATE of ``ekf`` over the seeds <= 1.0 x OpenVINS's 0.032 m and every
+stretch's ``held`` < 1 cm. OpenVINS C++ moved 2.8-4.4 cm per stretch with ZUPT on.
 """
 import argparse
+import copy
 import sys
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 DATA = REPO.parent / "shared" / "data"
-OVERRIDES = {"max_cameras": 1, "use_stereo": False, "calib_cam_extrinsics": False,
+CASES = {
+    "slam": {"max_cameras": 1, "use_stereo": False, "calib_cam_extrinsics": False,
              "calib_cam_intrinsics": False, "calib_cam_timeoffset": False,
-             "calib_imu_intrinsics": False, "calib_imu_g_sensitivity": False, "max_slam": 0,
-             "max_msckf_in_update": 40}
+             "calib_imu_intrinsics": False, "calib_imu_g_sensitivity": False, "max_slam": 50,
+             "feat_rep_slam": "ANCHORED_MSCKF_INVERSE_DEPTH", "max_msckf_in_update": 40},
+}
+CASES["msckf"] = dict(CASES["slam"], max_slam=0)
+OPENVINS_ATE = 0.032  # m, udel_gore_zupt mono 50 SLAM ZUPT on, seeds 1-2 (issue 17)
+DRIFT_MAX = 0.01  # m per stretch after the first ZUPT frame
 
 
 def true_stretches(sim, still_speed, min_len=1.0):
@@ -48,52 +64,58 @@ def true_stretches(sim, still_speed, min_len=1.0):
     return out, t, speed
 
 
-def run_variant(est_opts, sim, variant):
-    """Run one variant; per-frame arrays ``t`` (true IMU time), ``p`` (estimated position),
-    ``zupt`` (ZUPT applied), ``imu_det`` (IMU detector said rest; -1 when not evaluated)."""
-    from openvins_py.runs.streams import simulation_stream
-    from openvins_py.core.vio_manager import VioManager
-    import copy
-
-    opts = copy.deepcopy(est_opts)
+def configure_variant(opts, vio_factory, variant):
+    """Options and a VioManager for ``variant``."""
+    opts = copy.deepcopy(opts)
     opts.zupt.try_zupt = variant != "off"
-    vio = VioManager(opts)
+    if variant in ("ekf", "hold"):
+        opts.zupt.zupt_mode = variant
+    vio = vio_factory(opts)
     if variant == "seed":
-        # OpenVINS's ZUPT: synthetic measurement only, mean not propagated, plain EKF update
         u = vio.updater_zupt
         u.velocity_sigma, u.onset, u.consider, u.propagation = None, False, None, "static"
-    elif variant == "ours-ekf":
-        # ours without holding the pose: IMU propagation, plain EKF update, no onset test
-        u = vio.updater_zupt
-        u.onset, u.consider, u.propagation = False, None, "imu"
-    vio.initialize_with_gt(sim.get_state(float(sim.imu_times[0])))
+        u.velocity_test = False
+    return opts, vio
+
+
+def run_variant(est_opts, sim, variant, out_dir):
+    """One run: the run summary (ATE, NEES as ``run_simulation.py``) and per-frame arrays ``t``
+    (true IMU time), ``p`` (estimated position), ``zupt`` (ZUPT applied), ``det`` (the IMU
+    detector said rest; -1 when not evaluated)."""
+    from openvins_py.core.vio_manager import VioManager
+    from openvins_py.runs.run_loop import run_stream
+    from openvins_py.runs.streams import ns_time, simulation_stream
+
+    opts, vio = configure_variant(est_opts, VioManager, variant)
     rows = []
-    wall0 = time.perf_counter()
-    for msg in simulation_stream(sim, opts.calib_camimu_dt):
-        if msg[0] == "imu":
-            vio.feed_measurement_imu(msg[1], msg[2], msg[3])
-            continue
-        _, t_cam, cam_ids, feats = msg
-        if not vio.feed_measurement_simulation(t_cam, cam_ids, feats):
-            continue
-        det = -1
-        upd = vio.updater_zupt
-        if upd is not None and upd.last_decision.timestamp == t_cam and not upd.last_decision.skipped:
-            d = upd.last_decision
-            det = int(d.imu_passed and d.velocity_passed)
-        t_true = t_cam + sim.true_calib_dt
-        rows.append((t_true, *vio.state.imu.value[4:7], vio.last_zupt, det,
-                     *sim.get_state(t_true)[5:8]))
-    wall = time.perf_counter() - wall0
+    feed = vio.feed_measurement_simulation
+
+    def recording_feed(t_cam, cam_ids, feats):
+        ok = feed(t_cam, cam_ids, feats)
+        if ok:
+            det = -1
+            u = vio.updater_zupt
+            if u is not None and u.last_decision.timestamp == t_cam and not u.last_decision.skipped:
+                d = u.last_decision
+                det = int((d.imu_passed or d.disparity_passed) and d.velocity_passed)
+            rows.append((t_cam + sim.true_calib_dt, *vio.state.imu.value[4:7], vio.last_zupt, det))
+        return ok
+
+    vio.feed_measurement_simulation = recording_feed
+    init_state = sim.get_state(float(sim.imu_times[0]))
+    init_state[0] = float(ns_time(sim.imu_times[0]))
+    summary = run_stream(opts, simulation_stream(sim, opts.calib_camimu_dt), sim.get_state,
+                         (sim.true_calib_dt, sim.true_cameras), str(out_dir),
+                         init_state=init_state, vio=vio)
     R = np.array(rows)
-    return {"t": R[:, 0], "p": R[:, 1:4], "zupt": R[:, 4].astype(bool), "det": R[:, 5].astype(int),
-            "p_true": R[:, 6:9], "wall": wall, "frames": len(R)}
+    p_true = sim.get_states(R[:, 0])[:, 5:8]
+    return summary, {"t": R[:, 0], "p": R[:, 1:4], "zupt": R[:, 4].astype(bool),
+                     "det": R[:, 5].astype(int), "p_true": p_true, "frames": len(R)}
 
 
 def stretch_drift(run, t0, t1):
-    """Over the frames in [t0, t1]: ``(end - start, max excursion from the start, max excursion
-    from the first ZUPT frame ("held"), |error| at start, |error| at end)`` of the estimated
-    position (m)."""
+    """Over the frames in [t0, t1]: ``(end - start, max move from the start, max move after the
+    first ZUPT frame ("held"), |error| at start, |error| at end)`` of the estimated position."""
     k = np.nonzero((run["t"] >= t0) & (run["t"] <= t1))[0]
     if k.size < 2:
         return (float("nan"),) * 5
@@ -106,13 +128,32 @@ def stretch_drift(run, t0, t1):
             held, float(err[0]), float(err[-1]))
 
 
+def detection(run, t_imu, speed, still_speed):
+    """``(true positives, true rest frames, false detections, moving frames)`` per frame; a frame
+    is truly at rest when the true speed stays below ``still_speed`` since the previous one."""
+    ev = run["det"] >= 0
+    truth = np.zeros(run["frames"], dtype=bool)
+    for k in range(run["frames"]):
+        t_prev = run["t"][k - 1] if k > 0 else run["t"][k] - 0.1
+        sel = (t_imu >= t_prev) & (t_imu <= run["t"][k])
+        truth[k] = bool(sel.any() and np.all(speed[sel] < still_speed))
+    det = run["det"] == 1
+    return (int(np.sum(det & truth & ev)), int(np.sum(truth & ev)), int(np.sum(det & ~truth & ev)),
+            int(np.sum(~truth & ev)))
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DATA), help="workspace data folder")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="measurement seeds")
+    ap.add_argument("--variants", default="ekf,hold")
+    ap.add_argument("--case", default="slam", choices=sorted(CASES))
     ap.add_argument("--duration", type=float, default=None, help="simulate only this many seconds")
-    ap.add_argument("--variants", default="off,seed,ours-ekf,ours")
-    ap.add_argument("--seed", type=int, default=None, help="measurement seed")
     ap.add_argument("--still-speed", type=float, default=1e-3, help="true rest speed [m/s]")
+    ap.add_argument("--out", default=None, help="keep the run folders here")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="extra config override (repeatable)")
     args = ap.parse_args(argv)
     data = Path(args.data)
     config = data / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
@@ -120,63 +161,67 @@ def main(argv=None):
     if not (config.exists() and traj.exists()):
         print(f"acceptance_zupt: missing {config} or {traj}", file=sys.stderr)
         return 2
+    variants = args.variants.split(",")
+    bad = [v for v in variants if v not in ("ekf", "hold", "seed", "off")]
+    if bad:
+        print(f"acceptance_zupt: --variants: unknown {bad} (ekf, hold, seed, off)", file=sys.stderr)
+        return 2
+    import tempfile
+    from openvins_py.cli.common import parse_overrides
     from openvins_py.cli.run_simulation import build_simulation
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        est_opts, sim = build_simulation(config, traj, args.seed, args.duration, dict(OVERRIDES))
-    print(f"# config {config} --set " + " --set ".join(f"{k}={v}" for k, v in OVERRIDES.items())
-          + " (+ try_zupt per variant)")
-    print(f"# zupt options: {est_opts.zupt}")
-    stretches, t_imu, speed = true_stretches(sim, args.still_speed)
+    root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_zupt_"))
+    overrides = dict(CASES[args.case], try_zupt=True, **parse_overrides(args.set))
+    print(f"# {config} --traj {traj.name} " + " ".join(f"--set {k}={v}" for k, v in overrides.items())
+          + " (zupt per variant); outputs in " + str(root), flush=True)
     t_first = float(np.loadtxt(traj, comments="#")[0, 0])
-    runs = {}
-    for v in args.variants.split(","):
-        runs[v] = run_variant(est_opts, sim, v)
-        r = runs[v]
-        print(f"# {v}: {r['frames']} frames, {r['wall']:.0f} s ({1e3 * r['wall'] / r['frames']:.1f} "
-              f"ms/frame), {int(r['zupt'].sum())} ZUPT frames")
-
-    print("\nper stretch, in cm: end = |p(end) - p(start)|, max = largest |p - p(start)|, held ="
-          " largest move after the first ZUPT frame, err = |p - p_true| at start > end")
-    print("stretch  t0-t1 [s from traj start]  len [s] | " + " | ".join(
-        f"{v:>4s}: end   max  held  err" for v in runs))
-    worst = {v: [0.0, float("nan")] for v in runs}
-    for i, (t0, t1) in enumerate(stretches):
-        cells = []
-        for v, r in runs.items():
-            end, mx, held, e0, e1 = stretch_drift(r, t0, t1)
-            worst[v][0] = max(worst[v][0], mx)
-            worst[v][1] = np.nanmax([worst[v][1], held]) if np.isfinite(held) else worst[v][1]
-            cells.append(f"{100 * end:5.2f} {100 * mx:5.2f} {100 * held:5.2f} "
-                         f"{100 * e0:4.1f}>{100 * e1:4.1f}")
-        print(f"{i + 1:6d}  {t0 - t_first:7.2f}-{t1 - t_first:7.2f}          {t1 - t0:5.2f} | "
-              + " | ".join(cells))
-    print("worst max / held [cm]: " + ", ".join(f"{v} {100 * w[0]:.2f} / {100 * w[1]:.2f}"
-                                                 for v, w in worst.items()))
-
-    for v, r in runs.items():
-        if v == "off":
-            continue
-        ev = r["det"] >= 0
-        # truth label per frame: at rest over the whole interval since the previous frame
-        truth = np.zeros(r["frames"], dtype=bool)
-        for k in range(r["frames"]):
-            t_prev = r["t"][k - 1] if k > 0 else r["t"][k] - 0.1
-            sel = (t_imu >= t_prev) & (t_imu <= r["t"][k])
-            truth[k] = bool(sel.any() and np.all(speed[sel] < args.still_speed))
-        det = r["det"] == 1
-        e = np.linalg.norm(r["p"] - r["p_true"], axis=1)
-        agree = np.mean(det[ev] == truth[ev]) if ev.any() else float("nan")
-        tp = np.sum(det & truth & ev)
-        print(f"{v}: IMU detection agrees with truth in {100 * agree:.1f} % of {int(ev.sum())} "
-              f"frames; at-rest frames detected {tp}/{int(np.sum(truth & ev))}, false detections "
-              f"{int(np.sum(det & ~truth & ev))}/{int(np.sum(~truth & ev))}")
-    for v, r in runs.items():
-        e = np.linalg.norm(r["p"] - r["p_true"], axis=1)
-        print(f"{v}: position error RMSE {100 * np.sqrt(np.mean(e ** 2)):.1f} cm, final "
-              f"{100 * e[-1]:.1f} cm")
-    return 0
+    results = {v: [] for v in variants}
+    worst_held = {v: 0.0 for v in variants}
+    for seed in args.seeds:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            est_opts, sim = build_simulation(config, traj, seed, args.duration, dict(overrides))
+            runs = {}
+            for v in variants:
+                runs[v] = run_variant(est_opts, sim, v, root / f"{v}_seed{seed}")
+        stretches, t_imu, speed = true_stretches(sim, args.still_speed)
+        print(f"\n## seed {seed}: {len(stretches)} stationary stretches")
+        print("stretch  t0-t1 [s from traj start] len [s] | " + " | ".join(
+            f"{v:>4s}: end   max  held err0>err1 [cm]" for v in runs))
+        for i, (t0, t1) in enumerate(stretches):
+            cells = []
+            for v, (_, r) in runs.items():
+                end, mx, held, e0, e1 = stretch_drift(r, t0, t1)
+                if np.isfinite(held):
+                    worst_held[v] = max(worst_held[v], held)
+                cells.append(f"{100 * end:5.2f} {100 * mx:5.2f} {100 * held:5.2f} "
+                             f"{100 * e0:4.1f}>{100 * e1:4.1f}")
+            print(f"{i + 1:6d}  {t0 - t_first:7.2f}-{t1 - t_first:7.2f}       {t1 - t0:5.2f} | "
+                  + " | ".join(cells))
+        for v, (s, r) in runs.items():
+            tp, n_rest, fp, n_move = detection(r, t_imu, speed, args.still_speed)
+            held = [stretch_drift(r, t0, t1)[2] for t0, t1 in stretches]
+            mx = [stretch_drift(r, t0, t1)[1] for t0, t1 in stretches]
+            results[v].append((s.ate_pos, s.ate_ori, s.nees_pos, s.nees_ori))
+            det = (f"rest frames detected {tp}/{n_rest}, false detections {fp}/{n_move}"
+                   if v != "off" else "")
+            print(f"{v:>5} seed {seed}: ATE {s.ate_pos:.3f} m / {s.ate_ori:.3f} deg, NEES pos "
+                  f"{s.nees_pos:.2f} ori {s.nees_ori:.2f}, {int(r['zupt'].sum())} ZUPT frames; "
+                  f"per stretch held max {100 * np.nanmax(held + [0]):.2f} cm, max from the "
+                  f"stretch start {100 * np.nanmax(mx + [0]):.2f} cm; {det}"
+                  + (f" STOPPED: {s.error}" if s.error else ""), flush=True)
+    print("\n# means over seeds " + " ".join(map(str, args.seeds)) + f" (OpenVINS ATE {OPENVINS_ATE} m)")
+    ok = True
+    for v, rows in results.items():
+        m = np.mean(np.array(rows), axis=0)
+        line = (f"{v:>5}: ATE {m[0]:.3f} m ({m[0] / OPENVINS_ATE:.2f}x OpenVINS) / {m[1]:.3f} deg,"
+                f" NEES pos {m[2]:.2f} ori {m[3]:.2f}, worst held drift {100 * worst_held[v]:.2f} cm")
+        if v == "ekf":
+            passed = m[0] <= OPENVINS_ATE and worst_held[v] < DRIFT_MAX
+            ok &= passed
+            line += f" | pass (ATE <= {OPENVINS_ATE} m, held < 1 cm): {'yes' if passed else 'NO'}"
+        print(line)
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import yaml
 
 from ..state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, UPDATE_JACOBIANS
 from ..track.options import HISTOGRAM_METHODS
+from ..update.options import ZUPT_MODES
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..utils.sensor_calib import CameraCalib, ImuNoises
 from .options import VERBOSITY_LEVELS, ConfigError, ConfigWarning, VioManagerOptions
@@ -354,6 +355,8 @@ _KEYS = (
        "max mean disparity for a ZUPT [px] (0: IMU only)"),
     _k("zupt_only_at_beginning", "zupt.zupt_only_at_beginning", "bool", None, "zupt",
        "only ZUPT before the platform first moves"),
+    _k("zupt_mode", "zupt.zupt_mode", ZUPT_MODES, None, "zupt",
+       "ekf (the rest informs the whole state) or hold (the pose held while at rest)"),
     # initialization
     _k("init_window_time", "init.init_window_time", "float", _POS, "init", "window of IMU/camera data [s]"),
     _k("init_imu_thresh", "init.init_imu_thresh", "float", _NONNEG, "init",

@@ -9,10 +9,23 @@ is found at rest, the state is propagated to the image time without a clone and 
   ``zupt_noise_multiplier * I``), which observes roll/pitch and both biases, and
 - a zero-velocity constraint ``v_IinG = 0`` with std ``velocity_sigma`` (beyond OpenVINS,
   whose synthetic measurement only says "constant velocity"; it is applied only behind the
-  speed check ``|v_IinG| < zupt_max_velocity``).
+  speed check ``|v_IinG| < zupt_max_velocity`` and the velocity chi2 test below).
 
-By default the pose (IMU position and clone poses) is held while at rest: those states are
-Schmidt consider states of the ZUPT update (see :class:`UpdaterZeroVelocity`).
+Two update modes (config key ``zupt_mode``):
+
+- ``ekf`` (default): a plain EKF update of the whole state. The stationary stretch informs the
+  velocity, both biases and roll/pitch (through gravity), and through their correlations the
+  position and the clone poses, as any other measurement does. The mean is not propagated
+  while at rest (the stationary motion model: only the bias covariance grows), so the pose
+  moves only by these corrections, mostly at the first image of a stop.
+- ``hold``: the pose (IMU position and clone poses) is held while at rest: those states are
+  Schmidt consider states of the ZUPT update (see :class:`UpdaterZeroVelocity`). The estimate
+  does not move at all while stationary, but the poses learn nothing from the rest.
+
+Detection: besides the seed's chi2 test of the synthetic IMU measurement and the speed check,
+the zero-velocity hypothesis itself is tested, ``v^T (P_vv + velocity_sigma^2 I)^-1 v`` against
+the 3-dof chi2 threshold: a platform creeping at constant velocity (the IMU sees no motion)
+whose speed the filter knows better than it is fast is not frozen.
 
 The caller then skips the clone and the feature update for that image; the image's feature
 measurements are removed from the feature database (they have no clone to refer to).
@@ -29,7 +42,7 @@ from ..utils.quat_ops import quat_2_rot
 from ..utils.sensor_calib import ImuNoises
 from . import kernels
 from .chi2 import chi2_threshold
-from .options import ZuptOptions
+from .options import ZUPT_MODES, ZuptOptions
 
 # Velocity constraint std [m/s] while detected stationary (see module docstring).
 DEFAULT_VELOCITY_SIGMA = 1e-3
@@ -58,7 +71,7 @@ class ZuptDecision:
 
     ``imu_passed``: chi2 test of the synthetic measurement passed (False when the IMU test is
     off, i.e. ``zupt_chi2_multipler == 0``); ``velocity_passed``: ``|v_IinG| <
-    zupt_max_velocity``; ``disparity_passed``: mean disparity below ``zupt_max_disparity`` with
+    zupt_max_velocity`` and (with the velocity test) ``velocity_chi2 < velocity_chi2_limit``; ``disparity_passed``: mean disparity below ``zupt_max_disparity`` with
     enough features (False when the disparity test is off). ``stationary`` =
     ``(imu_passed or disparity_passed) and velocity_passed`` (and not disabled by
     ``zupt_only_at_beginning``).
@@ -71,6 +84,8 @@ class ZuptDecision:
     chi2: float = float("nan")
     chi2_limit: float = float("nan")
     speed: float = float("nan")
+    velocity_chi2: float = float("nan")  # v^T (P_vv + velocity_sigma^2 I)^-1 v (3 dof)
+    velocity_chi2_limit: float = float("nan")
     disparity: float = float("nan")
     num_disparity_features: int = 0
     skipped: str = ""  # reason the test was not run ("" when it ran)
@@ -115,21 +130,22 @@ class UpdaterZeroVelocity:
     ``propagation``: ``"static"`` (default, as OpenVINS: pose and velocity kept, bias covariance
     grows) or ``"imu"`` (full IMU propagation). ``onset``: at the first image after motion, also
     test the trailing part of the window (the stop happened inside it), so the ZUPT starts at
-    the first image at rest. ``consider``: ``"poses"`` (default) makes the IMU position and all
+    the first image at rest. ``consider``: ``"auto"`` (default) follows
+    ``zupt_mode`` (``ekf``: ``None``, ``hold``: ``"poses"``); ``"poses"`` makes the IMU position and all
     clone poses Schmidt consider states of the ZUPT updates, i.e. the pose estimate is held while
     at rest (tilt, biases and velocity are still updated, covariances stay consistent);
     ``"position"`` holds the IMU position only; ``None`` is the plain EKF update.
-    Acceptance run (udel_gore_zupt, rpng_sim mono): the defaults move the position 0.00 cm per
-    stretch at an unchanged position RMSE (7.2 cm against 7.4 cm with imu/no onset/no consider,
-    whose per-stretch moves were 0.6-5.8 cm: velocity/tilt/bias corrections pulled the
-    position through its correlations).
+    ``velocity_test``: also test ``v = 0`` against the velocity covariance (3-dof chi2, times
+    ``zupt_chi2_multipler``; skipped when that is 0).
+    Figures of both modes on udel_gore_zupt: ``benchmarks/acceptance_zupt.py`` and
+    ``docs/zupt_and_init.md``.
     """
 
     MIN_DISPARITY_FEATURES = 20  # as OpenVINS: fewer tracked features cannot show rest
 
     def __init__(self, zupt_options=None, imu_noises=None, gravity_mag=9.81, propagator=None,
                  velocity_sigma=DEFAULT_VELOCITY_SIGMA, propagation="static", onset=True,
-                 consider="poses"):
+                 consider="auto", velocity_test=True):
         self.options = zupt_options if zupt_options is not None else ZuptOptions()
         self.noises = imu_noises if imu_noises is not None else ImuNoises()
         o = self.options
@@ -150,13 +166,20 @@ class UpdaterZeroVelocity:
         if propagation not in ("imu", "static"):
             raise ValueError(f"UpdaterZeroVelocity: propagation must be 'imu' or 'static', got "
                              f"{propagation!r}")
+        mode = getattr(o, "zupt_mode", "ekf")
+        if mode not in ZUPT_MODES:
+            raise ValueError(f"UpdaterZeroVelocity: ZuptOptions.zupt_mode must be one of "
+                             f"{ZUPT_MODES}, got {mode!r}")
+        if consider == "auto":
+            consider = "poses" if mode == "hold" else None
         if consider not in (None, "position", "poses"):
-            raise ValueError(f"UpdaterZeroVelocity: consider must be None, 'position' or "
-                             f"'poses', got {consider!r}")
+            raise ValueError(f"UpdaterZeroVelocity: consider must be 'auto', None, 'position' "
+                             f"or 'poses', got {consider!r}")
         self.velocity_sigma = velocity_sigma
         self.propagation = propagation
         self.onset = bool(onset)
         self.consider = consider
+        self.velocity_test = bool(velocity_test)
         self.gravity = np.array([0.0, 0.0, float(gravity_mag)])
         self.own_buffer = propagator is None
         self.propagator = propagator if propagator is not None else Propagator(
@@ -211,6 +234,27 @@ class UpdaterZeroVelocity:
         P = StateHelper.get_marginal_covariance(state, [imu.q(), imu.bg(), imu.ba()])
         return self._chi2(res, H, P, data)
 
+    def velocity_chi2(self, v, P_vv):
+        """``v^T (P_vv + velocity_sigma^2 I)^-1 v``: the zero-velocity hypothesis against the
+        filter's velocity estimate (3 dof)."""
+        S = np.array(P_vv, dtype=np.float64)
+        if self.velocity_sigma is not None:
+            S = S + self.velocity_sigma ** 2 * np.eye(3)
+        v = np.asarray(v, dtype=np.float64)
+        return float(v @ np.linalg.solve(S, v))
+
+    def _velocity_gate(self, dec, v, P_vv):
+        """Fill the velocity checks of ``dec`` (speed, and the chi2 test when enabled)."""
+        o = self.options
+        dec.speed = float(np.linalg.norm(v))
+        dec.velocity_passed = dec.speed < o.zupt_max_velocity
+        if self.velocity_test and o.zupt_chi2_multipler > 0:
+            dec.velocity_chi2 = self.velocity_chi2(v, P_vv)
+            dec.velocity_chi2_limit = o.zupt_chi2_multipler * (
+                _rest_threshold(3) if self.was_at_rest else chi2_threshold(3))
+            dec.velocity_passed &= dec.velocity_chi2 < dec.velocity_chi2_limit
+        return dec.velocity_passed
+
     def _chi2(self, res, H, P, data):
         m = res.shape[0]
         c = float(self.options.zupt_noise_multiplier)
@@ -236,11 +280,12 @@ class UpdaterZeroVelocity:
         x_new, Phi, Qd = prop_kernels.propagate_imu_interval(
             imu.value, imu.fej, data.t, data.wm, data.am, prop.gravity_mag, prop.method_code,
             prop.do_fej, prop.noise_vector)
-        speed = float(np.linalg.norm(x_new[7:10]))
-        if not speed < self.options.zupt_max_velocity:
-            return None
         i0 = imu.id
         P15 = Phi @ state.Cov[i0:i0 + 15, i0:i0 + 15] @ Phi.T + Qd
+        probe = ZuptDecision()
+        if not self._velocity_gate(probe, x_new[7:10], P15[6:9, 6:9]):
+            return None
+        speed = probe.speed
         sel = np.r_[0:3, 9:15]
         P9 = P15[np.ix_(sel, sel)]
         R = np.ascontiguousarray(quat_2_rot(x_new[0:4]))
@@ -292,8 +337,9 @@ class UpdaterZeroVelocity:
             dec.disparity, dec.num_disparity_features = mean_last_disparity(featdb, timestamp)
             dec.disparity_passed = (dec.num_disparity_features > self.MIN_DISPARITY_FEATURES
                                     and dec.disparity < o.zupt_max_disparity)
-        dec.speed = float(np.linalg.norm(state.imu.vel()))
-        dec.velocity_passed = dec.speed < o.zupt_max_velocity
+        imu = state.imu
+        self._velocity_gate(dec, imu.vel(), state.Cov[imu.v().id:imu.v().id + 3,
+                                                      imu.v().id:imu.v().id + 3])
         onset = None
         if (self.onset and not self.was_at_rest and o.zupt_chi2_multipler > 0
                 and not dec.imu_passed and not dec.disparity_passed):

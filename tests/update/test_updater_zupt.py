@@ -233,10 +233,9 @@ def test_repeated_updates_keep_covariance_healthy(propagation, consider):
     assert np.min(np.linalg.eigvalsh(0.5 * (P + P.T))) > -1e-15
     assert np.linalg.norm(sc.state.imu.vel()) < 2e-3
     assert np.linalg.norm(sc.state.imu.bias_g() - sc.bg) < 2e-4
-    # position moves only through its correlation with the corrected velocity (not at all
-    # when it is held as a consider state with the mean not propagated)
-    moved = np.linalg.norm(sc.state.imu.pos() - p0)
-    assert moved < 0.05 and (consider is None or moved == 0.0)
+    # the position moves only through its correlation with the corrected velocity, tilt and
+    # biases: bounded by a few prior sigmas of those times the correlations set up in Scene
+    assert np.linalg.norm(sc.state.imu.pos() - p0) < 0.05
 
 
 @pytest.mark.parametrize("onset", [True, False])
@@ -304,6 +303,203 @@ def test_schmidt_update_matches_joseph_reference(consider):
     else:
         assert not np.array_equal(clone.value, clone_before)
     StateHelper.check_covariance(st, "Schmidt ZUPT", full=True)
+
+
+# ---------------------------------------------------------------------------- what the ZUPT must do
+class _Tee:
+    """Feeds the same readings to a ZUPT updater and to a plain propagator (the no-ZUPT run)."""
+
+    def __init__(self, *sinks):
+        self.sinks = sinks
+
+    def feed_imu(self, t, w, a):
+        for s in self.sinks:
+            s.feed_imu(t, w, a)
+
+
+def _rest_vs_no_zupt(seed, frames=20):
+    """A state near rest with errors drawn from its covariance; ``frames`` windows at rest with
+    the default ZUPT (``zupt_mode ekf``) and, on a copy, plain IMU propagation over the same
+    readings. Returns (scene, state before, ZUPT state, no-ZUPT state, accepted count)."""
+    from openvins_py.state.propagator import Propagator
+    rng = np.random.default_rng(100 + seed)
+    sc = Scene(seed, v_est=rng.normal(0.0, 0.01, 3))  # v prior std 1 cm/s (Scene)
+    # bias errors drawn from the prior std (Scene: 1e-3 rad/s, 1e-2 m/s^2)
+    x = sc.state.imu.value.copy()
+    x[10:13] = sc.bg + rng.normal(0.0, 1e-3, 3)
+    x[13:16] = sc.ba + rng.normal(0.0, 1e-2, 3)
+    sc.state.imu.set_value(x)
+    sc.state.imu.set_fej(x)
+    before = copy.deepcopy(sc.state)
+    ref = copy.deepcopy(sc.state)
+    upd = UpdaterZeroVelocity(_options(), NOISES, 9.81)
+    prop = Propagator(NOISES, 9.81, "rk4", True)
+    tee = _Tee(upd, prop)
+    accepted = 0
+    for _ in range(frames):
+        t1 = sc.feed(tee, FRAME_DT)
+        accepted += upd.try_update(sc.state, t1)
+        prop.propagate(ref, t1)
+    return sc, before, sc.state, ref, accepted
+
+
+def test_rest_informs_velocity_and_biases_against_truth():
+    """At rest the ZUPT must shrink the velocity, gyro-bias and along-gravity accel-bias
+    covariance and bring those estimates closer to the truth than a run without it (which
+    keeps the bias error and lets the velocity error grow with the tilt error). The gyro-bias
+    posterior must be consistent with the true errors: its NEES summed over the seeds is chi2
+    with 3 * seeds dof (99.9 % two-sided bounds). The velocity is pinned by ``v = 0`` with the
+    tolerance ``velocity_sigma`` (1 mm/s) while the true velocity is exactly 0, so its error
+    is only bounded by 3 sigma (conservative by design)."""
+    from scipy.stats import chi2 as chi2_dist
+    seeds = range(6)
+    e_zupt, e_ref, e_before, nees = [], [], [], []
+    for seed in seeds:
+        sc, b, z, r, accepted = _rest_vs_no_zupt(seed)
+        assert accepted == 20
+        u = sc.R_GtoI @ np.array([0.0, 0.0, 1.0])  # gravity direction in the IMU frame
+
+        def errors(st):
+            return np.concatenate([st.imu.vel(), st.imu.bias_g() - sc.bg,
+                                   [u @ (st.imu.bias_a() - sc.ba)]])
+
+        def stds(st):
+            P = st.Cov
+            return np.concatenate([np.sqrt(np.diag(P)[6:12]), [np.sqrt(u @ P[12:15, 12:15] @ u)]])
+        # information gained: velocity and gyro-bias std at least 5x smaller, b_a along g 2x
+        shrink = stds(b) / stds(z)
+        assert np.all(shrink[0:6] > 5.0) and shrink[6] > 2.0, shrink
+        e_zupt.append(errors(z))
+        e_ref.append(errors(r))
+        e_before.append(errors(b))
+        x = np.r_[9:12]
+        nees.append(float(errors(z)[3:6] @ np.linalg.solve(z.Cov[np.ix_(x, x)], errors(z)[3:6])))
+        assert np.all(np.abs(errors(z)[0:3]) < 3 * stds(z)[0:3])
+    e_zupt, e_ref, e_before = map(np.array, (e_zupt, e_ref, e_before))
+    rms = lambda e: np.sqrt(np.mean(e ** 2, axis=0))
+    # velocity: the no-ZUPT run drifts (tilt error x g), the ZUPT pins it to the mm/s level
+    assert rms(e_zupt[:, 0:3]).max() < 0.1 * rms(e_ref[:, 0:3]).min()
+    # gyro bias: not observed without the ZUPT (error unchanged), observed with it
+    np.testing.assert_allclose(e_ref[:, 3:6], e_before[:, 3:6], rtol=0, atol=1e-12)
+    assert rms(e_zupt[:, 3:6]).max() < 0.5 * rms(e_before[:, 3:6]).min()
+    assert rms(e_zupt[:, 6]) < 0.5 * rms(e_before[:, 6])
+    dof = 3 * len(seeds)
+    lo, hi = chi2_dist.ppf([0.0005, 0.9995], dof)
+    assert lo < sum(nees) < hi, (sum(nees), lo, hi)
+
+
+CREEP_SPEEDS = (0.02, 0.03, 0.04, 0.05)
+CREEP_TRIALS = 40
+CREEP_V_STD = 5e-3  # filter velocity std while moving (3-12 mm/s in the udel_gore_zupt runs)
+
+
+def _creep_detections(speed, velocity_test):
+    """Windows of constant velocity ``speed`` (the IMU sees no motion at all) with the
+    estimate's velocity off by N(0, CREEP_V_STD) and that covariance: how many are taken for
+    rest (each trial a fresh state, so no hysteresis)."""
+    hits = 0
+    for k in range(CREEP_TRIALS):
+        rng = np.random.default_rng(1000 * k + int(speed * 1000))
+        d = rng.normal(size=3)
+        v_true = speed * d / np.linalg.norm(d)
+        sc = Scene(200 + k, v_est=v_true + rng.normal(0.0, CREEP_V_STD, 3))
+        sc.state.Cov[6:9, :] = 0.0
+        sc.state.Cov[:, 6:9] = 0.0
+        sc.state.Cov[6:9, 6:9] = CREEP_V_STD ** 2 * np.eye(3)
+        upd = UpdaterZeroVelocity(_options(), NOISES, 9.81, velocity_test=velocity_test)
+        t1 = sc.feed(upd, FRAME_DT)
+        hits += upd.try_update(sc.state, t1)
+    return hits / CREEP_TRIALS
+
+
+def test_creeping_motion_is_not_frozen():
+    """Constant creeping at 2-5 cm/s is invisible to the IMU, and the speed check
+    (``zupt_max_velocity`` 0.1) lets it through: without the velocity chi2 test nearly every
+    window would be frozen. With it, a window is taken for rest only when ``v = 0`` is
+    consistent with the filter's velocity estimate: noncentral chi2(3, (v / sigma)^2) below
+    the 95 % threshold 7.81, i.e. about 9 % at 2 cm/s (4 sigma) and < 0.3 % from 3 cm/s
+    (6 sigma). Bounds: those rates plus 3 binomial sigmas over CREEP_TRIALS trials."""
+    rates = {v: _creep_detections(v, True) for v in CREEP_SPEEDS}
+    print("creeping false-positive rate (velocity std 5 mm/s): "
+          + ", ".join(f"{100 * v:.0f} cm/s {100 * r:.0f} %" for v, r in rates.items()))
+    assert rates[0.02] <= 0.09 + 3 * np.sqrt(0.09 * 0.91 / CREEP_TRIALS)
+    for v in CREEP_SPEEDS[1:]:
+        assert rates[v] <= 0.05
+    # without the velocity test (OpenVINS's detector) the same windows are frozen
+    assert _creep_detections(0.03, False) >= 0.9
+
+
+def _np_measurement(imu_value, data, with_velocity):
+    """The whitened synthetic measurement ``h(x)`` in plain NumPy (see the kernel's docstring:
+    ``[w_m - b_g, a_m - b_a - R g]`` per reading, optionally ``v - g dt + R^T a dt``)."""
+    from openvins_py.utils.quat_ops import quat_2_rot
+    R = quat_2_rot(imu_value[0:4])
+    v, bg, ba = imu_value[7:10], imu_value[10:13], imu_value[13:16]
+    out = []
+    for i in range(len(data.t) - 1):
+        dt = data.t[i + 1] - data.t[i]
+        w = data.wm[i] - bg
+        a = data.am[i] - ba
+        out.append(np.sqrt(dt) / NOISES.sigma_w * w)
+        out.append(np.sqrt(dt) / NOISES.sigma_a * (a - R @ G))
+        if with_velocity:
+            out.append((v - G * dt + R.T @ a * dt) / (np.sqrt(dt) * NOISES.sigma_a))
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("with_velocity", [False, True])
+def test_zupt_jacobian_against_finite_differences(with_velocity):
+    """``H`` of the kernel against central differences of the NumPy measurement, perturbing the
+    state through the IMU type's own error-state update (JPL quaternion, left error). Step 1e-6:
+    the truncation error is ~|h''| eps^2 (|h''| ~ 250 |g| whitened) ~ 1e-9, the rounding error
+    ~ 1e-16 |h| / eps ~ 1e-8 with |h| ~ 250; atol 1e-5 relative to max |H| ~ 250 leaves margin."""
+    sc = Scene(21, v_est=(0.01, -0.02, 0.005))
+    upd = _updater()
+    sc.feed(upd, 0.02, accel_G=(0.05, 0.0, 0.0), omega=(0.01, 0.0, 0.0))
+    data = _window(sc, upd)
+    imu = sc.state.imu
+    res, H = kn.zupt_jacobian_kernel(imu.Rot(), imu.Rot(), imu.vel(), imu.bias_g(), imu.bias_a(),
+                                     G, data.t, data.wm, data.am, NOISES.sigma_w, NOISES.sigma_a,
+                                     with_velocity, False)
+    np.testing.assert_allclose(res, -_np_measurement(imu.value, data, with_velocity),
+                               rtol=1e-12, atol=1e-9)
+    cols = {0: 0, 1: 1, 2: 2, 3: 9, 4: 10, 5: 11, 6: 12, 7: 13, 8: 14}  # H column -> IMU dx
+    if with_velocity:
+        cols.update({9: 6, 10: 7, 11: 8})
+    eps = 1e-6
+    H_fd = np.zeros_like(H)
+    for c, j in cols.items():
+        hs = []
+        for sgn in (1.0, -1.0):
+            pert = imu.clone()
+            dx = np.zeros(15)
+            dx[j] = sgn * eps
+            pert.update(dx)
+            hs.append(_np_measurement(pert.value, data, with_velocity))
+        H_fd[:, c] = (hs[0] - hs[1]) / (2 * eps)
+    np.testing.assert_allclose(H, H_fd, rtol=0, atol=1e-5 * np.abs(H).max())
+
+
+def test_ekf_mode_holds_still_and_hold_mode_is_an_option():
+    """``zupt_mode``: ``ekf`` (default) updates every variable, the pose only through its
+    correlations; repeated windows at rest move the position by less than 1 cm after the
+    first one (the stationary motion model does not integrate the mean), and the estimate
+    does not walk away from the truth. ``hold`` keeps the pose as consider states."""
+    assert UpdaterZeroVelocity(_options(), NOISES, 9.81).consider is None
+    assert UpdaterZeroVelocity(_options(zupt_mode="hold"), NOISES, 9.81).consider == "poses"
+    with pytest.raises(ValueError, match="zupt_mode"):
+        UpdaterZeroVelocity(_options(zupt_mode="freeze"), NOISES, 9.81)
+    sc = Scene(31, v_est=(0.01, -0.005, 0.0))
+    upd = UpdaterZeroVelocity(_options(), NOISES, 9.81)
+    p_true = sc.state.imu.pos().copy() + 0.0  # Scene's truth: at rest where the estimate starts
+    t1 = sc.feed(upd, FRAME_DT)
+    assert upd.try_update(sc.state, t1)
+    p_first = sc.state.imu.pos().copy()
+    for _ in range(30):
+        t1 = sc.feed(upd, FRAME_DT)
+        assert upd.try_update(sc.state, t1)
+    assert np.linalg.norm(sc.state.imu.pos() - p_first) < 0.01
+    assert np.linalg.norm(sc.state.imu.pos() - p_true) < 0.05
 
 
 # ---------------------------------------------------------------------------- images / modes
