@@ -21,7 +21,9 @@ orientation from the diagonal std, first 5 s after the start skipped.
 
 Pass, per profile: on at least 9 of the 10 trajectories ATE(dynamic) <= 1.5 ATE(ground truth)
 and the dynamic run's NEES pos and ori both in [1, 6]. Every row is also appended to
-``OUT/rows.jsonl`` as it is measured. Exit status 0 when every profile passes.
+``OUT/rows.jsonl`` as it is measured; the ground-truth-started runs (independent of the
+initializer) are cached in ``OUT/gt_cache.jsonl`` and reused by a later call with the same
+``--out``. Exit status 0 when every profile passes.
 """
 import argparse
 import json
@@ -64,6 +66,11 @@ def row_ok(r):
             and lo <= r["dyn_nees_ori"] <= hi)
 
 
+def nees_ok(r):
+    lo, hi = NEES_RANGE
+    return lo <= r["dyn_nees_pos"] <= hi and lo <= r["dyn_nees_ori"] <= hi
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -88,6 +95,15 @@ def main(argv=None):
           f"{args.duration if args.duration else 'full'}; outputs in {root}", flush=True)
     head = (f"{'trajectory':<22} | {'gt ATE m':>8} {'NEESp':>6} {'NEESo':>6} | {'dyn ATE m':>9} "
             f"{'deg':>6} {'NEESp':>6} {'NEESo':>6} {'t_init':>6} | {'ratio':>5} pass")
+    # ground-truth-started runs do not depend on the initializer: kept in OUT/gt_cache.jsonl and
+    # reused when the same trajectory, config, seed, duration and overrides come again
+    cache_path = root / "gt_cache.jsonl"
+    gt_cache = {}
+    if cache_path.is_file():
+        for line in cache_path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                gt_cache[row["key"]] = row
     all_ok = True
     for profile in args.profiles:
         print(head, flush=True)
@@ -95,16 +111,26 @@ def main(argv=None):
         for k in args.traj_seeds:
             traj = make_trajectory(profile, k, root)
             name = traj.stem
-            gt, _ = run(args.config, traj, args.seed, "groundtruth", root / f"{name}_gt",
-                        args.duration, args.set)
+            key = json.dumps([name, args.config, args.seed, args.duration, args.set])
+            if key in gt_cache:
+                gtr = gt_cache[key]
+            else:
+                gt, _ = run(args.config, traj, args.seed, "groundtruth", root / f"{name}_gt",
+                            args.duration, args.set)
+                gtr = {"key": key, "gt_ate": gt.ate_pos, "gt_ate_ori": gt.ate_ori,
+                       "gt_nees_pos": gt.nees_pos, "gt_nees_ori": gt.nees_ori,
+                       "gt_error": gt.error or ""}
+                gt_cache[key] = gtr
+                with open(cache_path, "a") as fh:
+                    fh.write(json.dumps(gtr) + "\n")
             dyn, sim = run(args.config, traj, args.seed, "dynamic", root / f"{name}_dyn",
                            args.duration, args.set)
-            r = {"traj": name, "gt_ate": gt.ate_pos, "gt_ate_ori": gt.ate_ori,
-                 "gt_nees_pos": gt.nees_pos, "gt_nees_ori": gt.nees_ori,
+            r = {"traj": name, "gt_ate": gtr["gt_ate"], "gt_ate_ori": gtr["gt_ate_ori"],
+                 "gt_nees_pos": gtr["gt_nees_pos"], "gt_nees_ori": gtr["gt_nees_ori"],
                  "dyn_ate": dyn.ate_pos, "dyn_ate_ori": dyn.ate_ori,
                  "dyn_nees_pos": dyn.nees_pos, "dyn_nees_ori": dyn.nees_ori,
                  "t_init": dyn.extra.get("init_time", float("nan")) - float(sim.imu_times[0]),
-                 "ratio": dyn.ate_pos / gt.ate_pos, "error": dyn.error or gt.error or "",
+                 "ratio": dyn.ate_pos / gtr["gt_ate"], "error": dyn.error or gtr["gt_error"],
                  "settings": args.set, "duration": args.duration}
             r["pass"] = bool(row_ok(r)) and not r["error"]
             rows.append(r)
@@ -124,7 +150,7 @@ def main(argv=None):
         q = lambda a: "min {:.2f} median {:.2f} max {:.2f}".format(np.min(a), np.median(a), np.max(a))
         print(f"# {profile}: ATE ratio {q(ratios)} (<= {RATIO_MAX}: {int(np.sum(ratios <= RATIO_MAX))}"
               f"/{len(rows)}); NEES pos {q(npos)}, ori {q(nori)} (both in {list(NEES_RANGE)}: "
-              f"{int(np.sum([row_ok(dict(r, ratio=0.0)) for r in rows]))}/{len(rows)}); "
+              f"{sum(nees_ok(r) for r in rows)}/{len(rows)}); "
               f"pass {n_ok}/{len(rows)} (need {need}): {'PASS' if ok else 'FAIL'}", flush=True)
     print(f"# all pass: {all_ok}")
     return 0 if all_ok else 1

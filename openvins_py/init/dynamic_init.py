@@ -28,6 +28,22 @@ _MODEL_CODES = {"radtan": MODEL_RADTAN, "pinhole": MODEL_RADTAN, "equidistant": 
                 "fisheye": MODEL_EQUI}
 # Two camera timestamps closer than this are the same frame [s].
 _TIME_TOL = 1e-6
+# Consistency gate of the MLE: a window is accepted only if its final cost (sum of the squared
+# whitened residuals, priors included) is below this upper percentile of chi2 with
+# (residuals - states) dof. A stop on the time budget in the middle of the descent, or a wrong
+# local minimum, leaves a cost above it (unseen handheld_walk_s100 under load: 528.6 against a
+# bound of 517.3 for 445 dof after 9 iterations, speed 0.49x the truth; 447.7 once converged,
+# speed 0.99x): the initializer then
+# tries again at the next frame instead of handing a wrong scale to the filter.
+MLE_COST_PERCENTILE_Z = 2.326  # standard normal quantile of the 99 % bound
+
+
+def chi2_upper_bound(dof, z=MLE_COST_PERCENTILE_Z):
+    """Upper chi2 percentile by the Wilson-Hilferty approximation (relative error < 1e-3 for
+    ``dof >= 30``, the MLE has hundreds): ``dof (1 - 2/(9 dof) + z sqrt(2/(9 dof)))^3``."""
+    k = float(dof)
+    c = 2.0 / (9.0 * k)
+    return k * (1.0 - c + z * c ** 0.5) ** 3
 
 
 def _state16(R_GtoI, p, v, bg, ba):
@@ -300,6 +316,14 @@ class DynamicInitializer:
         timing["mle"] = time.perf_counter() - t_mle
         if not np.all(np.isfinite(r)):
             return self._fail("MLE diverged (non-finite residuals)")
+        dof = int(mle_info["n_residuals"]) - int(mle_info["n_states"])
+        if dof > 0:
+            mle_info["cost_bound"] = chi2_upper_bound(dof)
+            if mle_info["cost"] > mle_info["cost_bound"]:
+                return self._fail(f"MLE not consistent ({mle_info['status']} after "
+                                  f"{mle_info['iterations']} iterations): cost "
+                                  f"{mle_info['cost']:.1f} above the 99 % chi2 bound "
+                                  f"{mle_info['cost_bound']:.1f} of {dof} dof")
         # covariance from the information (priors of Section 4.3 included)
         t_cov = time.perf_counter()
         cov, rcond = information_covariance(J)

@@ -131,19 +131,22 @@ def _scaled_solve(H, g, lam):
 def levenberg_marquardt(problem, x0, max_iter, max_time, lam0=1e-4, ftol=1e-10, xtol=1e-12):
     """Minimize ``||r(x)||^2``; returns ``(x, info)``.
 
-    The wall-time budget ``max_time`` starts after the first evaluation at ``x0`` (which also
-    compiles the kernels on a fresh cache). ``info``: iterations, costs, status, time.
+    The time budget ``max_time`` is CPU time of this process (``time.process_time``): on a
+    shared machine the wall time of the same iterations depends on the other processes' load,
+    and a wall-clock budget cut the MLE of a loaded run after a third of the iterations the
+    same window gets alone. It starts after the first evaluation at ``x0`` (which also
+    compiles the kernels on a fresh cache). ``info``: iterations, costs, status, time (CPU s).
     """
     x = x0
     r, J = problem.evaluate(x)
     cost0 = cost = float(r @ r)
     lam = lam0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     status = "max_iter"
     it = 0
     n_eval = 1
     while it < max_iter:
-        if time.perf_counter() - t0 > max_time:
+        if time.process_time() - t0 > max_time:
             status = "max_time"
             break
         H = J.T @ J
@@ -163,7 +166,7 @@ def levenberg_marquardt(problem, x0, max_iter, max_time, lam0=1e-4, ftol=1e-10, 
                 accepted = True
                 break
             lam *= 10.0
-            if time.perf_counter() - t0 > max_time:
+            if time.process_time() - t0 > max_time:
                 break
         it += 1
         if not accepted:
@@ -176,7 +179,7 @@ def levenberg_marquardt(problem, x0, max_iter, max_time, lam0=1e-4, ftol=1e-10, 
             status = "converged"
             break
     info = {"iterations": it, "cost0": cost0, "cost": cost, "status": status,
-            "time": time.perf_counter() - t0, "evaluations": n_eval,
+            "time": time.process_time() - t0, "evaluations": n_eval,
             "n_residuals": problem.n_r, "n_states": problem.n_x}
     return x, r, J, info
 
