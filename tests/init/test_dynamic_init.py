@@ -210,3 +210,31 @@ def test_bias_prior_keys_load_from_yaml(tmp_path):
     cfg.write_text(re.sub(r"init_dyn_prior_sigma_ba: [^ ]+", "init_dyn_prior_sigma_ba: -1.0", text))
     with pytest.raises(ValueError, match="init_dyn_prior_sigma_ba"):
         load_config(cfg)
+
+
+def test_chi2_upper_bound_against_scipy():
+    """The Wilson-Hilferty bound of the MLE gate against SciPy's chi2 quantile (its error is
+    O(1/dof): < 1e-3 relative from 30 dof; the MLE windows have hundreds)."""
+    from scipy.stats import chi2
+    from openvins_py.init.dynamic_init import chi2_upper_bound
+    for dof in (30, 100, 445, 3000):
+        assert chi2_upper_bound(dof) == pytest.approx(chi2.ppf(0.99, dof), rel=1e-3)
+
+
+def test_unconverged_mle_is_rejected_then_a_converged_one_accepted():
+    """A noisy window whose MLE is stopped after one iteration keeps the linear step's cost
+    (biases at the prior guess, here 0.05 rad/s and 0.3 m/s^2 away) far above the chi2 bound of
+    its dof: the initializer refuses it (and retries at a later frame in a run). Given the
+    iterations it converges to a cost within the bound and is accepted."""
+    rng = np.random.default_rng(7)
+    sc = make_scenario(t_end=2.5, imu_rate=200.0, n_landmarks=100, seed=3,
+                       imu_noises=ImuNoises(), sigma_pix=1.0, cameras=[default_camera(0)],
+                       bias_g=0.05 * rng.choice([-1, 1], 3), bias_a=0.3 * rng.choice([-1, 1], 3))
+    init = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=1))
+    assert init.initialize(sc.imu, sc.features) is None
+    assert "MLE not consistent" in init.reason and "above the 99 % chi2 bound" in init.reason
+    init = DynamicInitializer(_options(sc, init_dyn_mle_max_iter=50))
+    res = init.initialize(sc.imu, sc.features)
+    assert res is not None, init.reason
+    m = res.linear_result["mle"]
+    assert m["cost"] <= m["cost_bound"]
