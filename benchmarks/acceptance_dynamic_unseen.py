@@ -82,6 +82,9 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="trajectories, run folders and rows.jsonl")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for both runs (repeatable)")
+    ap.add_argument("--dyn-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for the dynamic-init run only, e.g. the "
+                         "initializer's init_dyn_* keys (repeatable)")
     args = ap.parse_args(argv)
     if not Path(args.config).is_file():
         print(f"acceptance_dynamic_unseen: --config {args.config}: no such file", file=sys.stderr)
@@ -90,7 +93,8 @@ def main(argv=None):
     logging.basicConfig(level=logging.WARNING)
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_dyn_unseen_"))
     root.mkdir(parents=True, exist_ok=True)
-    print(f"# config {args.config} {' '.join('--set ' + s for s in args.set)}; measurement seed "
+    print(f"# config {args.config} {' '.join('--set ' + s for s in args.set)} "
+          f"{' '.join('--dyn-set ' + s for s in args.dyn_set)}; measurement seed "
           f"{args.seed if args.seed is not None else 'config'}; duration "
           f"{args.duration if args.duration else 'full'}; outputs in {root}", flush=True)
     head = (f"{'trajectory':<22} | {'gt ATE m':>8} {'NEESp':>6} {'NEESo':>6} | {'dyn ATE m':>9} "
@@ -124,14 +128,14 @@ def main(argv=None):
                 with open(cache_path, "a") as fh:
                     fh.write(json.dumps(gtr) + "\n")
             dyn, sim = run(args.config, traj, args.seed, "dynamic", root / f"{name}_dyn",
-                           args.duration, args.set)
+                           args.duration, args.set + args.dyn_set)
             r = {"traj": name, "gt_ate": gtr["gt_ate"], "gt_ate_ori": gtr["gt_ate_ori"],
                  "gt_nees_pos": gtr["gt_nees_pos"], "gt_nees_ori": gtr["gt_nees_ori"],
                  "dyn_ate": dyn.ate_pos, "dyn_ate_ori": dyn.ate_ori,
                  "dyn_nees_pos": dyn.nees_pos, "dyn_nees_ori": dyn.nees_ori,
                  "t_init": dyn.extra.get("init_time", float("nan")) - float(sim.imu_times[0]),
                  "ratio": dyn.ate_pos / gtr["gt_ate"], "error": dyn.error or gtr["gt_error"],
-                 "settings": args.set, "duration": args.duration}
+                 "settings": args.set, "dyn_settings": args.dyn_set, "duration": args.duration}
             r["pass"] = bool(row_ok(r)) and not r["error"]
             rows.append(r)
             with open(root / "rows.jsonl", "a") as fh:

@@ -38,6 +38,16 @@ _TIME_TOL = 1e-6
 MLE_COST_PERCENTILE_Z = 2.326  # standard normal quantile of the 99 % bound
 
 
+def capped_inflation(B_raw, factor, cap):
+    """``factor * B_raw`` with its eigenvalues limited to ``cap`` (never below ``B_raw``'s own):
+    ``V diag(max(l, min(factor l, cap))) V^T`` for ``B_raw = V diag(l) V^T``. The result is
+    ``>= B_raw`` in the Loewner order, so the joint covariance stays positive definite."""
+    B_raw = 0.5 * (B_raw + B_raw.T)
+    lam, V = np.linalg.eigh(B_raw)
+    lam = np.maximum(lam, np.minimum(factor * lam, cap))
+    return (V * lam) @ V.T
+
+
 def chi2_upper_bound(dof, z=MLE_COST_PERCENTILE_Z):
     """Upper chi2 percentile by the Wilson-Hilferty approximation (relative error < 1e-3 for
     ``dof >= 30``, the MLE has hundreds): ``dof (1 - 2/(9 dof) + z sqrt(2/(9 dof)))^3``."""
@@ -342,6 +352,13 @@ class DynamicInitializer:
         P_imu = P_imu_raw.copy()
         for blk in range(0, 15, 3):
             P_imu[blk:blk + 3, blk:blk + 3] *= infl[blk]
+        # The bias blocks are not inflated beyond the MLE's own bias priors: the data can only
+        # have narrowed those, and OpenVINS's x100 on a weakly observed accel bias (raw std
+        # 0.08 m/s^2 -> 0.84, 8x its prior 0.10) let a velocity uncertainty of 0.6 m/s build up
+        # before the first MSCKF updates, which then diverged (unseen handheld_walk_s103).
+        for blk, sigma in ((9, self.prior_sigma_bg), (12, self.prior_sigma_ba)):
+            P_imu[blk:blk + 3, blk:blk + 3] = capped_inflation(
+                P_imu_raw[blk:blk + 3, blk:blk + 3], infl[blk], sigma ** 2)
         # joint covariance [imu (15), clone poses (6 each)]
         cols = list(range(last, last + 15))
         for k in range(P):

@@ -238,3 +238,20 @@ def test_unconverged_mle_is_rejected_then_a_converged_one_accepted():
     assert res is not None, init.reason
     m = res.linear_result["mle"]
     assert m["cost"] <= m["cost_bound"]
+
+
+def test_bias_inflation_is_capped_at_the_prior():
+    """``capped_inflation``: eigenvalues ``max(l, min(factor l, cap))`` of the raw block; the
+    result never drops below the raw block (Loewner order) nor inflates past the cap, and a
+    block far below the cap is inflated by the full factor."""
+    from openvins_py.init.dynamic_init import capped_inflation
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(3, 3))
+    V = np.linalg.qr(A)[0]
+    lam = np.array([1e-6, 4e-4, 2e-2])  # std 1e-3, 0.02, 0.14 (cap 0.1^2 = 1e-2)
+    B = (V * lam) @ V.T
+    C = capped_inflation(B, 100.0, 1e-2)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvalsh(C)), [1e-4, 1e-2, 2e-2], rtol=1e-9)
+    assert np.linalg.eigvalsh(C - B).min() > -1e-15
+    np.testing.assert_allclose(capped_inflation(B * 1e-4, 100.0, 1e-2), 100.0 * B * 1e-4,
+                               rtol=1e-9, atol=1e-20)

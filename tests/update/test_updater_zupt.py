@@ -450,7 +450,9 @@ def _np_measurement(imu_value, data, with_velocity):
 @pytest.mark.parametrize("with_velocity", [False, True])
 def test_zupt_jacobian_against_finite_differences(with_velocity):
     """``H`` of the kernel against central differences of the NumPy measurement, perturbing the
-    state through the IMU type's own error-state update (JPL quaternion, left error). Step 1e-6:
+    state through the IMU type's own error-state update (JPL quaternion, left error), so the
+    columns are checked in the order and convention the updater hands them to the EKF
+    (``tests/update/test_zupt_jacobian.py`` checks the kernel's modes with SciPy rotations). Step 1e-6:
     the truncation error is ~|h''| eps^2 (|h''| ~ 250 |g| whitened) ~ 1e-9, the rounding error
     ~ 1e-16 |h| / eps ~ 1e-8 with |h| ~ 250; atol 1e-5 relative to max |H| ~ 250 leaves margin."""
     sc = Scene(21, v_est=(0.01, -0.02, 0.005))
