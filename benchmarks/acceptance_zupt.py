@@ -10,6 +10,7 @@ config sets it (``zupt_chi2_multipler 1``, ``zupt_max_velocity 0.1``, ``zupt_noi
 state. Variants:
 
 - ``ekf``: ``zupt_mode ekf`` (the default): plain EKF update of the whole state;
+- ``hold_position``: ``zupt_mode hold_position``: as ``ekf`` but the IMU position held;
 - ``hold``: ``zupt_mode hold``: the pose held as Schmidt consider states while at rest;
 - ``seed``: OpenVINS's ZUPT (synthetic measurement only, no velocity constraint, no velocity
   chi2 test, no onset test, mean not propagated, plain EKF update);
@@ -68,7 +69,7 @@ def configure_variant(opts, vio_factory, variant):
     """Options and a VioManager for ``variant``."""
     opts = copy.deepcopy(opts)
     opts.zupt.try_zupt = variant != "off"
-    if variant in ("ekf", "hold"):
+    if variant in ("ekf", "hold_position", "hold"):
         opts.zupt.zupt_mode = variant
     vio = vio_factory(opts)
     if variant == "seed":
@@ -162,9 +163,10 @@ def main(argv=None):
         print(f"acceptance_zupt: missing {config} or {traj}", file=sys.stderr)
         return 2
     variants = args.variants.split(",")
-    bad = [v for v in variants if v not in ("ekf", "hold", "seed", "off")]
+    bad = [v for v in variants if v not in ("ekf", "hold_position", "hold", "seed", "off")]
     if bad:
-        print(f"acceptance_zupt: --variants: unknown {bad} (ekf, hold, seed, off)", file=sys.stderr)
+        print(f"acceptance_zupt: --variants: unknown {bad} (ekf, hold_position, hold, seed, off)",
+              file=sys.stderr)
         return 2
     import tempfile
     from openvins_py.cli.common import parse_overrides

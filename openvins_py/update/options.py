@@ -3,8 +3,10 @@ from dataclasses import dataclass
 
 # zupt_mode: "ekf" (every state variable updated by the zero-velocity measurements: the
 # stationary stretches inform velocity, biases, tilt and, through their correlations, the
-# poses) or "hold" (the pose held as Schmidt consider states while at rest).
-ZUPT_MODES = ("ekf", "hold")
+# poses), "hold_position" (the same, but the current IMU position is a Schmidt consider state:
+# held while at rest, the clone poses are updated) or "hold" (IMU position and every clone
+# pose held as consider states while at rest).
+ZUPT_MODES = ("ekf", "hold_position", "hold")
 
 
 @dataclass
@@ -25,4 +27,4 @@ class ZuptOptions:
     zupt_noise_multiplier: float = 1.0  # zupt_noise_multiplier
     zupt_max_disparity: float = 1.0     # zupt_max_disparity [px] (0: IMU-only)
     zupt_only_at_beginning: bool = False  # zupt_only_at_beginning
-    zupt_mode: str = "ekf"              # zupt_mode: ekf | hold (see ZUPT_MODES)
+    zupt_mode: str = "ekf"              # zupt_mode: ekf | hold_position | hold (ZUPT_MODES)

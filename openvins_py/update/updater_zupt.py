@@ -18,6 +18,9 @@ Two update modes (config key ``zupt_mode``):
   position and the clone poses, as any other measurement does. The mean is not propagated
   while at rest (the stationary motion model: only the bias covariance grows), so the pose
   moves only by these corrections, mostly at the first image of a stop.
+- ``hold_position``: as ``ekf`` (velocity, biases, tilt and the clone poses updated), but the
+  current IMU position is a Schmidt consider state: it is held while at rest (its
+  cross-covariances are corrected), so the estimate cannot drift while stationary.
 - ``hold``: the pose (IMU position and clone poses) is held while at rest: those states are
   Schmidt consider states of the ZUPT update (see :class:`UpdaterZeroVelocity`). The estimate
   does not move at all while stationary, but the poses learn nothing from the rest.
@@ -131,7 +134,7 @@ class UpdaterZeroVelocity:
     grows) or ``"imu"`` (full IMU propagation). ``onset``: at the first image after motion, also
     test the trailing part of the window (the stop happened inside it), so the ZUPT starts at
     the first image at rest. ``consider``: ``"auto"`` (default) follows
-    ``zupt_mode`` (``ekf``: ``None``, ``hold``: ``"poses"``); ``"poses"`` makes the IMU position and all
+    ``zupt_mode`` (``ekf``: ``None``, ``hold_position``: ``"position"``, ``hold``: ``"poses"``); ``"poses"`` makes the IMU position and all
     clone poses Schmidt consider states of the ZUPT updates, i.e. the pose estimate is held while
     at rest (tilt, biases and velocity are still updated, covariances stay consistent);
     ``"position"`` holds the IMU position only; ``None`` is the plain EKF update.
@@ -171,7 +174,7 @@ class UpdaterZeroVelocity:
             raise ValueError(f"UpdaterZeroVelocity: ZuptOptions.zupt_mode must be one of "
                              f"{ZUPT_MODES}, got {mode!r}")
         if consider == "auto":
-            consider = "poses" if mode == "hold" else None
+            consider = {"ekf": None, "hold_position": "position", "hold": "poses"}[mode]
         if consider not in (None, "position", "poses"):
             raise ValueError(f"UpdaterZeroVelocity: consider must be 'auto', None, 'position' "
                              f"or 'poses', got {consider!r}")

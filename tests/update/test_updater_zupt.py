@@ -489,6 +489,8 @@ def test_ekf_mode_holds_still_and_hold_mode_is_an_option():
     does not walk away from the truth. ``hold`` keeps the pose as consider states."""
     assert UpdaterZeroVelocity(_options(), NOISES, 9.81).consider is None
     assert UpdaterZeroVelocity(_options(zupt_mode="hold"), NOISES, 9.81).consider == "poses"
+    assert (UpdaterZeroVelocity(_options(zupt_mode="hold_position"), NOISES, 9.81).consider
+            == "position")
     with pytest.raises(ValueError, match="zupt_mode"):
         UpdaterZeroVelocity(_options(zupt_mode="freeze"), NOISES, 9.81)
     sc = Scene(31, v_est=(0.01, -0.005, 0.0))
