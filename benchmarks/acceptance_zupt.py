@@ -9,8 +9,9 @@ config sets it (``zupt_chi2_multipler 1``, ``zupt_max_velocity 0.1``, ``zupt_noi
 1``, ``zupt_max_disparity 0``); ``msckf``: the same with ``max_slam 0``. Started from the true
 state. Variants:
 
-- ``ekf``: ``zupt_mode ekf`` (the default): plain EKF update of the whole state;
-- ``hold_position``: ``zupt_mode hold_position``: as ``ekf`` but the IMU position held;
+- ``ekf``: ``zupt_mode ekf``: plain EKF update of the whole state;
+- ``hold_position``: ``zupt_mode hold_position`` (the default): as ``ekf`` but the IMU
+  position held (a Schmidt consider state while at rest);
 - ``hold``: ``zupt_mode hold``: the pose held as Schmidt consider states while at rest;
 - ``seed``: OpenVINS's ZUPT (synthetic measurement only, no velocity constraint, no velocity
   chi2 test, no onset test, mean not propagated, plain EKF update);
@@ -21,8 +22,9 @@ per true stationary stretch (true speed < ``--still-speed`` for over 1 s) how fa
 position moves: ``held`` = largest move after the first ZUPT frame of the stretch (the drift
 while the ZUPT holds it), ``max`` = largest move from the stretch's first frame (includes the
 one-off correction when the stop is first seen). Detection against the truth per frame.
-Pass (issue 17 item 4): mean ATE of ``ekf`` over the seeds <= 1.0 x OpenVINS's 0.032 m and every
-stretch's ``held`` < 1 cm. OpenVINS C++ moved 2.8-4.4 cm per stretch with ZUPT on.
+Pass (issue 17 item 4), printed for every ZUPT variant run: mean ATE over the seeds <= 1.0 x
+OpenVINS's 0.032 m and every stretch's ``held`` < 1 cm; the exit status follows the default
+mode (``hold_position``) when it was run. OpenVINS C++ moved 2.8-4.4 cm per stretch with ZUPT on.
 """
 import argparse
 import copy
@@ -44,6 +46,7 @@ CASES = {
 CASES["msckf"] = dict(CASES["slam"], max_slam=0)
 OPENVINS_ATE = 0.032  # m, udel_gore_zupt mono 50 SLAM ZUPT on, seeds 1-2 (issue 17)
 DRIFT_MAX = 0.01  # m per stretch after the first ZUPT frame
+DEFAULT_VARIANT = "hold_position"  # ZuptOptions.zupt_mode default
 
 
 def true_stretches(sim, still_speed, min_len=1.0):
@@ -148,7 +151,7 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DATA), help="workspace data folder")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="measurement seeds")
-    ap.add_argument("--variants", default="ekf,hold")
+    ap.add_argument("--variants", default="hold_position,ekf,hold")
     ap.add_argument("--case", default="slam", choices=sorted(CASES))
     ap.add_argument("--duration", type=float, default=None, help="simulate only this many seconds")
     ap.add_argument("--still-speed", type=float, default=1e-3, help="true rest speed [m/s]")
@@ -218,9 +221,10 @@ def main(argv=None):
         m = np.mean(np.array(rows), axis=0)
         line = (f"{v:>5}: ATE {m[0]:.3f} m ({m[0] / OPENVINS_ATE:.2f}x OpenVINS) / {m[1]:.3f} deg,"
                 f" NEES pos {m[2]:.2f} ori {m[3]:.2f}, worst held drift {100 * worst_held[v]:.2f} cm")
-        if v == "ekf":
+        if v != "off":
             passed = m[0] <= OPENVINS_ATE and worst_held[v] < DRIFT_MAX
-            ok &= passed
+            if v == DEFAULT_VARIANT or DEFAULT_VARIANT not in results:
+                ok &= passed  # the exit status follows the default mode when it was run
             line += f" | pass (ATE <= {OPENVINS_ATE} m, held < 1 cm): {'yes' if passed else 'NO'}"
         print(line)
     return 0 if ok else 1

@@ -55,7 +55,7 @@ zupt_max_velocity: 0.1  # max estimated speed for a ZUPT [m/s]
 zupt_noise_multiplier: 1.0  # IMU noise inflation in the ZUPT
 zupt_max_disparity: 0.0  # max mean disparity for a ZUPT [px] (0: IMU only)
 zupt_only_at_beginning: false  # only ZUPT before the platform first moves
-zupt_mode: ekf  # ekf: the rest informs the whole state (velocity, biases, tilt, poses through their correlations); hold_position: the same with the IMU position held at rest; hold: IMU position and clone poses held
+zupt_mode: hold_position  # ekf: the rest informs the whole state (velocity, biases, tilt, poses through their correlations); hold_position: the same with the IMU position held at rest; hold: IMU position and clone poses held
 
 # ----------------------------------------------------------------------
 # Initialization (static; dynamic with init_dyn_use)

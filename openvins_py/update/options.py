@@ -27,4 +27,4 @@ class ZuptOptions:
     zupt_noise_multiplier: float = 1.0  # zupt_noise_multiplier
     zupt_max_disparity: float = 1.0     # zupt_max_disparity [px] (0: IMU-only)
     zupt_only_at_beginning: bool = False  # zupt_only_at_beginning
-    zupt_mode: str = "ekf"              # zupt_mode: ekf | hold_position | hold (ZUPT_MODES)
+    zupt_mode: str = "hold_position"    # zupt_mode: ekf | hold_position | hold (ZUPT_MODES)

@@ -13,12 +13,12 @@ is found at rest, the state is propagated to the image time without a clone and 
 
 Two update modes (config key ``zupt_mode``):
 
-- ``ekf`` (default): a plain EKF update of the whole state. The stationary stretch informs the
+- ``ekf``: a plain EKF update of the whole state. The stationary stretch informs the
   velocity, both biases and roll/pitch (through gravity), and through their correlations the
   position and the clone poses, as any other measurement does. The mean is not propagated
   while at rest (the stationary motion model: only the bias covariance grows), so the pose
   moves only by these corrections, mostly at the first image of a stop.
-- ``hold_position``: as ``ekf`` (velocity, biases, tilt and the clone poses updated), but the
+- ``hold_position`` (default): as ``ekf`` (velocity, biases, tilt and the clone poses updated), but the
   current IMU position is a Schmidt consider state: it is held while at rest (its
   cross-covariances are corrected), so the estimate cannot drift while stationary.
 - ``hold``: the pose (IMU position and clone poses) is held while at rest: those states are
@@ -169,7 +169,7 @@ class UpdaterZeroVelocity:
         if propagation not in ("imu", "static"):
             raise ValueError(f"UpdaterZeroVelocity: propagation must be 'imu' or 'static', got "
                              f"{propagation!r}")
-        mode = getattr(o, "zupt_mode", "ekf")
+        mode = getattr(o, "zupt_mode", "hold_position")
         if mode not in ZUPT_MODES:
             raise ValueError(f"UpdaterZeroVelocity: ZuptOptions.zupt_mode must be one of "
                              f"{ZUPT_MODES}, got {mode!r}")

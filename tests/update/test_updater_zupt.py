@@ -319,7 +319,7 @@ class _Tee:
 
 def _rest_vs_no_zupt(seed, frames=20):
     """A state near rest with errors drawn from its covariance; ``frames`` windows at rest with
-    the default ZUPT (``zupt_mode ekf``) and, on a copy, plain IMU propagation over the same
+    the default ZUPT (``zupt_mode hold_position``) and, on a copy, plain IMU propagation over the same
     readings. Returns (scene, state before, ZUPT state, no-ZUPT state, accepted count)."""
     from openvins_py.state.propagator import Propagator
     rng = np.random.default_rng(100 + seed)
@@ -483,18 +483,20 @@ def test_zupt_jacobian_against_finite_differences(with_velocity):
 
 
 def test_ekf_mode_holds_still_and_hold_mode_is_an_option():
-    """``zupt_mode``: ``ekf`` (default) updates every variable, the pose only through its
+    """``zupt_mode``: ``ekf`` updates every variable, the pose only through its
     correlations; repeated windows at rest move the position by less than 1 cm after the
     first one (the stationary motion model does not integrate the mean), and the estimate
-    does not walk away from the truth. ``hold`` keeps the pose as consider states."""
-    assert UpdaterZeroVelocity(_options(), NOISES, 9.81).consider is None
+    does not walk away from the truth. ``hold_position`` (default) keeps the IMU position,
+    ``hold`` the IMU position and clone poses as consider states."""
+    assert UpdaterZeroVelocity(_options(), NOISES, 9.81).consider == "position"  # default
+    assert UpdaterZeroVelocity(_options(zupt_mode="ekf"), NOISES, 9.81).consider is None
     assert UpdaterZeroVelocity(_options(zupt_mode="hold"), NOISES, 9.81).consider == "poses"
     assert (UpdaterZeroVelocity(_options(zupt_mode="hold_position"), NOISES, 9.81).consider
             == "position")
     with pytest.raises(ValueError, match="zupt_mode"):
         UpdaterZeroVelocity(_options(zupt_mode="freeze"), NOISES, 9.81)
     sc = Scene(31, v_est=(0.01, -0.005, 0.0))
-    upd = UpdaterZeroVelocity(_options(), NOISES, 9.81)
+    upd = UpdaterZeroVelocity(_options(zupt_mode="ekf"), NOISES, 9.81)
     p_true = sc.state.imu.pos().copy() + 0.0  # Scene's truth: at rest where the estimate starts
     t1 = sc.feed(upd, FRAME_DT)
     assert upd.try_update(sc.state, t1)
