@@ -18,8 +18,8 @@ Two update modes (config key ``zupt_mode``):
   position and the clone poses, as any other measurement does. The mean is not propagated
   while at rest (the stationary motion model: only the bias covariance grows), so the pose
   moves only by these corrections, mostly at the first image of a stop.
-- ``hold_position`` (default): as ``ekf`` (velocity, biases, tilt and the clone poses updated), but the
-  current IMU position is a Schmidt consider state: it is held while at rest (its
+- ``hold_position`` (default): as ``ekf`` (velocity, biases, tilt and the clone poses
+  updated), but the current IMU position is a Schmidt consider state: it is held while at rest (its
   cross-covariances are corrected), so the estimate cannot drift while stationary.
 - ``hold``: the pose (IMU position and clone poses) is held while at rest: those states are
   Schmidt consider states of the ZUPT update (see :class:`UpdaterZeroVelocity`). The estimate
@@ -74,8 +74,8 @@ class ZuptDecision:
 
     ``imu_passed``: chi2 test of the synthetic measurement passed (False when the IMU test is
     off, i.e. ``zupt_chi2_multipler == 0``); ``velocity_passed``: ``|v_IinG| <
-    zupt_max_velocity`` and (with the velocity test) ``velocity_chi2 < velocity_chi2_limit``; ``disparity_passed``: mean disparity below ``zupt_max_disparity`` with
-    enough features (False when the disparity test is off). ``stationary`` =
+    zupt_max_velocity`` and (with the velocity test) ``velocity_chi2 < velocity_chi2_limit``;
+    ``disparity_passed``: mean disparity below ``zupt_max_disparity`` with enough features (False when the disparity test is off). ``stationary`` =
     ``(imu_passed or disparity_passed) and velocity_passed`` (and not disabled by
     ``zupt_only_at_beginning``).
     """
@@ -133,9 +133,9 @@ class UpdaterZeroVelocity:
     ``propagation``: ``"static"`` (default, as OpenVINS: pose and velocity kept, bias covariance
     grows) or ``"imu"`` (full IMU propagation). ``onset``: at the first image after motion, also
     test the trailing part of the window (the stop happened inside it), so the ZUPT starts at
-    the first image at rest. ``consider``: ``"auto"`` (default) follows
-    ``zupt_mode`` (``ekf``: ``None``, ``hold_position``: ``"position"``, ``hold``: ``"poses"``); ``"poses"`` makes the IMU position and all
-    clone poses Schmidt consider states of the ZUPT updates, i.e. the pose estimate is held while
+    the first image at rest. ``consider``: ``"auto"`` (default) follows ``zupt_mode``
+    (``ekf``: ``None``, ``hold_position``: ``"position"``, ``hold``: ``"poses"``);
+    ``"poses"`` makes the IMU position and all clone poses Schmidt consider states of the ZUPT updates, i.e. the pose estimate is held while
     at rest (tilt, biases and velocity are still updated, covariances stay consistent);
     ``"position"`` holds the IMU position only; ``None`` is the plain EKF update.
     ``velocity_test``: also test ``v = 0`` against the velocity covariance (3-dof chi2, times
