@@ -83,7 +83,7 @@ def run_case(job):
     from openvins_py.utils.threads import limit_blas_threads
     limit_blas_threads()
     from openvins_py.cli.common import parse_overrides
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     from openvins_py.datasets.recording import load_recording
     from openvins_py.runs.recording_run import prepare_recording_options, run_on_recording
     opts = load_config(str(CONFIG), overrides=parse_overrides(CASES[case][1] + list(extra)))

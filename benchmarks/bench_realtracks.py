@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from openvins_py.core.options import load_config
+from openvins_py.core.config import load_config
 from openvins_py.core.vio_manager import VioManager
 from openvins_py.runs import dataset_run
 from openvins_py.runs.run_loop import run_stream

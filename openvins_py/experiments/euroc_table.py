@@ -27,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from ..core.options import ConfigError
+from ..core.config import ConfigError
 from ..runs.dataset_run import is_bag
 from ..runs.plots import plot_ate_bars, trajectory_metrics
 from .runner import run_experiment

@@ -28,6 +28,32 @@ _MODEL_CODES = {"radtan": MODEL_RADTAN, "pinhole": MODEL_RADTAN, "equidistant": 
                 "fisheye": MODEL_EQUI}
 # Two camera timestamps closer than this are the same frame [s].
 _TIME_TOL = 1e-6
+# Consistency gate of the MLE: a window is accepted only if its final cost (sum of the squared
+# whitened residuals, priors included) is below this upper percentile of chi2 with
+# (residuals - states) dof. A stop on the time budget in the middle of the descent, or a wrong
+# local minimum, leaves a cost above it (unseen handheld_walk_s100 under load: 528.6 against a
+# bound of 517.3 for 445 dof after 9 iterations, speed 0.49x the truth; 447.7 once converged,
+# speed 0.99x): the initializer then
+# tries again at the next frame instead of handing a wrong scale to the filter.
+MLE_COST_PERCENTILE_Z = 2.326  # standard normal quantile of the 99 % bound
+
+
+def capped_inflation(B_raw, factor, cap):
+    """``factor * B_raw`` with its eigenvalues limited to ``cap`` (never below ``B_raw``'s own):
+    ``V diag(max(l, min(factor l, cap))) V^T`` for ``B_raw = V diag(l) V^T``. The result is
+    ``>= B_raw`` in the Loewner order, so the joint covariance stays positive definite."""
+    B_raw = 0.5 * (B_raw + B_raw.T)
+    lam, V = np.linalg.eigh(B_raw)
+    lam = np.maximum(lam, np.minimum(factor * lam, cap))
+    return (V * lam) @ V.T
+
+
+def chi2_upper_bound(dof, z=MLE_COST_PERCENTILE_Z):
+    """Upper chi2 percentile by the Wilson-Hilferty approximation (relative error < 1e-3 for
+    ``dof >= 30``, the MLE has hundreds): ``dof (1 - 2/(9 dof) + z sqrt(2/(9 dof)))^3``."""
+    k = float(dof)
+    c = 2.0 / (9.0 * k)
+    return k * (1.0 - c + z * c ** 0.5) ** 3
 
 
 def _state16(R_GtoI, p, v, bg, ba):
@@ -301,6 +327,14 @@ class DynamicInitializer:
         timing["mle"] = time.perf_counter() - t_mle
         if not np.all(np.isfinite(r)):
             return self._fail("MLE diverged (non-finite residuals)")
+        dof = int(mle_info["n_residuals"]) - int(mle_info["n_states"])
+        if dof > 0:
+            mle_info["cost_bound"] = chi2_upper_bound(dof)
+            if mle_info["cost"] > mle_info["cost_bound"]:
+                return self._fail(f"MLE not consistent ({mle_info['status']} after "
+                                  f"{mle_info['iterations']} iterations): cost "
+                                  f"{mle_info['cost']:.1f} above the 99 % chi2 bound "
+                                  f"{mle_info['cost_bound']:.1f} of {dof} dof")
         # covariance from the information (priors of Section 4.3 included)
         t_cov = time.perf_counter()
         cov, rcond = information_covariance(J)
@@ -319,6 +353,13 @@ class DynamicInitializer:
         P_imu = P_imu_raw.copy()
         for blk in range(0, 15, 3):
             P_imu[blk:blk + 3, blk:blk + 3] *= infl[blk]
+        # The bias blocks are not inflated beyond the MLE's own bias priors: the data can only
+        # have narrowed those, and OpenVINS's x100 on a weakly observed accel bias (raw std
+        # 0.08 m/s^2 -> 0.84, 8x its prior 0.10) let a velocity uncertainty of 0.6 m/s build up
+        # before the first MSCKF updates, which then diverged (unseen handheld_walk_s103).
+        for blk, sigma in ((9, self.prior_sigma_bg), (12, self.prior_sigma_ba)):
+            P_imu[blk:blk + 3, blk:blk + 3] = capped_inflation(
+                P_imu_raw[blk:blk + 3, blk:blk + 3], infl[blk], sigma ** 2)
         # joint covariance [imu (15), clone poses (6 each)]
         cols = list(range(last, last + 15))
         for k in range(P):

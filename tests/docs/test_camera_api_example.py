@@ -60,7 +60,7 @@ def test_camera_api_example_runs(capsys, monkeypatch):
 def test_tracker_normalized_coordinates_reach_the_database():
     """The feature database holds the tracker's normalized coordinates: equal to OpenCV's
     undistortPoints of the raw pixels (radtan) with the filter's current intrinsics."""
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     from openvins_py.core.vio_manager import VioManager
     from openvins_py.datasets.euroc import EurocDataset
     with warnings.catch_warnings():

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openvins_py.core.options import load_config
+from openvins_py.core.config import load_config
 from openvins_py.datasets.recording import RecordingError, load_recording
 from openvins_py.runs.recording_run import prepare_recording_options, run_on_recording
 from openvins_py.runs.simulation_run import build_simulation

@@ -142,7 +142,7 @@ def test_bad_arguments_are_one_line_errors(tmp_path, capsys):
 
 def _run(rec_dir, out, settings):
     from openvins_py.cli.common import parse_overrides
-    from openvins_py.core.options import load_config
+    from openvins_py.core.config import load_config
     from openvins_py.runs.recording_run import prepare_recording_options, run_on_recording
     opts = load_config(str(CONFIG), overrides=parse_overrides(settings))
     rec = load_recording(rec_dir)

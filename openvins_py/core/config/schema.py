@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from ...state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, UPDATE_JACOBIANS
 from ...track.options import HISTOGRAM_METHODS
+from ...update.options import ZUPT_MODES
 from ...utils.input_checks import (FOCAL_MAX_REL, FOCAL_MIN_REL, MAX_DISTORTION, MAX_EXTRINSIC_TRANSLATION,
                                    MAX_TIMESHIFT)
 from .options import VERBOSITY_LEVELS, VioManagerOptions
@@ -169,6 +170,9 @@ KEYS = (
        "max mean disparity for a ZUPT [px] (0: IMU only)"),
     _k("zupt_only_at_beginning", "zupt.zupt_only_at_beginning", "bool", None, "zupt",
        "only ZUPT before the platform first moves"),
+    _k("zupt_mode", "zupt.zupt_mode", ZUPT_MODES, None, "zupt",
+       "ekf (the rest informs the whole state), hold_position (the same, IMU position held while "
+       "at rest) or hold (IMU position and clone poses held)"),
     # initialization
     _k("init_window_time", "init.init_window_time", "float", _POS, "init", "window of IMU/camera data [s]"),
     _k("init_imu_thresh", "init.init_imu_thresh", "float", _NONNEG, "init",
