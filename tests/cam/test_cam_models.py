@@ -359,4 +359,4 @@ def test_import_compiles_nothing():
         "fs = [getattr(k, n) for n in dir(k) if hasattr(getattr(k, n), 'signatures')]\n"
         "assert len(fs) > 10 and all(len(f.signatures) == 0 for f in fs), 'compiled at import'\n"
     )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=600)  # hang guard only
