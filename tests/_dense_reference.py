@@ -215,7 +215,15 @@ def slam_landmark_system(state, feat, lm, lin):
     rep = _rep(lm)
     bearing = None if lm.bearing_single is None else np.asarray(lm.bearing_single, dtype=np.float64)
 
+    single_lin = getattr(lin, "single_lin", {}).get(lm.featid)
+
     def h(point, lam=None, rep_=None):
+        if lam is None and rep == 5 and getattr(point, "single_lin", None) is not None \
+                and lm.featid in point.single_lin:
+            # the single depth linearized through the MSCKF inverse depth of its FEJ-anchor
+            # point: d lambda_3 / d rho = 1 / b_z (lambda = [b_x, b_y, rho] / b_z)
+            d_rho = point.lms[lm.featid][0] - point.single_base[lm.featid]
+            lam, rep_ = point.single_lin[lm.featid] + np.array([0.0, 0.0, d_rho / bearing[2]]), 4
         p = point.landmark_in_global(lm, bearing, lam, rep_)
         return np.concatenate([point.pixel(p, t, c) for t, c, _ in meas])
 
@@ -224,8 +232,11 @@ def slam_landmark_system(state, feat, lm, lin):
     extra = None
     if rep == 5:
         # the same point through the MSCKF inverse depth: b / rho = [alpha, beta, 1] / rho_m
-        rho = lin.lms[lm.featid][0]
-        a0 = np.array([bearing[0] / bearing[2], bearing[1] / bearing[2], rho / bearing[2]])
+        if single_lin is not None:
+            a0 = single_lin
+        else:
+            rho = lin.lms[lm.featid][0]
+            a0 = np.array([bearing[0] / bearing[2], bearing[1] / bearing[2], rho / bearing[2]])
         extra = [(lambda s, k=k: h(lin, a0 + s * np.eye(3)[k], 4)) for k in range(2)]
     H, H_b = _fd(h, lin, n, hmap, extra=extra)
     if H_b is not None:
@@ -234,18 +245,46 @@ def slam_landmark_system(state, feat, lm, lin):
     return r, H
 
 
+def anchored_params(rep, p_A):
+    """Parameters of representation ``rep`` (2, 3, 4; 5 as 4) of the anchor-camera point
+    ``p_A`` (the inverse of :func:`local_point`)."""
+    x, y, z = p_A
+    if rep == 2:
+        return np.array(p_A, dtype=np.float64)
+    if rep == 3:
+        d = np.linalg.norm(p_A)
+        return np.array([np.arctan2(y, x), np.arccos(z / d), 1.0 / d])
+    return np.array([x / z, y / z, 1.0 / z])
+
+
 def linearization_point(state):
     """The point where the updaters take Jacobians: with FEJ the clones' first estimates and
-    global landmarks' first estimates; anchored landmarks at their current values (they move
-    with their anchor); extrinsics and intrinsics at their current values."""
+    global landmarks' first estimates; an anchored landmark at the global point of its
+    estimate seen from its anchor's first-estimate pose (OpenVINS: the point where the
+    estimate puts it, in the FEJ anchor frame); extrinsics and intrinsics at their current
+    values."""
     if not state.options.do_fej:
         return Point(state)
+    cur = Point(state)
     lin = Point(state)
     fej = Point(state, fej=True)
     lin.clones = fej.clones
+    lin.single_lin, lin.single_base = {}, {}
     for f, lm in state.features_SLAM.items():
-        if _rep(lm) in (0, 1):
+        rep = _rep(lm)
+        if rep in (0, 1):
             lin.lms[f] = fej.lms[f]
+            continue
+        bearing = None if lm.bearing_single is None else np.asarray(lm.bearing_single, dtype=np.float64)
+        p_G = cur.landmark_in_global(lm, bearing)
+        R_GtoI, p_IinG = lin.clones[lm.anchor_clone_timestamp]
+        R_ItoC, p_IinC = lin.ext[lm.anchor_cam_id]
+        p_A = R_ItoC @ (R_GtoI @ (p_G - p_IinG)) + p_IinC
+        if rep == 5:
+            lin.single_lin[f] = anchored_params(4, p_A)
+            lin.single_base[f] = float(lin.lms[f][0])
+        else:
+            lin.lms[f] = anchored_params(rep, p_A)
     return lin
 
 
