@@ -41,17 +41,18 @@ def test_feed_imu_errors():
     assert prop.imu_data.t.tolist() == [1.0, 2.0]
 
 
-def test_gap_in_imu_data_is_an_error():
+def test_gap_in_imu_data_over_imu_max_gap_is_an_error():
     import pytest as _pytest
     from openvins_py.state.propagator import ImuGapError, Propagator
     from openvins_py.state.state import State
     from openvins_py.utils.sensor_calib import ImuNoises
-    prop = Propagator(ImuNoises(update_rate=200.0))
+    # gaps up to imu_max_gap are propagated through (tests/state/test_propagator_gaps.py)
+    prop = Propagator(ImuNoises(update_rate=200.0), imu_max_gap=0.05)
     st = State()
     st.timestamp = 0.0
     ts = np.concatenate([np.arange(0.0, 0.5, 0.005), np.arange(0.6, 1.0, 0.005)])  # 0.1 s missing
     for t in ts:
         prop.feed_imu(t, [0.0, 0.0, 0.0], [0.0, 0.0, 9.81])
     prop.propagate(st, 0.45)  # before the gap: fine
-    with _pytest.raises(ImuGapError, match=r"IMU gap of 0\.1\d* s between t=0\.495"):
+    with _pytest.raises(ImuGapError, match=r"IMU gap of 0\.1\d* s between t=0\.495\d* and t=0\.6"):
         prop.propagate(st, 0.8)
