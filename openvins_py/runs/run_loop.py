@@ -13,9 +13,10 @@ from ..eval.alignment import align
 from ..eval.loaders import Trajectory
 from ..eval.metrics import ate, left_orientation_errors
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
+from ..core.config.options import VERBOSITY_LOG_LEVELS
 from ..core.vio_manager import TIMING_COMPONENTS, VioManager
 from .streams import frames_after_imu
-from .writers import RunWriter
+from .writers import RunWriter, config_output_paths
 
 log = logging.getLogger("openvins_py")
 
@@ -104,6 +105,15 @@ def gauge_transform(anchor_est, anchor_true):
     return Rz, t
 
 
+def apply_verbosity(verbosity):
+    """Set the ``openvins_py`` logger to the config's ``verbosity`` (the command line's
+    ``--verbose``, a DEBUG root logger, wins: it shows everything)."""
+    level = VERBOSITY_LOG_LEVELS[verbosity]
+    if logging.getLogger().getEffectiveLevel() <= logging.DEBUG:
+        level = min(level, logging.DEBUG)
+    log.setLevel(level)
+
+
 def init_status(vio):
     """``running`` or ``waiting: <the initializer's reason>`` (progress status)."""
     if vio.is_initialized:
@@ -130,6 +140,7 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     estimated so far stays valid and the error is reported in the summary (and re-raised by the
     caller if wanted).
     """
+    apply_verbosity(options.verbosity)
     vio = VioManager(options) if vio is None else vio
     true_dt, true_cams = true_calib
     if init_state is not None:
@@ -141,7 +152,8 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     gauge = None  # (Rz, t): true frame = Rz * estimator frame + t
     wall0 = time.perf_counter()
     with RunWriter(out_dir, len(options.cameras), TIMING_COMPONENTS,
-                   with_groundtruth=gt_fn is not None) as writer:
+                   with_groundtruth=gt_fn is not None, extra_paths=config_output_paths(options),
+                   with_slam=options.state.max_slam_features > 0) as writer:
         imu_pending = []  # IMU readings since the last frame, fed in one batch before it
 
         def feed_pending_imu():

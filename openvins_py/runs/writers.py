@@ -7,6 +7,13 @@ A run owns the files named in :data:`RUN_FILES`, :data:`SUMMARY_FILE` and the
 :data:`CONFIG_FOLDER` copy of its configuration: :func:`clear_run_outputs` removes them (and
 only them) before a run writes into a folder, so no file of an earlier run is left beside the
 new ones (e.g. a ``groundtruth.txt`` that a later evaluation would use).
+
+The config can name more outputs, as in OpenVINS (:func:`config_output_paths`):
+``record_timing_information: true`` writes OpenVINS's timing CSV at ``record_timing_filepath``,
+``save_total_state: true`` writes the full-state estimate, its std and the ground truth at
+``filepath_est`` / ``filepath_std`` / ``filepath_gt`` (besides the copies in ``--out``). The run
+owns those files the same way: each is truncated when the run starts, and one the run will not
+write (``filepath_gt`` without ground truth) is removed, so none is left from an earlier run.
 """
 import os
 
@@ -34,6 +41,37 @@ def clear_run_outputs(out_dir, estimator_files_only=False):
             os.remove(path)
             removed.append(path)
     return removed
+
+
+# OpenVINS's ov_msckf timing columns (VioManager with record_timing_information) and the
+# TIMING_COMPONENTS of core/vio_manager.py summed into each; the SLAM columns only with SLAM
+# features, as OpenVINS writes them. "total" is the sum of every component (zupt included).
+OV_TIMING_COLUMNS = (("tracking", ("tracking",)), ("propagation", ("propagation",)),
+                     ("msckf update", ("msckf_update",)), ("slam update", ("slam_update",)),
+                     ("slam delayed", ("slam_delayed",)), ("re-tri & marg", ("marginalization",)))
+OV_SLAM_COLUMNS = ("slam update", "slam delayed")
+
+
+def config_output_paths(options):
+    """``{writer key: absolute path}`` of the outputs the config asks for besides ``--out``.
+
+    Keys: ``ov_timing`` (``record_timing_information``), ``state_estimate``, ``state_std``,
+    ``state_groundtruth`` (``save_total_state``). Relative paths are resolved against the config
+    folder (:func:`~openvins_py.core.config.resolve_path`)."""
+    from ..core.config import resolve_path
+    out = {}
+    if options.record_timing_information:
+        out["ov_timing"] = resolve_path(options, options.record_timing_filepath)
+    if options.save_total_state:
+        out["state_estimate"] = resolve_path(options, options.filepath_est)
+        out["state_std"] = resolve_path(options, options.filepath_std)
+        out["state_groundtruth"] = resolve_path(options, options.filepath_gt)
+    return out
+
+
+def ov_timing_header(with_slam):
+    cols = [name for name, _ in OV_TIMING_COLUMNS if with_slam or name not in OV_SLAM_COLUMNS]
+    return "# timestamp (sec)," + ",".join(cols) + ",total\n"
 
 
 def full_state_header(num_cams):
@@ -66,9 +104,12 @@ class RunWriter:
     Files: ``estimate.txt``, ``groundtruth.txt`` (TUM), ``state_estimate.txt``,
     ``state_groundtruth.txt``, ``state_std.txt`` and ``timing.csv``; the two ground-truth
     files only with ``with_groundtruth`` (real data without ground truth has none).
+    ``extra_paths`` (:func:`config_output_paths`): the same full-state rows also go to those
+    paths, and ``ov_timing`` gets OpenVINS's timing CSV (SLAM columns with ``with_slam``).
     """
 
-    def __init__(self, out_dir, num_cams, timing_components, with_groundtruth=True):
+    def __init__(self, out_dir, num_cams, timing_components, with_groundtruth=True, extra_paths=None,
+                 with_slam=True):
         os.makedirs(out_dir, exist_ok=True)
         # no file of an earlier run stays (e.g. its groundtruth.txt beside a run without truth)
         clear_run_outputs(out_dir, estimator_files_only=True)
@@ -76,6 +117,28 @@ class RunWriter:
         self.num_cams = num_cams
         self.timing_components = list(timing_components)
         self._files = {}
+        self._extra = {}   # writer key -> extra file with the same rows
+        self._ov_timing = None
+        self._ov_columns = [(name, comps) for name, comps in OV_TIMING_COLUMNS
+                            if with_slam or name not in OV_SLAM_COLUMNS]
+        extra_paths = dict(extra_paths or {})
+        if not with_groundtruth and "state_groundtruth" in extra_paths:
+            path = extra_paths.pop("state_groundtruth")   # not written: no earlier run's file stays
+            if os.path.isfile(path) or os.path.islink(path):
+                os.remove(path)
+        own = {os.path.realpath(os.path.join(out_dir, n)) for n in RUN_FILES}
+        for key, path in extra_paths.items():
+            if os.path.realpath(path) in own:
+                continue   # the --out file itself (already written)
+            os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+            f = open(path, "w")
+            if key == "ov_timing":
+                f.write(ov_timing_header(with_slam))
+                self._ov_timing = f
+            else:
+                f.write(full_state_header(num_cams) if key != "state_std" else full_std_header(num_cams))
+                self._extra[key] = f
+            f.flush()
         self._open("estimate", "estimate.txt", TUM_HEADER)
         if with_groundtruth:
             self._open("groundtruth", "groundtruth.txt", TUM_HEADER)
@@ -92,9 +155,11 @@ class RunWriter:
         self._files[key] = f
 
     def _row(self, key, t, values):
-        f = self._files[key]
-        f.write(f"{t:.9f} " + _fmt(values) + "\n")
-        f.flush()
+        line = f"{t:.9f} " + _fmt(values) + "\n"
+        for f in (self._files[key], self._extra.get(key)):
+            if f is not None:
+                f.write(line)
+                f.flush()
 
     def write_pose(self, key, t, q_GtoI, p_IinG):
         # TUM's Hamilton body-in-global quaternion has the components of the JPL q_GtoI.
@@ -108,9 +173,16 @@ class RunWriter:
         f = self._files["timing"]
         f.write(f"{t:.9f}," + ",".join(f"{v:.9f}" for v in vals) + f",{sum(vals):.9f}\n")
         f.flush()
+        if self._ov_timing is not None:
+            cols = [sum(component_seconds.get(c, 0.0) for c in comps) for _, comps in self._ov_columns]
+            total = sum(vals)   # as timing.csv's total
+            self._ov_timing.write(f"{t:.9f}," + ",".join(f"{v:.9f}" for v in cols) + f",{total:.9f}\n")
+            self._ov_timing.flush()
 
     def close(self):
-        for f in self._files.values():
+        for f in list(self._files.values()) + list(self._extra.values()) + [self._ov_timing]:
+            if f is None:
+                continue
             if not f.closed:
                 f.close()
 

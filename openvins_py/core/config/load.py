@@ -7,7 +7,7 @@ from .errors import ConfigError, warn, warn_unknown
 from .kalibr import load_imu_chain, load_imucam_chain
 from .options import VioManagerOptions
 from .schema import (CROSS_CHECKS, FILE_KEY_DEFAULTS, FILE_KEYS, KEY_BY_NAME, KEYS, KNOWN_KEYS,
-                     MASK_KEY_PATTERN, get_attr, set_attr)
+                     MASK_KEY_PATTERN, OUTPUT_PATH_GROUPS, REFUSED_VALUES, get_attr, set_attr)
 from .values import checked
 from .yaml_io import OVERRIDES, YamlEntry, read_yaml
 
@@ -73,6 +73,12 @@ def load_config(path, overrides=None):
             key = key_hi if key_hi in entries else key_lo
             raise ConfigError(f"{entry.where(key)}: {key_hi} ({hi}) must be {'>' if strict else '>='} "
                               f"{key_lo} ({lo})")
+    for key, value, reason in REFUSED_VALUES:
+        if get_attr(opts, KEY_BY_NAME[key].targets[0]) == value:
+            where = entries[key].where(key) if key in entries else f"{path}: key '{key}'"
+            shown = str(value).lower() if isinstance(value, bool) else repr(value)
+            raise ConfigError(f"{where}: {shown} is not supported: {reason}")
+    check_output_paths(opts, entries)
     for key in ("calib_imu_intrinsics", "calib_imu_g_sensitivity"):
         if get_attr(opts, KEY_BY_NAME[key].targets[0]):
             warn(f"{entries[key].where(key)}: IMU intrinsic calibration is not supported; ignored")
@@ -94,6 +100,26 @@ def load_config(path, overrides=None):
     opts.cameras = load_imucam_chain(kalibr_paths["relative_config_imucam"], opts.max_cameras, mc_where)
     opts.calib_camimu_dt = float(opts.cameras[0].timeshift_cam_imu)
     return sync_shared_options(opts)
+
+
+def check_output_paths(opts, entries):
+    """ConfigError if two enabled output path keys (filepath_*, record_timing_filepath) name the
+    same file, or one is empty."""
+    seen = {}
+    for switch, keys in OUTPUT_PATH_GROUPS:
+        if not get_attr(opts, KEY_BY_NAME[switch].targets[0]):
+            continue
+        for key in keys:
+            entry = entries.get(key)
+            where = entry.where(key) if entry is not None else f"{opts.config_path}: key '{key}' (default)"
+            p = str(get_attr(opts, KEY_BY_NAME[key].targets[0]))
+            if not p.strip():
+                raise ConfigError(f"{where}: {switch} is true but the path is empty")
+            full = resolve_path(opts, p)
+            if full in seen:
+                raise ConfigError(f"{where}: {full} is also the file of '{seen[full]}'; each output needs "
+                                  f"its own file")
+            seen[full] = key
 
 
 def resolve_path(options, p):

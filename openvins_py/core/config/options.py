@@ -11,6 +11,8 @@ from ...utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO
 from ...utils.sensor_calib import ImuNoises
 
 VERBOSITY_LEVELS = ("ALL", "DEBUG", "INFO", "WARNING", "ERROR", "SILENT")
+# The ``logging`` level of the ``openvins_py`` logger for each verbosity (SILENT: nothing).
+VERBOSITY_LOG_LEVELS = {"ALL": 1, "DEBUG": 10, "INFO": 20, "WARNING": 30, "ERROR": 40, "SILENT": 100}
 
 
 @dataclass

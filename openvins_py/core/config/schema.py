@@ -69,7 +69,9 @@ _LOADERS = "datasets/ loaders (recording, EuRoC/TUM-VI, ROS bag)"
 
 KEYS = (
     # estimator / state
-    _k("verbosity", "verbosity", VERBOSITY_LEVELS, None, "estimator", "log level"),
+    _k("verbosity", "verbosity", VERBOSITY_LEVELS, None, "estimator",
+       "level of the openvins_py log during a run (ALL/DEBUG, INFO, WARNING, ERROR, SILENT: none); "
+       "--verbose shows everything", consumer="runs/run_loop.py"),
     _k("use_fej", "state.do_fej", "bool", None, "estimator", "first-estimate Jacobians (consistency)"),
     _k("update_jacobians", "state.update_jacobians", UPDATE_JACOBIANS, None, "estimator",
        "with use_fej, how the visual updates (MSCKF, SLAM landmarks, their delayed initialization) are "
@@ -182,7 +184,9 @@ KEYS = (
     _k("init_max_features", "init.init_max_features", "int", _POS, "init", "features tracked for init"),
     _k("init_dyn_use", "init.init_dyn_use", "bool", None, "init", "use the dynamic initializer"),
     _k("init_dyn_mle_opt_calib", "init.init_dyn_mle_opt_calib", "bool", None, "init",
-       "optimize calibration in the MLE"),
+       "optimize the calibration in the dynamic initializer's MLE: not supported, true is refused (the MLE "
+       "keeps the calibration fixed; OpenVINS's configs set false, its comment: not recommended)",
+       consumer="core/config/load.py (true refused)"),
     _k("init_dyn_mle_max_iter", "init.init_dyn_mle_max_iter", "int", _NONNEG, "init",
        "MLE iterations (0: skip the MLE)"),
     _k("init_dyn_mle_max_time", "init.init_dyn_mle_max_time", "float", _NONNEG, "init",
@@ -191,7 +195,9 @@ KEYS = (
        "also stop the MLE after init_dyn_mle_max_time seconds of wall-clock time (OpenVINS's behaviour). "
        "Off by default: the MLE is bounded by init_dyn_mle_max_iter alone, so a run depends only on its "
        "settings and seed; on, the result depends on the machine load (not an OpenVINS key)"),
-    _k("init_dyn_mle_max_threads", "init.init_dyn_mle_max_threads", "int", ge(1), "init", "MLE threads"),
+    _k("init_dyn_mle_max_threads", "init.init_dyn_mle_max_threads", "int", ge(1), "init",
+       "BLAS threads of the MLE's dense normal equations and Cholesky (the rest of the run keeps 1 "
+       "thread; OpenBLAS caps it at the core count)", consumer="init/dynamic_init.py"),
     _k("init_dyn_num_pose", "init.init_dyn_num_pose", "int", ge(3), "init",
        "poses in the window (evenly spaced)"),
     _k("init_dyn_min_deg", "init.init_dyn_min_deg", "float", ge(0, 180.0), "init",
@@ -218,15 +224,23 @@ KEYS = (
        "hard-codes 0.10)"),
     # output
     _k("record_timing_information", "record_timing_information", "bool", None, "output",
-       "record per-frame timing", consumer=_OUTPUT),
-    _k("record_timing_filepath", "record_timing_filepath", "str", None, "output", "timing file",
+       "also write OpenVINS's per-frame timing CSV at record_timing_filepath (timing.csv in --out is "
+       "always written)", consumer=_OUTPUT),
+    _k("record_timing_filepath", "record_timing_filepath", "str", None, "output",
+       "OpenVINS timing CSV (`# timestamp (sec),tracking,propagation,msckf update,[slam update,slam "
+       "delayed,]re-tri & marg,total`, seconds; relative to the config folder); truncated by each run",
        consumer=_OUTPUT),
     _k("save_total_state", "save_total_state", "bool", None, "output",
-       "save the full state, its std and the ground truth", consumer=_OUTPUT),
-    _k("filepath_est", "filepath_est", "str", None, "output", "estimated state file", consumer=_OUTPUT),
-    _k("filepath_std", "filepath_std", "str", None, "output", "state standard deviation file",
+       "also write the full state, its std and the ground truth at filepath_est / filepath_std / "
+       "filepath_gt (the state_*.txt files in --out are always written)", consumer=_OUTPUT),
+    _k("filepath_est", "filepath_est", "str", None, "output",
+       "copy of state_estimate.txt (relative to the config folder); truncated by each run",
        consumer=_OUTPUT),
-    _k("filepath_gt", "filepath_gt", "str", None, "output", "ground-truth state file", consumer=_OUTPUT),
+    _k("filepath_std", "filepath_std", "str", None, "output",
+       "copy of state_std.txt (relative to the config folder); truncated by each run", consumer=_OUTPUT),
+    _k("filepath_gt", "filepath_gt", "str", None, "output",
+       "copy of state_groundtruth.txt (relative to the config folder); truncated by each run, removed by "
+       "a run without ground truth", consumer=_OUTPUT),
     # tracker
     _k("use_klt", "tracker.use_klt", "bool", None, "tracker", "KLT tracking (false: ORB descriptors)"),
     _k("num_pts", "tracker.num_pts", "int", _POS, "tracker", "features per camera"),
@@ -344,8 +358,17 @@ FILE_KEY_DOCS = {"relative_config_imu": "IMU noise file, relative to the config 
 MASK_KEY_PATTERN = re.compile(r"mask(\d+)")
 # Every key an estimator config may hold (the mask keys listed for cameras 0 and 1, for hints).
 KNOWN_KEYS = tuple(k.name for k in KEYS) + FILE_KEYS + ("mask0", "mask1")
-# Input paths that save_config may make absolute (outputs are left as written).
-INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath")
+# Paths that save_config may make absolute, so a saved copy names the same files.
+INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath", "filepath_est", "filepath_std", "filepath_gt")
+# Values the project cannot honour: (key, refused value, reason). load_config refuses them.
+REFUSED_VALUES = (
+    ("init_dyn_mle_opt_calib", True,
+     "optimizing the calibration in the dynamic initializer's MLE is not supported (the MLE keeps the "
+     "camera calibration fixed); set it to false"),
+)
+# Output path keys that must name different files when their switch is on.
+OUTPUT_PATH_GROUPS = (("save_total_state", ("filepath_est", "filepath_std", "filepath_gt")),
+                      ("record_timing_information", ("record_timing_filepath",)))
 # Pairs (lower key, upper key, strict) whose values must be ordered.
 CROSS_CHECKS = (("sim_min_feature_gen_dist", "sim_max_feature_gen_dist", False),
                 ("fi_min_dist", "fi_max_dist", True))

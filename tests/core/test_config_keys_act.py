@@ -1,0 +1,103 @@
+"""Every key an OpenVINS config sets acts, or is refused, never silently ignored (issue 17 item 3).
+
+Static check (documented in docs/configuration.md): for each key in the shared OpenVINS configs
+(``../shared/data/openvins_configs/{euroc_mav,rpng_sim,tum_vi}``), each option field the schema
+maps it to must be read (``.<field>``) by some module of ``openvins_py/`` outside the config
+package and the option records (``*/options.py``), which only declare and copy fields. A key
+whose values the project cannot honour is listed in ``schema.REFUSED_VALUES`` (then loading with
+that value must fail), and the two IMU-intrinsics keys (issue 17 item 1, not done) must at least
+warn when true. The mapping from key to field is the schema's, so a key set by no field, or a field
+nobody reads, fails here.
+"""
+import re
+import warnings
+from pathlib import Path
+
+import pytest
+
+from openvins_py.core.config import ConfigError, ConfigWarning, load_config
+from openvins_py.core.config.schema import FILE_KEYS, KEY_BY_NAME, MASK_KEY_PATTERN, REFUSED_VALUES
+from openvins_py.core.config.yaml_io import read_yaml
+
+REPO = Path(__file__).resolve().parents[2]
+PACKAGE = REPO / "openvins_py"
+SHARED_CONFIGS = REPO.parent / "shared" / "data" / "openvins_configs"
+NAMES = ("euroc_mav", "rpng_sim", "tum_vi")
+# Accepted with a ConfigWarning when true (IMU intrinsics calibration, issue 17 item 1: not done).
+WARNED_KEYS = ("calib_imu_intrinsics", "calib_imu_g_sensitivity")
+# Keys read by the config loader itself, not through an option field.
+LOADER_KEYS = set(FILE_KEYS)
+# Keys that act only with use_aruco, exempt while the project refuses use_aruco: true (the
+# tracker raises "ArUco tracking is not implemented"; issue 17 item 2, on the aruco branch).
+ARUCO_KEYS = ("num_aruco", "downsize_aruco")
+ARUCO_REFUSED = "ArUco tracking is not implemented"
+
+
+REFUSED = {key for key, _, _ in REFUSED_VALUES}
+
+
+def _sources():
+    out = []
+    for p in sorted(PACKAGE.rglob("*.py")):
+        rel = p.relative_to(PACKAGE).as_posix()
+        if rel.startswith("core/config/") or p.name == "options.py":
+            continue
+        out.append(p.read_text(encoding="utf-8"))
+    return "\n".join(out)
+
+
+def unused_keys(config_path, sources):
+    """Keys of ``config_path`` that map to no field read outside the config package."""
+    bad = []
+    for key in read_yaml(str(config_path)):
+        if key in LOADER_KEYS or key in WARNED_KEYS or key in REFUSED or MASK_KEY_PATTERN.fullmatch(key):
+            continue   # read by the loader / warned / its other value refused (the kept one acts)
+        if key in ARUCO_KEYS and ARUCO_REFUSED in sources:
+            continue
+        spec = KEY_BY_NAME.get(key)
+        if spec is None:
+            bad.append(f"{key}: not in the schema")
+            continue
+        for target in spec.targets:
+            field = target.split(".")[-1]
+            if not re.search(r"\." + re.escape(field) + r"\b", sources):
+                bad.append(f"{key}: field {target} is read nowhere")
+    return bad
+
+
+@pytest.fixture(scope="module")
+def sources():
+    return _sources()
+
+
+def test_the_static_check_can_fail(sources):
+    # a field nobody reads is caught (the check is not vacuous)
+    assert not re.search(r"\.no_such_field_anywhere\b", sources)
+    assert re.search(r"\.record_timing_filepath\b", sources)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_shared_config_key_acts(name, sources):
+    path = SHARED_CONFIGS / name / "estimator_config.yaml"
+    if not path.is_file():
+        pytest.skip(f"shared OpenVINS config absent: {path}")
+    assert unused_keys(path, sources) == []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConfigWarning)
+        opts = load_config(path)   # loads: none of its values is a refused one
+    for key in WARNED_KEYS:
+        if getattr(opts, KEY_BY_NAME[key].targets[0]):
+            with pytest.warns(ConfigWarning, match="not supported"):
+                load_config(path)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_refused_values_are_refused(name):
+    path = SHARED_CONFIGS / name / "estimator_config.yaml"
+    if not path.is_file():
+        pytest.skip(f"shared OpenVINS config absent: {path}")
+    for key, value, _ in REFUSED_VALUES:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConfigWarning)
+            with pytest.raises(ConfigError, match=f"'{key}'.*not supported"):
+                load_config(path, {key: value})
