@@ -18,7 +18,6 @@ import numpy as np
 
 from ..cam.kernels import MODEL_EQUI, MODEL_RADTAN
 from ..utils.quat_ops import log_so3, quat_2_rot, rot_2_quat
-from ..utils.threads import blas_threads, helpful_threads
 from . import kernels as K
 from .mle import MleProblem, information_covariance, levenberg_marquardt
 from .qcls import gravity_aligned_rotation, solve_qcls
@@ -77,8 +76,7 @@ class DynamicInitializer:
     ``prior_sigma_gauge`` (yaw and position of the first clone, Section 4.3),
     ``prior_sigma_bg``, ``prior_sigma_ba`` (biases around ``init_dyn_bias_g/a``; default the
     options' ``init_dyn_prior_sigma_bg/ba``).
-    ``init_dyn_mle_opt_calib`` is not supported (the calibration stays fixed; the config loader
-    refuses true). ``init_dyn_mle_max_threads``: BLAS threads of the MLE, capped at the idle cores.
+    ``init_dyn_mle_opt_calib`` is not supported (the calibration stays fixed).
     """
 
     def __init__(self, options, min_features=8, min_frames_per_feature=None,
@@ -325,12 +323,7 @@ class DynamicInitializer:
               "pf": pf_lin[keep_feat].copy()}
         # deterministic by default: a wall-clock budget only when asked for (load-dependent)
         budget = float(opt.init_dyn_mle_max_time) if opt.init_dyn_mle_time_budget else float("inf")
-        # init_dyn_mle_max_threads BLAS threads for the dense normal equations, capped at the idle
-        # cores (OpenBLAS splits the output, not the sums: the result is the same for any count)
-        threads = helpful_threads(opt.init_dyn_mle_max_threads)
-        with blas_threads(threads):
-            x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter), budget)
-        mle_info["threads"] = threads
+        x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter), budget)
         timing["mle"] = time.perf_counter() - t_mle
         if not np.all(np.isfinite(r)):
             return self._fail("MLE diverged (non-finite residuals)")

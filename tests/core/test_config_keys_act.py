@@ -5,7 +5,7 @@ Static check (documented in docs/configuration.md): for each key in the shared O
 maps it to must be read (``.<field>``) by some module of ``openvins_py/`` outside the config
 package and the option records (``*/options.py``), which only declare and copy fields. A key
 whose values the project cannot honour is listed in ``schema.REFUSED_VALUES`` (then loading with
-that value must fail), and the two IMU-intrinsics keys (issue 17 item 1, not done) must at least
+that value must fail); ``schema.NO_OP_KEYS`` are deliberate no-ops whose doc says why; and the two IMU-intrinsics keys (issue 17 item 1, not done) must at least
 warn when true. The mapping from key to field is the schema's, so a key set by no field, or a field
 nobody reads, fails here.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from openvins_py.core.config import ConfigError, ConfigWarning, load_config
-from openvins_py.core.config.schema import FILE_KEYS, KEY_BY_NAME, MASK_KEY_PATTERN, REFUSED_VALUES
+from openvins_py.core.config.schema import FILE_KEYS, KEY_BY_NAME, MASK_KEY_PATTERN, NO_OP_KEYS, REFUSED_VALUES
 from openvins_py.core.config.yaml_io import read_yaml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -52,6 +52,8 @@ def unused_keys(config_path, sources):
     for key in read_yaml(str(config_path)):
         if key in LOADER_KEYS or key in WARNED_KEYS or key in REFUSED or MASK_KEY_PATTERN.fullmatch(key):
             continue   # read by the loader / warned / its other value refused (the kept one acts)
+        if key in NO_OP_KEYS:
+            continue   # documented no-op (test_no_op_keys_say_so)
         if key in ARUCO_KEYS and ARUCO_REFUSED in sources:
             continue
         spec = KEY_BY_NAME.get(key)
@@ -68,6 +70,13 @@ def unused_keys(config_path, sources):
 @pytest.fixture(scope="module")
 def sources():
     return _sources()
+
+
+def test_no_op_keys_say_so(sources):
+    for key in NO_OP_KEYS:
+        assert "no-op" in KEY_BY_NAME[key].doc and KEY_BY_NAME[key].consumer.startswith("(no-op")
+        field = KEY_BY_NAME[key].targets[0].split(".")[-1]
+        assert not re.search(r"\." + field + r"\b", sources), f"{key} is read now: drop it from NO_OP_KEYS"
 
 
 def test_the_static_check_can_fail(sources):
