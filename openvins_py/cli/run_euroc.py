@@ -30,6 +30,7 @@ from pathlib import Path
 
 from ..runs.dataset_run import (INIT_MODES, EurocRunError, open_euroc, prepare_options,
                                  run_euroc)
+from ..runs.writers import clear_config_outputs
 from ..core.config import load_config, save_config
 from ..datasets.rosbag import DEFAULT_IMU_TOPIC
 from .common import add_common_args, parse_overrides, run_cli, setup_logging, start_run_folder, summary_numbers
@@ -74,6 +75,7 @@ def _body(argv, report):
         if args.bag is None and (args.gt or args.imu_topic or args.cam_topic):
             raise EurocRunError("--gt, --imu-topic and --cam-topic go with --bag")
         opts = load_config(config, overrides=parse_overrides(args.set))
+        clear_config_outputs(opts)   # the files the config names, like --out's
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             ds = open_euroc(args.euroc_dir, opts) if args.bag is None else open_bag(args, opts)

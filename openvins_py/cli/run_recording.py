@@ -14,6 +14,7 @@ from pathlib import Path
 from ..core.config import load_config, save_config
 from ..datasets.recording import load_recording
 from ..runs.recording_run import CALIB_SOURCES, prepare_recording_options, run_on_recording
+from ..runs.writers import clear_config_outputs
 from .common import add_common_args, parse_overrides, run_cli, setup_logging, start_run_folder, summary_numbers
 
 PROG = "run_recording"
@@ -32,6 +33,7 @@ def _body(argv, report):
     setup_logging(args.verbose)
     start_run_folder(report, args.out, args.json)
     opts = load_config(args.config, overrides=parse_overrides(args.set))
+    clear_config_outputs(opts)   # the files the config names, like --out's
     rec = load_recording(args.recording, imu_max_gyro=opts.imu_max_gyro, imu_max_accel=opts.imu_max_accel,
                          imu_max_gap=opts.state.imu_max_gap)
     prepare_recording_options(opts, rec, args.calib)

@@ -52,7 +52,7 @@ def _body(argv, report):
     if not args.no_estimate:
         start_run_folder(report, args.out, args.json)
     est_opts, sim = build_simulation(args.config, args.traj, args.seed, args.duration,
-                                     parse_overrides(args.set))
+                                     parse_overrides(args.set), clear_outputs=not args.no_estimate)
     if args.export:
         sim.write_recording(args.export, info={"config": str(Path(args.config).resolve())})
         save_config(est_opts, Path(args.export) / "config")

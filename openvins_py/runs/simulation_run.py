@@ -12,16 +12,22 @@ from ..sim.simulator import Simulator
 from .progress import Progress
 from .run_loop import gauge_transform, run_stream
 from .streams import ns_time, simulation_stream
+from .writers import clear_config_outputs
 
 INIT_MODES = ("groundtruth", "static", "dynamic", "oracle")
 
 
-def build_simulation(config, traj=None, seed=None, duration=None, overrides=None):
-    """``(options, simulator)``: options carry the estimator's (possibly perturbed) calibration."""
+def build_simulation(config, traj=None, seed=None, duration=None, overrides=None, clear_outputs=False):
+    """``(options, simulator)``: options carry the estimator's (possibly perturbed) calibration.
+
+    ``clear_outputs``: remove the files the config names (``filepath_*``, the timing file) as
+    soon as it is read, before the simulator can fail (a run's start)."""
     overrides = dict(overrides or {})
     if seed is not None:
         overrides["sim_seed_measurements"] = int(seed)
     opts = load_config(config, overrides=overrides)
+    if clear_outputs:
+        clear_config_outputs(opts)
     traj_path = str(Path(traj).resolve()) if traj else str(resolve_path(opts, opts.sim.sim_traj_path))
     opts.sim.sim_traj_path = traj_path
     sim = Simulator(opts.sim, traj_path=traj_path, duration=duration)

@@ -12,8 +12,9 @@ The config can name more outputs, as in OpenVINS (:func:`config_output_paths`):
 ``record_timing_information: true`` writes OpenVINS's timing CSV at ``record_timing_filepath``,
 ``save_total_state: true`` writes the full-state estimate, its std and the ground truth at
 ``filepath_est`` / ``filepath_std`` / ``filepath_gt`` (besides the copies in ``--out``). The run
-owns those files the same way: each is truncated when the run starts, and one the run will not
-write (``filepath_gt`` without ground truth) is removed, so none is left from an earlier run.
+owns those files the same way: :func:`clear_config_outputs` removes them when the config is read
+(the command-line tools), :class:`RunWriter` truncates them when the estimator starts and removes
+one it will not write (``filepath_gt`` without ground truth), so none is left from an earlier run.
 """
 import os
 
@@ -67,6 +68,18 @@ def config_output_paths(options):
         out["state_std"] = resolve_path(options, options.filepath_std)
         out["state_groundtruth"] = resolve_path(options, options.filepath_gt)
     return out
+
+
+def clear_config_outputs(options):
+    """Remove the files the config names (:func:`config_output_paths`) as soon as the config is
+    read, so a run that stops before writing leaves none of an earlier run; returns the removed
+    paths."""
+    removed = []
+    for path in config_output_paths(options).values():
+        if os.path.isfile(path) or os.path.islink(path):
+            os.remove(path)
+            removed.append(path)
+    return removed
 
 
 def ov_timing_header(with_slam):

@@ -2,13 +2,16 @@
 ``record_timing_filepath`` write OpenVINS's timing CSV there, ``save_total_state`` /
 ``filepath_est`` / ``filepath_std`` / ``filepath_gt`` write the full-state files there, and the
 run owns those files like its --out files (no stale content, no stale ground truth)."""
+import logging
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from openvins_py.cli import run_simulation
 from openvins_py.core.config import VioManagerOptions
 from openvins_py.eval.loaders import load_timing
+from openvins_py.runs.run_loop import apply_verbosity
 from openvins_py.runs.writers import RunWriter, config_output_paths
 
 REPO = Path(__file__).resolve().parents[2]
@@ -70,3 +73,28 @@ def test_paths_resolve_against_the_config_folder_and_only_when_enabled(tmp_path)
                                       "state_estimate": str(tmp_path / "cfg" / "a" / "est.txt"),
                                       "state_std": "/abs/std.txt",
                                       "state_groundtruth": str(tmp_path / "cfg" / "gt.txt")}
+
+
+def test_a_run_stopped_before_the_estimator_leaves_no_config_named_file(tmp_path, capsys):
+    est, tim = tmp_path / "est.txt", tmp_path / "t.csv"
+    est.write_text("stale\n")
+    tim.write_text("stale\n")
+    argv = [str(CONFIG), "--duration", "3", "--out", str(tmp_path / "out"), "--quiet",
+            "--traj", str(tmp_path / "missing_trajectory.txt"),   # refused after the config is read
+            "--set", "save_total_state=true", "--set", f"filepath_est={est}",
+            "--set", f"filepath_std={tmp_path / 's.txt'}", "--set", f"filepath_gt={tmp_path / 'g.txt'}",
+            "--set", "record_timing_information=true", "--set", f"record_timing_filepath={tim}"]
+    assert run_simulation.main(argv) == 2
+    assert not est.exists() and not tim.exists()
+
+
+@pytest.mark.parametrize("verbosity, level", [("SILENT", 100), ("WARNING", logging.WARNING), ("ALL", 1)])
+def test_verbosity_sets_the_log_level(verbosity, level, monkeypatch):
+    logger = logging.getLogger("openvins_py")
+    monkeypatch.setattr(logger, "level", logger.level)   # restored after the test
+    monkeypatch.setattr(logging.getLogger(), "level", logging.INFO)
+    apply_verbosity(verbosity)
+    assert logger.level == level
+    logging.getLogger().level = logging.DEBUG   # --verbose: everything is shown
+    apply_verbosity(verbosity)
+    assert logger.level == min(level, logging.DEBUG)
