@@ -32,12 +32,16 @@ def clear_run_outputs(out_dir, estimator_files_only=False):
     """Remove the files a run owns from ``out_dir`` (other files stay); returns the removed paths.
 
     ``estimator_files_only``: just :data:`RUN_FILES` (what :class:`RunWriter` writes)."""
-    removed = []
     names = list(RUN_FILES)
     if not estimator_files_only:
         names += [SUMMARY_FILE] + [os.path.join(CONFIG_FOLDER, n) for n in CONFIG_FILES]
-    for name in names:
-        path = os.path.join(out_dir, name)
+    return _remove_files([os.path.join(out_dir, name) for name in names])
+
+
+def _remove_files(paths):
+    """Remove the files (and links) among ``paths``; returns those removed."""
+    removed = []
+    for path in paths:
         if os.path.isfile(path) or os.path.islink(path):
             os.remove(path)
             removed.append(path)
@@ -74,12 +78,7 @@ def clear_config_outputs(options):
     """Remove the files the config names (:func:`config_output_paths`) as soon as the config is
     read, so a run that stops before writing leaves none of an earlier run; returns the removed
     paths."""
-    removed = []
-    for path in config_output_paths(options).values():
-        if os.path.isfile(path) or os.path.islink(path):
-            os.remove(path)
-            removed.append(path)
-    return removed
+    return _remove_files(config_output_paths(options).values())
 
 
 def ov_timing_header(with_slam):
@@ -136,9 +135,7 @@ class RunWriter:
                             if with_slam or name not in OV_SLAM_COLUMNS]
         extra_paths = dict(extra_paths or {})
         if not with_groundtruth and "state_groundtruth" in extra_paths:
-            path = extra_paths.pop("state_groundtruth")   # not written: no earlier run's file stays
-            if os.path.isfile(path) or os.path.islink(path):
-                os.remove(path)
+            _remove_files([extra_paths.pop("state_groundtruth")])   # not written: no earlier run's file stays
         own = {os.path.realpath(os.path.join(out_dir, n)) for n in RUN_FILES}
         for key, path in extra_paths.items():
             if os.path.realpath(path) in own:
