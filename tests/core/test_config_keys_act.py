@@ -5,8 +5,9 @@ Static check (documented in docs/configuration.md): for each key in the shared O
 maps it to must be read (``.<field>``) by some module of ``openvins_py/`` outside the config
 package and the option records (``*/options.py``), which only declare and copy fields. A key
 whose values the project cannot honour is listed in ``schema.REFUSED_VALUES`` (then loading with
-that value must fail); ``schema.NO_OP_KEYS`` are deliberate no-ops whose doc says why; and the two IMU-intrinsics keys (issue 17 item 1, not done) must at least
-warn when true. The mapping from key to field is the schema's, so a key set by no field, or a field
+that value must fail); ``schema.NO_OP_KEYS`` are deliberate no-ops whose doc says why; the two
+IMU-intrinsics keys (issue 17 item 1, not done) must at least warn when true. The same check runs
+over every schema key and the repo's own configs. The mapping from key to field is the schema's, so a key set by no field, or a field
 nobody reads, fails here.
 """
 import re
@@ -16,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from openvins_py.core.config import ConfigError, ConfigWarning, load_config
-from openvins_py.core.config.schema import FILE_KEYS, KEY_BY_NAME, MASK_KEY_PATTERN, NO_OP_KEYS, REFUSED_VALUES
+from openvins_py.core.config.schema import FILE_KEYS, KEY_BY_NAME, KEYS, MASK_KEY_PATTERN, NO_OP_KEYS, REFUSED_VALUES
 from openvins_py.core.config.yaml_io import read_yaml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -48,8 +49,12 @@ def _sources():
 
 def unused_keys(config_path, sources):
     """Keys of ``config_path`` that map to no field read outside the config package."""
+    return unused(read_yaml(str(config_path)), sources)
+
+
+def unused(keys, sources):
     bad = []
-    for key in read_yaml(str(config_path)):
+    for key in keys:
         if key in LOADER_KEYS or key in WARNED_KEYS or key in REFUSED or MASK_KEY_PATTERN.fullmatch(key):
             continue   # read by the loader / warned / its other value refused (the kept one acts)
         if key in NO_OP_KEYS:
@@ -83,6 +88,16 @@ def test_the_static_check_can_fail(sources):
     # a field nobody reads is caught (the check is not vacuous)
     assert not re.search(r"\.no_such_field_anywhere\b", sources)
     assert re.search(r"\.record_timing_filepath\b", sources)
+
+
+def test_every_schema_key_acts(sources):
+    # beyond the shared configs: no key of the schema (ours included) is accepted and unread
+    assert unused([k.name for k in KEYS], sources) == []
+
+
+@pytest.mark.parametrize("name", ("sim_default", "sim_stereo", "euroc_mav", "tum_vi"))
+def test_every_own_config_key_acts(name, sources):
+    assert unused_keys(REPO / "configs" / name / "estimator_config.yaml", sources) == []
 
 
 @pytest.mark.parametrize("name", NAMES)
