@@ -23,6 +23,7 @@ import numpy as np
 
 from ..utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO, imu_reading_problem
 from .euroc import GAP_FACTOR, EurocDataset, EurocError, EurocGroundTruth, _read_csv
+from .imu_gaps import IMU_GAP_PERIODS, IMU_MAX_GAP, check_imu_gaps
 
 __all__ = ["RosbagDataset", "RosbagError", "BagCamera", "camera_topics", "load_groundtruth", "DEFAULT_IMU_TOPIC",
            "IMU_TYPE", "IMAGE_TYPE", "COMPRESSED_IMAGE_TYPE", "SUPPORTED_ENCODINGS"]
@@ -170,7 +171,8 @@ class RosbagDataset(EurocDataset):
         cam id); when given, each camera topic's image size must equal its ``resolution``.
     groundtruth : optional EuRoC ground truth (see :func:`load_groundtruth`) or an
         :class:`EurocGroundTruth`; bags carry none of their own.
-    gap_factor : IMU stamps further apart than this many nominal periods are an error.
+    gap_factor : IMU stamps further apart than this many nominal periods are a gap: accepted
+        with a WARNING up to ``imu_max_gap`` seconds (propagated through), refused beyond.
     imu_rate_hz : nominal IMU rate; default the median of the IMU stamp differences.
 
     Attributes as :class:`EurocDataset`: ``imu`` (N,7) ``[t_s, wx, wy, wz, ax, ay, az]``,
@@ -181,9 +183,11 @@ class RosbagDataset(EurocDataset):
 
     def __init__(self, path, imu_topic=DEFAULT_IMU_TOPIC, cam_topics=None, *, cameras=None,
                  groundtruth=None, gap_factor=GAP_FACTOR, imu_rate_hz=None,
-                 imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL):
+                 imu_max_gyro=DEFAULT_MAX_GYRO, imu_max_accel=DEFAULT_MAX_ACCEL,
+                 imu_max_gap=IMU_MAX_GAP):
         self.path = Path(path)
         self._imu_limits = (float(imu_max_gyro), float(imu_max_accel))
+        self._imu_max_gap = float(imu_max_gap)
         self.root = self.path           # what EurocDataset-based messages name
         self.imu_source = f"{self.path} topic {imu_topic}"
         self.imu_topic = str(imu_topic)
@@ -341,12 +345,11 @@ class RosbagDataset(EurocDataset):
             if not float(imu_rate_hz) > 0:
                 raise RosbagError(f"imu_rate_hz must be positive, got {imu_rate_hz!r}")
             period_ns, what = 1e9 / float(imu_rate_hz), "nominal period"
-        gaps = np.flatnonzero(dt > gap_factor * period_ns)
-        if gaps.size:
-            k = int(gaps[0]) + 1
-            raise RosbagError(f"{where} message {k}: IMU gap of {dt[gaps[0]] * 1e-9:.4f} s before it "
-                              f"({what} {period_ns * 1e-9:.4f} s, limit {gap_factor:g}x); "
-                              f"{gaps.size} gap(s) in total")
+        # steps over gap_factor periods are gaps: up to imu_max_gap s logged (the propagator
+        # runs through them), longer refused; "line" = message number on the topic
+        self.imu_gaps = check_imu_gaps(f"{where} ({what} {period_ns * 1e-9:.4f} s) message", t_ns,
+                                       np.arange(t_ns.size), gap_factor * period_ns * 1e-9 / IMU_GAP_PERIODS,
+                                       self._imu_max_gap, RosbagError)
         self.imu_rate_hz = 1e9 / period_ns
         self.imu_timestamps_ns = t_ns
         self.imu = np.column_stack([t_ns * 1e-9, values])

@@ -79,7 +79,7 @@ def open_bag(path, opts, groundtruth=None, imu_topic=None, cam_topics=None):
     cams = opts.cameras[:num_used_cameras(opts)]
     return RosbagDataset(path, imu_topic or DEFAULT_IMU_TOPIC, cam_topics, cameras=cams,
                          groundtruth=groundtruth, imu_max_gyro=opts.imu_max_gyro,
-                         imu_max_accel=opts.imu_max_accel)
+                         imu_max_accel=opts.imu_max_accel, imu_max_gap=opts.state.imu_max_gap)
 
 
 def prepare_options(opts):

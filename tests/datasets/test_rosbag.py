@@ -379,7 +379,8 @@ def _set(imu, k, col=None, value=None, stamp=None):
     ("nan_imu", r"topic /imu0 message 33 \(stamp \d+ ns\): NaN or infinite value"),
     ("inf_imu", r"topic /imu0 message 250 \(stamp \d+ ns\): NaN or infinite value .*\(2 such"),
     ("huge_accel", r"topic /imu0 message 70 \(stamp \d+ ns\): acceleration a_y = 1e\+30 m/s\^2 is beyond imu_max_accel"),
-    ("gap_imu", r"topic /imu0 message 150: IMU gap of 0\.0550 s before it \(median period 0\.0050 s, limit 5x\)"),
+    ("gap_imu", r"topic /imu0 \(median period 0\.0050 s\) message:150: IMU gap of 0\.0550 s before the "
+                r"reading at t=[0-9.]+ \(longer than imu_max_gap 0\.05 s"),
     ("dup_cam", r"topic /cam1/image_raw: message 3 has a duplicated header stamp"),
     ("zero_cam", r"topic /cam0/image_raw: message 1 has a duplicated header stamp 0 ns .*did not fill the header"),
 ])
@@ -406,17 +407,20 @@ def test_bad_stamps_and_values(tmp_path, ros, case, pattern):
         def edit_frames(frames):
             return [(0, [imgs[0], None]) for _, imgs in frames[:3]] + frames[3:]
     path, _, _ = _small(tmp_path, ros, edit_imu=edit_imu, edit_frames=edit_frames)
-    with pytest.raises(RosbagError, match=pattern) as info:
-        RosbagDataset(path, cam_topics={0: CAM0, 1: CAM1})
+    with pytest.raises(RosbagError, match=pattern) as info:   # the gap case: over imu_max_gap
+        RosbagDataset(path, cam_topics={0: CAM0, 1: CAM1}, imu_max_gap=0.05)
     assert str(path) in str(info.value)
 
 
 def test_gap_factor_and_nominal_rate(tmp_path):
     path, _, _ = _small(tmp_path, edit_imu=lambda imu: imu[:150] + imu[160:])
-    with RosbagDataset(path, gap_factor=20.0) as ds:          # 11 periods < 20: accepted
-        assert ds.imu.shape[0] == 290
-    with pytest.raises(RosbagError, match=r"nominal period 0\.0025 s, limit 20x"):
-        RosbagDataset(path, gap_factor=20.0, imu_rate_hz=400.0)
+    with RosbagDataset(path, gap_factor=20.0) as ds:          # 11 periods < 20: no gap
+        assert ds.imu.shape[0] == 290 and ds.imu_gaps == []
+    # 0.055 s > 20 nominal periods of 400 Hz: a gap, propagated through up to imu_max_gap
+    with RosbagDataset(path, gap_factor=20.0, imu_rate_hz=400.0) as ds:
+        assert len(ds.imu_gaps) == 1 and abs(ds.imu_gaps[0][1] - 0.055) < 1e-9
+    with pytest.raises(RosbagError, match=r"nominal period 0\.0025 s\) message:150: IMU gap of 0\.0550 s"):
+        RosbagDataset(path, gap_factor=20.0, imu_rate_hz=400.0, imu_max_gap=0.01)
 
 
 def test_not_a_bag_and_missing_rosbags(tmp_path, monkeypatch):
