@@ -20,7 +20,7 @@ from ..init.inertial_initializer import TRACK_MARGIN, InertialInitializer
 from ..state.propagator import Propagator
 from ..state.state import State
 from ..state.state_helper import StateHelper
-from ..track import make_tracker
+from ..track import TrackAruco, make_tracker
 from ..types import PoseJPL
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
@@ -81,6 +81,10 @@ class VioManager:
         self.propagator = Propagator(options.imu_noises, options.gravity_mag,
                                      options.state.integration, options.state.do_fej)
         self.featdb = FeatureDatabase()
+        # ArUco tag corners (ids 4 * tag + corner) have their own database, as in OpenVINS:
+        # they never enter the MSCKF and become SLAM landmarks that stay in the state.
+        self.use_aruco = bool(options.tracker.use_aruco)
+        self.featdb_aruco = FeatureDatabase()
         self.updater_msckf = UpdaterMSCKF(options.msckf, options.featinit)
         self.updater_slam = UpdaterSLAM(options.slam, options.featinit, options.aruco,
                                         options.tracker.use_aruco)
@@ -104,6 +108,7 @@ class VioManager:
         self._init_log = ("", -np.inf)
         self._init_image_times = []  # camera times of the images seen while waiting
         self._tracker = None  # built from options.tracker on the first camera image
+        self._tracker_aruco = None  # TrackAruco, with use_aruco
 
     # ------------------------------------------------------------------ initialization
     def initialize_with_gt(self, imu_state):
@@ -267,6 +272,9 @@ class VioManager:
         ``feats[i]`` holds camera ``cam_ids[i]``'s tracks as an ``(N, 3)`` array or a list of
         ``(feature_id, u, v)`` in raw pixels (undistorted here with the current intrinsics).
         """
+        if self.use_aruco:
+            raise ValueError("use_aruco: ArUco tags need images (feed_measurement_camera); "
+                             "feature tracks cannot carry them")
         t0 = time.perf_counter()
         obs = {}
         for cam_id, fl in zip(cam_ids, feats):
@@ -291,6 +299,14 @@ class VioManager:
         if self._tracker is None:
             self._tracker = make_tracker(self.state.cam_intrinsics_cameras, self.options.tracker)
         return self._tracker
+
+    @property
+    def tracker_aruco(self):
+        """The ArUco tag detector (:class:`~openvins_py.track.TrackAruco`) with ``use_aruco``,
+        else None. Built on first use."""
+        if self._tracker_aruco is None and self.use_aruco:
+            self._tracker_aruco = TrackAruco(self.state.cam_intrinsics_cameras, self.options.tracker)
+        return self._tracker_aruco
 
     def feed_measurement_camera(self, timestamp, images, masks=None):
         """Track one synchronized set of images and update the filter (OpenVINS's
@@ -321,6 +337,12 @@ class VioManager:
         stereo = bool(self.options.use_stereo) and len(images) == 2
         tracker = self.tracker
         tracker.feed(t, images, masks, stereo=stereo)
+        if self.use_aruco:  # OpenVINS runs both trackers on the same images
+            aruco = self.tracker_aruco
+            aruco.feed(t, images, masks, stereo=False)
+            for cam_id, (ids, uv, uv_norm) in aruco.last_observations().items():
+                if ids.shape[0]:
+                    self.featdb_aruco.update_features(t, cam_id, ids, uv, uv_norm)
         return self._feed_observations(t, tracker.last_observations(), t0)
 
     def get_state(self):
@@ -358,6 +380,9 @@ class VioManager:
             t0 = time.perf_counter()
             ok = self.try_to_initialize(t)
             timing["initialization"] = time.perf_counter() - t0
+            if not ok:  # tags seen while waiting: keep the last window only
+                self.featdb_aruco.cleanup_measurements(
+                    t - self.options.init.init_window_time - INIT_IMU_MARGIN)
             if not ok or self.state.timestamp >= t - 1e-6:
                 # a dynamic init is at this image already: it is the first output
                 self.last_timing = timing
@@ -398,6 +423,10 @@ class VioManager:
         feats_slam_update = self._slam_tracks()
         self.updater_slam.marginalize_lost(st)
         feats_slam_update = [f for f in feats_slam_update if f.featid in slam]
+        # ArUco corners seen now and not yet in the state are initialized (as OpenVINS: no
+        # dt_slam_delay, no max_slam_features limit).
+        feats_aruco_new = [f for f in self.featdb_aruco.features_containing(st.timestamp, False, True)
+                           if f.featid not in slam] if self.use_aruco else []
         t_slam = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -425,29 +454,42 @@ class VioManager:
             self.updater_slam.update(st, feats_slam_update[i:i + batch])
         timing["slam_update"] = t_slam + time.perf_counter() - t0
         t0 = time.perf_counter()
-        self.updater_slam.delayed_init(st, feats_slam_new)
+        self.updater_slam.delayed_init(st, feats_aruco_new + feats_slam_new)
         timing["slam_delayed"] = time.perf_counter() - t0
         self.featdb.cleanup()
+        self._aruco_cleanup()
 
         t0 = time.perf_counter()
         if len(st.clones_IMU) > st.options.max_clone_size:
             self.updater_slam.change_anchors(st)
             self.featdb.cleanup_measurements(st.margtimestep())
+            self.featdb_aruco.cleanup_measurements(st.margtimestep())
             StateHelper.marginalize_old_clone(st)
         timing["marginalization"] = time.perf_counter() - t0
         self.frames_processed += 1
 
+    def _aruco_cleanup(self):
+        """After the SLAM steps: the measurements of tag corners in the state were used (the
+        next update takes the new ones only); a corner not initialized yet keeps its
+        measurements and is tried again with the next image (a longer baseline)."""
+        slam = self.state.features_SLAM
+        for f in self.featdb_aruco.get_internal_data().values():
+            f.to_delete = f.featid in slam
+        self.featdb_aruco.cleanup()
+
     # ------------------------------------------------------------------ SLAM selection
     def _slam_tracks(self):
         """Feature-database entries of the SLAM landmarks tracked into the newest image; flags
-        ``should_marg`` on the lost landmarks and on those that failed updates twice."""
+        ``should_marg`` on the lost landmarks and on those that failed updates twice. ArUco
+        corners come from their own database and are never flagged (they stay)."""
         st = self.state
         tracked = []
         for fid, lm in st.features_SLAM.items():
-            f = self.featdb.get_feature(fid)
+            aruco = StateHelper.is_aruco_feature(st, fid, self.use_aruco)
+            f = (self.featdb_aruco if aruco else self.featdb).get_feature(fid)
             if f is not None and f.newest_timestamp() >= st.timestamp:
                 tracked.append(f)
-            else:
+            elif not aruco:
                 lm.should_marg = True
             if lm.update_fail_count > 1:
                 lm.should_marg = True
@@ -458,7 +500,9 @@ class VioManager:
         whole window become SLAM landmarks while there is room, after ``dt_slam_delay``."""
         st = self.state
         max_slam = st.options.max_slam_features
-        room = max_slam - len(st.features_SLAM)
+        n_aruco = sum(1 for fid in st.features_SLAM
+                      if StateHelper.is_aruco_feature(st, fid, self.use_aruco))
+        room = max_slam - (len(st.features_SLAM) - n_aruco)  # tags do not take natural room
         if (max_slam <= 0 or room <= 0 or self.startup_time is None
                 or st.timestamp - self.startup_time < self.options.dt_slam_delay):
             return feats_marg, []

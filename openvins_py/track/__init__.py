@@ -4,11 +4,15 @@ Importing this package compiles nothing; the kernels in :mod:`.kernels` compile 
 """
 from .grid import detect_grid_features, refine_subpixel, select_spaced
 from .options import HISTOGRAM_METHODS, TrackerOptions
+from .track_aruco import ARUCO_DICTIONARY, TrackAruco, aruco_feature_ids
 from .track_base import CameraTrackState, TrackBase
 from .track_descriptor import TrackDescriptor, knn_ratio_mutual_matches
 from .track_klt import TrackKLT
 
 __all__ = [
+    "ARUCO_DICTIONARY",
+    "TrackAruco",
+    "aruco_feature_ids",
     "CameraTrackState",
     "HISTOGRAM_METHODS",
     "TrackBase",

@@ -59,7 +59,7 @@ class TrackBase:
         if not (ransac_px > 0.0 and np.isfinite(ransac_px)):
             raise ValueError(f"TrackBase: ransac_px must be positive, got {ransac_px!r}")
         self.ransac_px = float(ransac_px)
-        self._next_id = 1
+        self._next_id = self.first_natural_id(self.options)
         self._state = {}
         self._last_obs = {}
         self._clahe = None
@@ -84,8 +84,8 @@ class TrackBase:
                              f"got {o.min_px_dist!r}, {o.fast_threshold!r}")
         if not (0.0 < o.knn_ratio <= 1.0):
             raise ValueError(f"TrackerOptions.knn_ratio must be in (0, 1], got {o.knn_ratio!r}")
-        if o.use_aruco:
-            raise ValueError("TrackerOptions.use_aruco: ArUco tracking is not implemented")
+        if o.use_aruco and int(o.num_aruco) < 1:
+            raise ValueError(f"TrackerOptions.num_aruco must be >= 1 with use_aruco, got {o.num_aruco!r}")
 
     def _load_masks(self):
         masks = {}
@@ -109,6 +109,12 @@ class TrackBase:
                 raise ValueError(f"TrackerOptions.masks[{cam_id!r}]: mask must be single channel, got {img.shape}")
             masks[key] = np.ascontiguousarray(img.astype(np.uint8))
         return masks
+
+    @staticmethod
+    def first_natural_id(options):
+        """First id of a natural (KLT/ORB) feature: 1, or with ``use_aruco`` ``4 num_aruco +
+        10`` (as OpenVINS), above the ids ``[0, 4 num_aruco)`` of the ArUco tag corners."""
+        return 4 * int(options.num_aruco) + 10 if options.use_aruco else 1
 
     @property
     def num_pts(self):
