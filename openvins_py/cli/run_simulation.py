@@ -54,6 +54,11 @@ def main(argv=None):
     except (ConfigError, SimulationError, FileNotFoundError) as exc:
         print(f"run_simulation: {exc}", file=sys.stderr)
         return 2
+    if est_opts.tracker.use_aruco and not args.no_estimate:
+        print("run_simulation: use_aruco: ArUco tags need images (render a sequence with "
+              "sim_render_aruco_tags and run run_euroc.py on it); the simulator gives feature "
+              "tracks only", file=sys.stderr)
+        return 2
     if args.export:
         sim.write_recording(args.export, info={"config": str(Path(args.config).resolve())})
         save_config(est_opts, Path(args.export) / "config")

@@ -74,8 +74,8 @@ def test_klt_mono_rejects_bad_input():
         tr.feed_monocular(1.0, img, 0)
     with pytest.raises(ValueError, match="histogram_method"):
         TrackKLT({0: _pinhole()}, TrackerOptions(histogram_method="EQ"))
-    with pytest.raises(ValueError, match="ArUco"):
-        TrackKLT({0: _pinhole()}, TrackerOptions(use_aruco=True))
+    with pytest.raises(ValueError, match="num_aruco"):
+        TrackKLT({0: _pinhole()}, TrackerOptions(use_aruco=True, num_aruco=0))
 
 
 def test_klt_mask_keeps_features_off_masked_region(tmp_path):
