@@ -6,6 +6,7 @@ import pytest
 
 from openvins_py.cam.models import CamRadtan
 from openvins_py.sim import render_kernels as rk
+from openvins_py.sim.options import SimOptions
 from openvins_py.sim.render import RenderCamera, build_scene
 from openvins_py.track import TrackAruco, TrackerOptions, TrackKLT, aruco_feature_ids
 from openvins_py.track.track_descriptor import TrackDescriptor
@@ -16,20 +17,10 @@ CALIB = CameraCalib(model="radtan", intrinsics=np.array([458.654, 457.296, 367.2
                     resolution=(752, 480))
 
 
-class _SceneOptions:
-    sim_render_box_min_size = 0.5
-    sim_render_box_max_size = 0.5
-    sim_render_room_size = np.array([10.0, 8.0, 4.0])
-    sim_render_room_margin = 1.0
-    sim_render_floor_below = 1.5
-    sim_render_texel_size = 0.02
-    sim_render_seed = 4
-    sim_render_num_boxes = 0
-    sim_render_clearance = 0.5
-    sim_render_aruco_tags = 6
-    sim_render_aruco_size = 0.25
-    sim_render_ambient = 0.4
-    sim_render_diffuse = 0.6
+# A bare room (no boxes) with six 0.25 m tags; coarse texels keep the scene build fast.
+_SCENE = SimOptions(sim_render_num_boxes=0, sim_render_room_margin=1.0, sim_render_floor_below=1.5,
+                    sim_render_texel_size=0.02, sim_render_seed=4, sim_render_aruco_tags=6,
+                    sim_render_aruco_size=0.25, sim_render_ambient=0.4, sim_render_diffuse=0.6)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +31,7 @@ def tag_views():
 def render_tag_views():
     """Three rendered views of a wall with tags 0..5: ``(scene, camera, [(R, p, image)])``.
     Views: 2.5 m straight on, 2 m from 25 degrees to the side, 3.5 m rolled by 15 degrees."""
-    sc = build_scene(_SceneOptions, np.zeros((2, 3)))
+    sc = build_scene(_SCENE, np.zeros((2, 3)))
     cam = RenderCamera(CALIB)
     # camera looking along +x at the tag wall (x = xmax), image "down" = -z
     R0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
