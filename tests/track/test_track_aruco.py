@@ -142,6 +142,12 @@ def test_ids_limits_and_masks(tag_views):
     # time must increase, as for the other trackers
     with pytest.raises(ValueError):
         tr.feed_monocular(0.0, img, 0)
+    # a stereo pair: each camera on its own, the tag id is the association
+    tr = TrackAruco([_camera(), _camera()], TrackerOptions(use_aruco=True, histogram_method="NONE"))
+    tr.feed(0.0, {0: img, 1: img}, stereo=True)
+    obs = tr.last_observations()
+    assert sorted(obs) == [0, 1] and obs[0][0].size >= 20
+    np.testing.assert_array_equal(obs[0][0], obs[1][0])
 
 
 @pytest.mark.parametrize("cls", [TrackKLT, TrackDescriptor])
