@@ -88,3 +88,12 @@ def test_tag_corners_become_slam_landmarks_that_stay(tmp_path, monkeypatch):
     # started from the truth, 4 s keep the pose within centimetres (a smoke bound: it fails on
     # a broken tag path, e.g. corners initialized at wrong depths)
     assert s.ate_pos < 0.1 and s.ate_ori < 2.0
+
+
+def test_feature_tracks_refuse_use_aruco(capsys):
+    """The simulator gives tracks, not images: with use_aruco it is refused in one line."""
+    from openvins_py.cli.run_simulation import main as sim_main
+    rc = sim_main([str(EUROC_CFG), "--traj", str(TRAJ), "--duration", "0.5", "--out", "/dev/null/x",
+                   "--set", "use_aruco=true", "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("run_simulation: use_aruco:")
