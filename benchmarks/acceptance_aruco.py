@@ -9,8 +9,8 @@ landmarks over the same run without tags.
 1. Renders (``scripts/render_sequence.py``'s code) ``--duration`` seconds of the trajectory,
    mono (cam0 of ``--config``), with ``--tags`` ArUco posters of ``--tag-size`` metres on the
    wall at the room's largest x, into ``DIR/render`` (reused when its ``render_info.json``
-   matches). In the default case (drone_figure8, 30 s) tags are detected in the images from
-   ~14.5 s to the end.
+   matches). In the default case (drone_figure8, 30 s) tags are detected in the images of
+   0-6 s and again of 21-30 s (a revisit).
 2. Runs ``run_euroc`` (``--init groundtruth``, in process) on it with ``use_aruco`` false and
    true (every other key as the config, plus ``--set``).
 3. Prints ATE (SE(3)-aligned), NEES, ms/frame of both, the number of tag corners in the state

@@ -38,6 +38,7 @@ from .jacobians import feature_jacobian_kernel
 from .representations import (
     ANCHORED_INVERSE_DEPTH_SINGLE,
     ANCHORED_MSCKF_INVERSE_DEPTH,
+    GLOBAL_3D,
     REP_NAMES,
     global_from_lambda,
     is_anchored,
@@ -447,7 +448,9 @@ class UpdaterSLAM:
                                    f"is older than the oldest clone {t_marg}")
             if lm.anchor_clone_timestamp == t_marg:
                 if not self.perform_anchor_change(state, lm, state.timestamp, lm.anchor_cam_id):
-                    drop.append(fid)
+                    # an ArUco corner (kept out of view) becomes a global point instead
+                    if not (self._is_aruco(state, fid) and self.convert_to_global(state, lm)):
+                        drop.append(fid)
         for fid in drop:
             StateHelper.marginalize(state, state.features_SLAM.pop(fid))
 
@@ -505,6 +508,36 @@ class UpdaterSLAM:
         else:
             lm.set_value(lam_new)
             lm.set_fej(lam_fej)
+        return True
+
+    @staticmethod
+    def convert_to_global(state, lm):
+        """Change an anchored 3-parameter landmark into GLOBAL_3D ``p_FinG`` in place: the
+        covariance rows/cols become ``Phi P Phi^T`` with ``Phi = [dp/dlambda, dp/danchor,
+        dp/dextrinsics]`` (:func:`representation_jacobians`); the first estimate is the point
+        of the first estimates. Used when re-anchoring would put a kept ArUco corner behind
+        the new anchor camera. False (nothing changed) for the single depth (size 1)."""
+        rep = rep_code(lm.feat_representation)
+        if not is_anchored(rep) or lm.size != 3:
+            return False
+        clone = state.clones_IMU[lm.anchor_clone_timestamp]
+        ext = state.calib_IMUtoCAM[lm.anchor_cam_id]
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+        p_G, F, A, E = representation_jacobians(rep, f64(lm.value), f64(clone.Rot()), f64(clone.pos()),
+                                                f64(ext.Rot()), f64(ext.pos()), np.zeros(3))
+        p_fej = global_from_lambda(rep, f64(lm.fej), f64(clone.Rot_fej()), f64(clone.pos_fej()),
+                                   f64(ext.Rot()), f64(ext.pos()), np.zeros(3))
+        if not (np.all(np.isfinite(p_G)) and np.all(np.isfinite(p_fej))):
+            return False
+        order, blocks = [lm, clone], [F, A]
+        if state.options.do_calib_camera_pose:
+            order.append(ext)
+            blocks.append(E)
+        StateHelper.EKFPropagation(state, [lm], order, np.hstack(blocks), np.zeros((3, 3)))
+        lm.feat_representation = REP_NAMES[GLOBAL_3D]
+        lm.anchor_clone_timestamp = -1.0
+        lm.set_value(p_G)
+        lm.set_fej(p_fej)
         return True
 
     # ------------------------------------------------------------------ marginalization
