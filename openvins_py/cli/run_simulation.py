@@ -24,7 +24,7 @@ import logging
 import sys
 from pathlib import Path
 
-from ..core.config import save_config
+from ..core.config import ConfigError, save_config
 from ..runs.simulation_run import INIT_MODES, build_simulation, run_estimator_on_simulation  # noqa: F401
 from .common import add_common_args, parse_overrides, run_cli, setup_logging, start_run_folder, summary_numbers
 
@@ -53,6 +53,10 @@ def _body(argv, report):
         start_run_folder(report, args.out, args.json)
     est_opts, sim = build_simulation(args.config, args.traj, args.seed, args.duration,
                                      parse_overrides(args.set), clear_outputs=not args.no_estimate)
+    if est_opts.tracker.use_aruco and not args.no_estimate:
+        raise ConfigError("use_aruco: ArUco tags need images (render a sequence with "
+                          "sim_render_aruco_tags and run run_euroc.py on it); the simulator gives "
+                          "feature tracks only")
     if args.export:
         sim.write_recording(args.export, info={"config": str(Path(args.config).resolve())})
         save_config(est_opts, Path(args.export) / "config")
