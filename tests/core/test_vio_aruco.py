@@ -90,10 +90,11 @@ def test_tag_corners_become_slam_landmarks_that_stay(tmp_path, monkeypatch):
     assert s.ate_pos < 0.1 and s.ate_ori < 2.0
 
 
-def test_feature_tracks_refuse_use_aruco(capsys):
+def test_feature_tracks_refuse_use_aruco(capsys, tmp_path):
     """The simulator gives tracks, not images: with use_aruco it is refused in one line."""
     from openvins_py.cli.run_simulation import main as sim_main
-    rc = sim_main([str(EUROC_CFG), "--traj", str(TRAJ), "--duration", "0.5", "--out", "/dev/null/x",
+    rc = sim_main([str(EUROC_CFG), "--traj", str(TRAJ), "--duration", "0.5", "--out", str(tmp_path / "x"),
                    "--set", "use_aruco=true", "-q"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("run_simulation: use_aruco:")
+    assert not (tmp_path / "x" / "estimate.txt").exists()
