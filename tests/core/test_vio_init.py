@@ -136,8 +136,10 @@ def test_oracle_start_after_a_static_init_rotates_the_covariance_into_the_true_f
     # the static init fixes yaw 0: the true frame is that yaw away; p/v blocks turn with it
     truth = sim.get_state(res.timestamp)
     Rz, _ = gauge_transform((res.imu_state[0:4], res.imu_state[4:7]), (truth[1:5], truth[5:8]))
-    np.testing.assert_allclose(moved.covariance[6:9, 6:9], Rz @ res.covariance[6:9, 6:9] @ Rz.T,
-                               atol=1e-15)
+    # R C R^T computed twice (9-term sums of O(|C|) values): ~10 eps * |C| apart at most
+    C_v = res.covariance[6:9, 6:9]
+    np.testing.assert_allclose(moved.covariance[6:9, 6:9], Rz @ C_v @ Rz.T, rtol=0,
+                               atol=1e-13 * np.abs(C_v).max())
     np.testing.assert_allclose(moved.covariance[0:3, 0:3], res.covariance[0:3, 0:3])
     np.testing.assert_allclose(moved.imu_state, truth[1:17])
 

@@ -70,8 +70,10 @@ def test_select_imu_readings_interpolates_ends():
     am = np.column_stack([ts ** 0, ts, 3 * ts])
     d = select_imu_readings((ts, wm, am), 0.25, 0.62)
     np.testing.assert_allclose(d.t, [0.25, 0.3, 0.4, 0.5, 0.6, 0.62])
-    np.testing.assert_allclose(d.wm, np.column_stack([d.t, 2 * d.t, -d.t]), atol=1e-15)
-    np.testing.assert_allclose(d.am, np.column_stack([d.t ** 0, d.t, 3 * d.t]), atol=1e-15)
+    # linear interpolation (~4 roundings) vs the exact line, values <= 3: a few ulps of 3
+    # (~7e-16 each) -- 1e-15 sat below that bound; a wrong weight would be off by >= 1e-3
+    np.testing.assert_allclose(d.wm, np.column_stack([d.t, 2 * d.t, -d.t]), atol=1e-14)
+    np.testing.assert_allclose(d.am, np.column_stack([d.t ** 0, d.t, 3 * d.t]), atol=1e-14)
     d = select_imu_readings((ts, wm, am), 0.3, 0.5)  # exact sample times
     np.testing.assert_allclose(d.t, [0.3, 0.4, 0.5])
     with pytest.warns(RuntimeWarning, match="does not cover"):
@@ -263,6 +265,7 @@ def test_propagate_and_clone_with_time_offset():
                                            ref_prop.noise_vector)
     n_before = state.max_covariance_size()
     last_w = prop.propagate_and_clone(state, 0.05)
+    # the same kernel on the same selected readings: equal to rounding of the end stamp only
     np.testing.assert_allclose(state.imu.value, x_ref, atol=1e-15)
     np.testing.assert_allclose(last_w, data.wm[-1] - x_ref[10:13])
     clone = state.clones_IMU[0.05]
@@ -271,8 +274,11 @@ def test_propagate_and_clone_with_time_offset():
     P = state.Cov
     tid = state.calib_dt_CAMtoIMU.id
     J = np.concatenate([last_w, state.imu.vel()])
-    np.testing.assert_allclose(P[clone.id:clone.id + 6, tid], P[0:6, tid] + J * P[tid, tid],
-                               atol=1e-15)
+    # a sum of two products computed in the kernel (possibly FMA-contracted) and here: a few
+    # ulps of the terms, not a fixed 1e-15 that ignores their magnitude
+    eps = np.finfo(float).eps
+    np.testing.assert_allclose(P[clone.id:clone.id + 6, tid], P[0:6, tid] + J * P[tid, tid], rtol=0,
+                               atol=8 * eps * (np.abs(P[0:6, tid]) + np.abs(J) * P[tid, tid]).max())
     with pytest.raises(ValueError, match="already at time"):
         prop.propagate_and_clone(state, 0.05)
     with pytest.raises(ValueError, match="backwards"):
@@ -295,6 +301,8 @@ def test_fast_state_propagate_leaves_state_untouched():
     np.testing.assert_array_equal(state.imu.value, before.imu.value)
     assert state.timestamp == before.timestamp and plus.shape == (13,) and cov.shape == (12, 12)
     prop.propagate(state, 0.07)
+    # fast_state_propagate and propagate call the same two kernels on the same readings, so
+    # they agree to the last bit on any CPU (1e-15 only allows a harmless last-ulp change)
     np.testing.assert_allclose(plus[0:10], state.imu.value[0:10], atol=1e-15)
     np.testing.assert_allclose(cov[0:9, 0:9], state.Cov[0:9, 0:9], atol=1e-15)
     np.testing.assert_allclose(cov[0:9, 9:12], -state.Cov[0:9, 9:12], atol=1e-15)

@@ -96,6 +96,8 @@ def test_ekf_update_matches_dense():
     expected = copy.deepcopy(state)
     StateHelper._apply_correction(expected, dx_ref)
     StateHelper.EKFUpdate(state, H_order, H, res, R)
+    # |P| = 0.018, cond(S) = 40: kernel and dense inv(S) updates differ by ~eps*cond*|P| = 2e-16;
+    # 1e-13 leaves a 600x margin for other CPUs and still fails a 1e-6 relative error (2e-8)
     np.testing.assert_allclose(state.Cov, P_ref, atol=1e-13)
     _assert_same_values(state, expected, 1e-13)
     np.testing.assert_array_equal(state.Cov, state.Cov.T)
@@ -122,6 +124,7 @@ def test_ekf_propagation_general_matches_dense():
     E[0:15] = np.eye(15)
     P_ref = F @ state.Cov @ F.T + E @ Q @ E.T
     StateHelper.EKFPropagation(state, order_new, order_old, Phi, Q)
+    # worst-case rounding of F P F^T here: 2 n eps max(|F||P||F|^T) = 1.5e-14 (n = 39)
     np.testing.assert_allclose(state.Cov, P_ref, atol=1e-12)
 
 

@@ -39,6 +39,7 @@ def test_jplquat_left_update_and_rot():
     q.set_fej(q0)
     dtheta = np.array([1e-4, -2e-4, 3e-4])
     q.update(dtheta)
+    # update() calls these same two functions on the same inputs: equal to the last bit
     np.testing.assert_allclose(q.value, quat_multiply(quat_from_small_angle(dtheta), q0), atol=1e-15)
     # Left error: R = (I - [dtheta]x) R_hat to first order.
     np.testing.assert_allclose(q.Rot(), (np.eye(3) - skew_x(dtheta)) @ quat_2_rot(q0), atol=1e-7)

@@ -54,7 +54,11 @@ def test_quat_multiply_composes_rotations_and_inverse(rng):
 
 def test_skew_vee_round_trip(rng):
     w, v = rng.normal(size=3), rng.normal(size=3)
-    np.testing.assert_allclose(qo.skew_x(w) @ v, np.cross(w, v), atol=1e-15)
+    # two formulas for a difference of two products: BLAS may fuse them (FMA), np.cross does
+    # not, so each side carries up to ~2 eps * |w| |v| (values O(3) here: 1e-15 was < 1 bound)
+    eps = np.finfo(float).eps
+    np.testing.assert_allclose(qo.skew_x(w) @ v, np.cross(w, v),
+                               atol=4 * eps * np.linalg.norm(w) * np.linalg.norm(v))
     np.testing.assert_allclose(qo.vee(qo.skew_x(w)), w, atol=0)
 
 
