@@ -33,6 +33,7 @@ class OverrideError(ValueError):
 
 
 def parse_overrides(items):
+    from ..core.config.yaml_io import load_yaml_value
     """``["max_slam=0", "use_fej=false"]`` -> ``{"max_slam": 0, "use_fej": False}``."""
     out = {}
     for item in items:
@@ -40,7 +41,7 @@ def parse_overrides(items):
             raise OverrideError(f"--set expects KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
         try:
-            out[key.strip()] = yaml.safe_load(value) if value.strip() else ""
+            out[key.strip()] = load_yaml_value(value) if value.strip() else ""
         except yaml.YAMLError as exc:
             raise OverrideError(f"--set {item!r}: the value is not valid YAML ({exc})") from None
     return out

@@ -267,3 +267,12 @@ def test_numbers_written_are_finite_when_inputs_pass(recording):
     from openvins_py.datasets.recording import load_recording
     rec = load_recording(recording)
     assert np.isfinite(rec.imu_a).all() and len(rec.tracks[0]) > 10
+
+
+def test_set_values_are_read_as_the_config_files_read_them():
+    """``--set`` values follow the config files' YAML rule: ``1e9`` (no dot) is a number, as
+    OpenCV reads it (plain YAML 1.1 would give the string '1e9' and refuse the key)."""
+    from openvins_py.cli.common import parse_overrides
+    got = parse_overrides(["a=1e9", "b=-2.5e-3", "c=true", "d=[1, 2]", "e=fej"])
+    assert got == {"a": 1e9, "b": -2.5e-3, "c": True, "d": [1, 2], "e": "fej"}
+    assert isinstance(got["a"], float)

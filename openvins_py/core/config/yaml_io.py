@@ -23,6 +23,12 @@ _Loader.add_implicit_resolver(
     list("-+0123456789"))
 
 
+def load_yaml_value(text):
+    """One YAML scalar or flow value (a ``--set KEY=VALUE`` value) read as the config files
+    are: ``1e9`` is a number, as OpenCV reads it."""
+    return yaml.load(text, Loader=_Loader)
+
+
 def _construct_opencv_matrix(loader, node):
     m = loader.construct_mapping(node, deep=True)
     rows, cols, data = m.get("rows"), m.get("cols"), m.get("data")
