@@ -13,6 +13,7 @@ from ..eval.alignment import align
 from ..eval.loaders import Trajectory
 from ..eval.metrics import ate, left_orientation_errors
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
+from ..utils.cli_guard import raise_if_signalled
 from ..core.config.options import VERBOSITY_LOG_LEVELS
 from ..core.vio_manager import TIMING_COMPONENTS, VioManager
 from .streams import frames_after_imu
@@ -170,6 +171,7 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                     imu_pending.append(msg)
                     last_imu_t = msg[1]
                     continue
+                raise_if_signalled()  # a Ctrl-C that a finalizer swallowed stops here
                 feed_pending_imu()
                 t_cam, cam_ids, feats = msg[1:4]
                 extra = msg[4] if len(msg) > 4 else {}

@@ -20,8 +20,30 @@ class Terminated(BaseException):
     """Raised in the main thread by SIGTERM (a BaseException, like KeyboardInterrupt)."""
 
 
+# The signal last received while a guarded tool runs. Python drops an exception raised in a
+# finalizer ("Exception ignored in ... __del__"), so a signal that lands there would be lost:
+# long loops call :func:`raise_if_signalled` to raise it again at a safe point.
+_pending = None
+
+
 def _on_sigterm(signum, frame):
+    global _pending
+    _pending = "SIGTERM"
     raise Terminated()
+
+
+def _on_sigint(signum, frame):
+    global _pending
+    _pending = "SIGINT"
+    raise KeyboardInterrupt()
+
+
+def raise_if_signalled():
+    """Raise again a SIGINT / SIGTERM received earlier in this guarded run (no-op otherwise)."""
+    if _pending == "SIGINT":
+        raise KeyboardInterrupt()
+    if _pending == "SIGTERM":
+        raise Terminated()
 
 
 def one_line(exc):
@@ -37,13 +59,16 @@ def run_guarded(prog, body, argv=None, input_errors=(), on_exit=None):
     previous = {}
     try:  # Ctrl-C also works when the shell started us with SIGINT ignored (a background job)
         previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _on_sigterm)
-        previous[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_sigint)
     except ValueError:  # not the main thread: leave the signals alone
         pass
+    global _pending
+    _pending = None
     status, error = 0, ""
     try:
         status = body(argv)
         status = 0 if status is None else int(status)
+        raise_if_signalled()  # a signal swallowed on the way (e.g. inside a finalizer)
     except SystemExit as exc:  # argparse usage errors (status 2) and explicit exits
         code = exc.code
         status = code if isinstance(code, int) else (0 if code is None else EXIT_INPUT)
@@ -76,6 +101,7 @@ def run_guarded(prog, body, argv=None, input_errors=(), on_exit=None):
             status = EXIT_INTERNAL
             print(f"{prog}: {error} (run with {DEBUG_FLAG} for the traceback)", file=sys.stderr)
     finally:
+        _pending = None  # only inside this guarded run
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if on_exit is not None:

@@ -207,3 +207,28 @@ def test_outputs_are_byte_identical_under_load(tmp_path):
     for name in ("estimate.txt", "groundtruth.txt", "state_estimate.txt", "state_std.txt",
                  "state_groundtruth.txt"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowed one
+def test_a_sigint_swallowed_by_a_finalizer_still_ends_the_run(capsys):
+    """Python drops an exception raised inside ``__del__``: a Ctrl-C landing there (seen in
+    llvmlite's finalizers during compilation) must still stop the run with status 130."""
+    import gc
+    import os as _os
+    import signal as _signal
+    from openvins_py.utils import cli_guard
+
+    class Finalized:
+        def __del__(self):
+            _os.kill(_os.getpid(), _signal.SIGINT)   # the handler raises here: swallowed
+            for _ in range(10000):                   # give the handler a bytecode boundary
+                pass
+
+    def body(argv):
+        Finalized()
+        gc.collect()
+        return 0
+    rc = cli_guard.run_guarded("tool", body, [])
+    err = capsys.readouterr().err
+    assert rc == 130 and "interrupted (SIGINT)" in err
+    assert cli_guard._pending is None                 # nothing leaks into the next run
