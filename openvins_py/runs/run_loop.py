@@ -238,8 +238,10 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                             uncovered[-1], last_imu_t)
                 summary.extra["frames_without_imu"] = len(uncovered)
         except Exception as exc:  # keep what was estimated; report and let the caller decide
-            if isinstance(exc.__context__, KeyboardInterrupt):
-                # SIGINT inside a compiled kernel comes out as a SystemError: still an interrupt
+            # A signal inside a compiled kernel comes out as a SystemError: still an interrupt
+            # (SIGINT 130 or SIGTERM 143), whether the guard saw it or only the context has it.
+            raise_if_signalled()
+            if isinstance(exc.__context__, BaseException) and not isinstance(exc.__context__, Exception):
                 raise exc.__context__ from None
             summary.error = f"{type(exc).__name__}: {exc}"
             log.error("run stopped at an error: %s", summary.error)
