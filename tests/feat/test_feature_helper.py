@@ -26,6 +26,7 @@ def test_window_disparity_against_a_direct_formula():
     mean, count = compute_disparity(db, 0.45, 0.05)
     # frames 1..4 inside the window; tracks 3, 4 end at frame 3
     expect = [np.linalg.norm(uv[i][4 if i not in (3, 4) else 3] - uv[i][1]) for i in range(8)]
+    # a mean of <= 8 positive norms summed in another order: a few ulps apart (~1e-15 relative)
     assert count == 8 and mean == pytest.approx(np.mean(expect), rel=1e-14)
     assert compute_disparity(db, 1.0, 0.55) == (pytest.approx(np.nan, nan_ok=True), 0)
 
