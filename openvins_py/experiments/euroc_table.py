@@ -1,5 +1,5 @@
 """The EuRoC results table (``make euroc-table``): every published EuRoC sequence found under a
-folder, run through the experiments runner, tabulated as the OpenVINS paper does.
+folder, run through the experiments runner, tabulated as OpenVINS's ov_eval does.
 
     python -m openvins_py.experiments.euroc_table DATA [--config DIR] [--mode stereo|mono]
         [--init auto|groundtruth] [--workers N] [--scheduler tcp://host:port] [--out DIR]
@@ -16,8 +16,9 @@ the experiment's own files (``OUT/runs/.../plots/`` per run, ``summary.json``).
 
 Columns per sequence: ATE orientation [deg] / position [m] with the 4-DOF position-yaw
 alignment (as ov_eval for VIO) and with SE(3); RPE (median, deg / m) at 8, 16, 24, 32, 40 and
-48 m; ms per frame (tracking + filter); the OpenVINS paper's published figures from
-``experiments/data/openvins_paper_euroc.yaml`` (empty cells where that file has none).
+48 m; ms per frame (tracking + filter); OpenVINS's published figures from
+``experiments/data/openvins_published_euroc.yaml``, which names its source (``n/a`` where it
+has none).
 """
 import argparse
 import json
@@ -40,7 +41,7 @@ EUROC_SEQUENCES = ("MH_01_easy", "MH_02_easy", "MH_03_medium", "MH_04_difficult"
                    "V2_01_easy", "V2_02_medium", "V2_03_difficult")
 SEGMENTS = (8.0, 16.0, 24.0, 32.0, 40.0, 48.0)
 REPO = Path(__file__).resolve().parents[2]
-PAPER_FILE = Path(__file__).resolve().parent / "data" / "openvins_paper_euroc.yaml"
+PUBLISHED_FILE = Path(__file__).resolve().parent / "data" / "openvins_published_euroc.yaml"
 ALGORITHM = "openvins_py"
 
 
@@ -79,7 +80,7 @@ def bag_groundtruth(bag):
     return None
 
 
-def load_paper_figures(path=PAPER_FILE):
+def load_published_figures(path=PUBLISHED_FILE):
     """``(source, {sequence: {mode: {"ate_ori_deg", "ate_pos_m"}}})`` of the published figures."""
     with open(path, encoding="utf-8") as fh:
         data = yaml.safe_load(fh) or {}
@@ -90,16 +91,16 @@ def _num(v):
     return v if isinstance(v, (int, float)) and math.isfinite(v) else None
 
 
-def build_table(summary, mode, paper=None):
+def build_table(summary, mode, published=None):
     """Rows of the table from an experiment summary (``run_experiment``'s result): one per
     dataset, with the metrics of its run folder (None where the run failed)."""
-    source, figures = paper if paper is not None else load_paper_figures()
+    source, figures = published if published is not None else load_published_figures()
     rows = []
     for job in summary["jobs"]:
         name = job["dataset"]
         row = {"sequence": name, "status": job["status"], "error": job.get("error"),
                "ms_per_frame": _num(job.get("ms_per_frame")), "frames": job.get("frames"),
-               "ate_posyaw": None, "ate_se3": None, "rpe": {}, "paper": None}
+               "ate_posyaw": None, "ate_se3": None, "rpe": {}, "published": None}
         if job["status"] == "ok":
             m = trajectory_metrics(job["run_dir"], SEGMENTS)
             if m is not None:
@@ -107,10 +108,10 @@ def build_table(summary, mode, paper=None):
                            length_m=m["length_m"])
         pub = (figures.get(name) or {}).get(mode)
         if pub:
-            row["paper"] = {"ate_ori_deg": _num(pub.get("ate_ori_deg")),
+            row["published"] = {"ate_ori_deg": _num(pub.get("ate_ori_deg")),
                             "ate_pos_m": _num(pub.get("ate_pos_m"))}
         rows.append(row)
-    return {"mode": mode, "paper_source": source, "segments": list(SEGMENTS), "rows": rows}
+    return {"mode": mode, "published_source": source, "segments": list(SEGMENTS), "rows": rows}
 
 
 def _pair(d, a="ori", b="pos"):
@@ -119,7 +120,7 @@ def _pair(d, a="ori", b="pos"):
     return f"{d[a]:.3f} / {d[b]:.3f}"
 
 
-def _paper(p):
+def _published(p):
     if not p or p.get("ate_ori_deg") is None:
         return "n/a"
     return f"{p['ate_ori_deg']:.3f} / {p['ate_pos_m']:.3f}"
@@ -132,11 +133,11 @@ def _cells(row):
     rpe = [_pair(row["rpe"].get(s)) for s in SEGMENTS]
     ms = f"{row['ms_per_frame']:.1f}" if row["ms_per_frame"] is not None else "n/a"
     return [row["sequence"], _pair(row["ate_posyaw"]), _pair(row["ate_se3"]), *rpe, ms,
-            _paper(row["paper"])]
+            _published(row["published"])]
 
 
 HEADER = (["sequence", "ATE posyaw (deg / m)", "ATE SE(3) (deg / m)"]
-          + [f"RPE {int(s)} m" for s in SEGMENTS] + ["ms/frame", "OpenVINS paper ATE"])
+          + [f"RPE {int(s)} m" for s in SEGMENTS] + ["ms/frame", "OpenVINS published ATE"])
 
 
 def table_markdown(table, missing=()):
@@ -149,9 +150,9 @@ def table_markdown(table, missing=()):
             c = c[:2] + [""] * (len(HEADER) - 2)
         lines.append("| " + " | ".join(c) + " |")
     lines.append("")
-    lines.append(f"Published figures: {table['paper_source'] or 'none'}"
-                 + ("" if any(r["paper"] for r in table["rows"]) else
-                    " (no figure entered in experiments/data/openvins_paper_euroc.yaml)"))
+    lines.append(f"Published figures: {table['published_source'] or 'none'}"
+                 + ("" if any(r["published"] for r in table["rows"]) else
+                    " (none for this mode in experiments/data/openvins_published_euroc.yaml)"))
     if missing:
         lines.append(f"Not found: {', '.join(missing)}")
     return "\n".join(lines) + "\n"

@@ -61,7 +61,10 @@ def test_table_with_a_failing_and_missing_sequences(tmp_path, capsys):
     assert set(table["not_found"]) == set(EUROC_SEQUENCES) - {"V1_01_easy", "MH_01_easy"}
     md = (out / "table.md").read_text()
     assert "| V1_01_easy |" in md and "FAILED" in md and "Not found: MH_02_easy" in md
-    assert "Geneva et al." in md
+    # the published OpenVINS figure beside ours, from the data file that names its source
+    assert ok["published"] == {"ate_ori_deg": 0.699, "ate_pos_m": 0.058}
+    assert bad["published"] is None and "ov_eval error_comparison" in table["published_source"]
+    assert "| 0.699 / 0.058 |" in md and "Published figures: OpenVINS documentation" in md
     tex = (out / "table.tex").read_text()
     assert r"V1\_01\_easy" in tex and r"\end{tabular}" in tex
     assert (out / "plots" / "ate.png").is_file()
