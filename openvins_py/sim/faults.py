@@ -8,10 +8,14 @@ clock, ``t_cam = t_imu - timeshift``; a fault at ``t_fault`` starts at the first
 after it).
 
 - :func:`drop_frames`: a fraction of the camera frames removed (not the first ones).
-- :func:`outlier_tracks`: a fraction of the feature tracks made outliers. Half of them switch
-  to another point at a random frame (a constant pixel offset of 8-40 px from there on, as a
-  KLT track jumping to a neighbouring corner), half slide (a random walk of 1.5 px per frame
-  from their first frame, as a track drifting along an edge).
+- :func:`outlier_tracks`: a fraction of the feature tracks made outliers, in three kinds (a
+  third each by default). ``jump``: the track switches to another point at a random frame (a
+  constant pixel offset of 8-40 px from there on, as a KLT track jumping to a neighbouring
+  corner). ``slide``: a random walk of 1.5 px per frame from its first frame (a track drifting
+  along an edge). ``moving``: the track follows a point on a moving object (its map point moving
+  at a constant 0.2-1.0 m/s in a random direction from its first observation, projected through
+  the true pose and calibration with the measurement's own noise): geometrically consistent,
+  small per-frame innovations, the hardest kind for a gate.
 - :func:`imu_dropout`: the IMU readings of ``[t_fault, t_fault + length)`` removed.
 - :func:`accel_bias_step` / :func:`gyro_bias_step`: a bias step of the given magnitude added to
   every reading from ``t_fault`` on (and to the ground-truth bias).
@@ -26,7 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cam.models import make_camera
 from ..datasets.recording import GROUNDTRUTH_HEADER, IMU_HEADER, TRACKS_HEADER, CameraTracks
+from ..utils.quat_ops import quat_2_rot
 
 __all__ = ["drop_frames", "outlier_tracks", "imu_dropout", "accel_bias_step", "gyro_bias_step",
            "camera_time_jitter", "imu_spike", "frozen_camera", "write_faulty_recording",
@@ -83,16 +89,61 @@ def drop_frames(rec, fraction, seed=0):
     return _replace(rec, tracks=tracks)
 
 
-def outlier_tracks(rec, fraction, seed=0, jump_px=(8.0, 40.0), slide_px=1.5):
-    """Make ``fraction`` of the feature ids outliers in every camera (see the module doc)."""
+OUTLIER_KINDS = ("jump", "slide", "moving")
+
+
+class _TrueCamera:
+    """Projection of world points into one camera at an IMU time, through the recording's
+    ground truth (poses interpolated linearly, quaternion renormalized: 400 Hz truth) and the
+    true calibration."""
+
+    def __init__(self, rec, calib):
+        self.model = make_camera(calib.model, calib.intrinsics, calib.distortion, calib.resolution)
+        self.R_ItoC = quat_2_rot(np.asarray(calib.q_ItoC, dtype=np.float64))
+        self.p_IinC = np.asarray(calib.p_IinC, dtype=np.float64)
+        self.t, self.q, self.p = rec.gt_t, rec.gt_q_GtoI, rec.gt_p
+
+    def project(self, t_imu, p_G):
+        """Raw pixel of ``p_G`` (3,) at ``t_imu``, or None behind the camera."""
+        k = int(np.clip(np.searchsorted(self.t, t_imu), 1, len(self.t) - 1))
+        a = float(np.clip((t_imu - self.t[k - 1]) / (self.t[k] - self.t[k - 1]), 0.0, 1.0))
+        q0, q1 = self.q[k - 1], self.q[k]
+        q = (1 - a) * q0 + a * (q1 if np.dot(q0, q1) >= 0 else -q1)
+        R_GtoI = quat_2_rot(q / np.linalg.norm(q))
+        p_IinG = (1 - a) * self.p[k - 1] + a * self.p[k]
+        p_C = self.R_ItoC @ (R_GtoI @ (p_G - p_IinG)) + self.p_IinC
+        if p_C[2] < 0.05:
+            return None
+        return self.model.distort(p_C[:2] / p_C[2])
+
+
+def outlier_tracks(rec, fraction, seed=0, jump_px=(8.0, 40.0), slide_px=1.5,
+                   speed_mps=(0.2, 1.0), kinds=OUTLIER_KINDS):
+    """Make ``fraction`` of the feature ids outliers in every camera (see the module doc); the
+    outliers are dealt to ``kinds`` in turn."""
+    kinds = tuple(kinds)
+    if not kinds or any(k not in OUTLIER_KINDS for k in kinds):
+        raise ValueError(f"outlier_tracks: kinds must be among {OUTLIER_KINDS}, got {kinds!r}")
     rng = np.random.default_rng(seed)
     ids = np.unique(np.concatenate([tr.feature_ids for tr in rec.tracks]))
     bad = rng.choice(ids, size=int(round(fraction * ids.size)), replace=False)
-    kind = {int(i): ("jump" if k % 2 == 0 else "slide") for k, i in enumerate(np.sort(bad))}
+    kind = {int(i): kinds[k % len(kinds)] for k, i in enumerate(np.sort(bad))}
     # per outlier: the jump offset and the frame index (in its own track) it jumps at
     jump = {i: rng.uniform(*jump_px) * np.array([np.cos(a), np.sin(a)])
             for i, a in zip(kind, rng.uniform(0, 2 * np.pi, len(kind)))}
     jump_at = {i: int(rng.integers(1, 8)) for i in kind}
+    moving = [i for i in kind if kind[i] == "moving"]
+    if moving:
+        point_of = {int(i): p for i, p in zip(rec.map_ids, rec.map_points)}
+        missing = [i for i in moving if i not in point_of]
+        if missing:
+            raise ValueError(f"outlier_tracks: feature {missing[0]} of the tracks is not in the "
+                             f"recording's map (map.csv): a moving outlier needs its point")
+        d = rng.normal(size=(len(moving), 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        velocity = {i: v for i, v in zip(moving, rng.uniform(*speed_mps, len(moving))[:, None] * d)}
+        cameras = [_TrueCamera(rec, c) for c in rec.calib_true]
+    start_t = {}   # first observation time (IMU clock) of each moving outlier, any camera
     tracks = []
     for tr in rec.tracks:
         uv = tr.uv.copy()
@@ -101,6 +152,7 @@ def outlier_tracks(rec, fraction, seed=0, jump_px=(8.0, 40.0), slide_px=1.5):
         w, h = rec.calib_true[tr.cam_id].resolution
         for k in range(len(tr)):
             a, b = int(tr.offsets[k]), int(tr.offsets[k + 1])
+            t_imu = float(tr.timestamps_ns[k]) * 1e-9 + rec.calib_true_dt
             for r in range(a, b):
                 i = int(tr.feature_ids[r])
                 if i not in kind:
@@ -110,9 +162,16 @@ def outlier_tracks(rec, fraction, seed=0, jump_px=(8.0, 40.0), slide_px=1.5):
                 if kind[i] == "jump":
                     if n >= jump_at[i]:
                         uv[r] += jump[i]
-                else:
+                elif kind[i] == "slide":
                     walk[i] = walk.get(i, np.zeros(2)) + (rng.normal(0.0, slide_px, 2) if n else 0.0)
                     uv[r] += walk[i]
+                else:
+                    t0 = start_t.setdefault(i, t_imu)
+                    cam = cameras[tr.cam_id]
+                    still = cam.project(t_imu, point_of[i])
+                    moved = cam.project(t_imu, point_of[i] + velocity[i] * (t_imu - t0))
+                    if still is not None and moved is not None:
+                        uv[r] += moved - still      # keeps the measurement's own noise
                 uv[r, 0] = min(max(uv[r, 0], 0.0), w - 1.0)
                 uv[r, 1] = min(max(uv[r, 1], 0.0), h - 1.0)
         tracks.append(dataclasses.replace(tr, uv=np.ascontiguousarray(uv)))

@@ -9,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
 
 from openvins_py.core.config import load_config
 from openvins_py.datasets.recording import RecordingError, load_recording
 from openvins_py.runs.recording_run import prepare_recording_options, run_on_recording
 from openvins_py.runs.simulation_run import build_simulation
 from openvins_py.sim import faults as F
+from openvins_py.utils.quat_ops import quat_2_rot
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "sim_default" / "estimator_config.yaml"
@@ -83,9 +85,72 @@ def test_bias_step_detected_and_recovered(clean, clean_run, caplog, kind, mag, c
     assert off.ate_pos > bound * clean_run.ate_pos, (off.ate_pos, clean_run.ate_pos)
 
 
+def test_moving_outliers_follow_their_moving_point(clean):
+    """The ``moving`` outlier kind: with its point held still, the true projection used by the
+    injection reproduces the recorded pixels to the simulator's noise (so time, pose and
+    calibration conventions agree), and the injected track is that projection of the moving
+    point plus the same noise (checked against an independent pinhole + radtan projection)."""
+    rec, _ = clean
+    fast = F.outlier_tracks(rec, 0.2, seed=3, kinds=("moving",), speed_mps=(0.5, 0.5))
+    point_of = {int(i): p for i, p in zip(rec.map_ids, rec.map_points)}
+    tr, tr_bad = rec.tracks[0], fast.tracks[0]
+    calib = rec.calib_true[0]
+    R_ItoC = quat_2_rot(np.asarray(calib.q_ItoC, float))
+    fx, fy, cx, cy = calib.intrinsics
+    k1, k2, p1, p2 = calib.distortion
+    gt_t = rec.gt_t
+
+    def pixel(t_imu, p_G):           # plain pinhole + radtan at the nearest truth row
+        j = int(np.argmin(np.abs(gt_t - t_imu)))
+        assert abs(gt_t[j] - t_imu) < 1e-6            # frames fall on truth rows here
+        p_C = R_ItoC @ (quat_2_rot(rec.gt_q_GtoI[j]) @ (p_G - rec.gt_p[j])) + calib.p_IinC
+        x, y = p_C[0] / p_C[2], p_C[1] / p_C[2]
+        r2 = x * x + y * y
+        rad = 1 + k1 * r2 + k2 * r2 * r2
+        xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        return np.array([fx * xd + cx, fy * yd + cy])
+
+    still_err = []
+    track_of, displaced = {}, set()   # id -> [(t_imu, injected pixel minus recorded noise)]
+    for k in range(len(tr)):
+        t_cam, ids, uv = tr.frame(k)
+        _, ids_b, uv_b = tr_bad.frame(k)
+        assert np.array_equal(ids, ids_b)
+        t_imu = t_cam + rec.calib_true_dt
+        for i, u, ub in zip(ids, uv, uv_b):
+            still = pixel(t_imu, point_of[int(i)])
+            still_err.append(np.linalg.norm(still - u))
+            # injected = recorded + (moved - still): remove the recorded noise
+            track_of.setdefault(int(i), []).append((t_imu, ub - u + still))
+            if not np.array_equal(u, ub):
+                displaced.add(int(i))
+    sigma = 1.0   # sim_default's pixel noise
+    # the median of the 2-D error norm of N(0, sigma^2 I) is sigma*sqrt(2 ln 2) = 1.18 sigma
+    assert 0.9 * sigma < np.median(still_err) < 1.45 * sigma, np.median(still_err)
+    # each displaced track is the projection of one point moving at 0.5 m/s in a straight line
+    # from its map point: fit the velocity (3 unknowns) to the track and check the fit is exact
+    long_tracks = [i for i in sorted(displaced) if len(track_of[i]) >= 5]
+    checked = 0
+    for i in long_tracks[:20]:
+        obs = track_of[i]
+        t0 = obs[0][0]   # first sight (mono recording): the point starts moving there
+        res = lambda v: np.concatenate([pixel(t, point_of[i] + v * (t - t0)) - m for t, m in obs])
+        fit = least_squares(res, x0=np.zeros(3), xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        # clipping at the image border breaks the model: tracks that touch it are skipped
+        if any(m[0] <= 0 or m[1] <= 0 or m[0] >= calib.resolution[0] - 1 or m[1] >= calib.resolution[1] - 1
+               for _, m in obs):
+            continue
+        assert np.max(np.abs(fit.fun)) < 1e-6, np.max(np.abs(fit.fun))
+        assert abs(np.linalg.norm(fit.x) - 0.5) < 1e-4, np.linalg.norm(fit.x)
+        checked += 1
+    assert checked >= 5, checked
+
+
 def test_outlier_tracks_are_gated(clean, clean_run):
-    """30 % of the tracks outliers (jumps and slides): the reprojection check refuses tracks
-    before the chi2 gate, the ATE stays within 3x the clean one, no monitor alarm."""
+    """30 % of the tracks outliers (jumps, slides and points on moving objects): the
+    reprojection check refuses tracks before the chi2 gate, the ATE stays within 3x the clean
+    one, no monitor alarm."""
     rec, root = clean
     s = _run(F.outlier_tracks(rec, 0.3, seed=1), root / "run_outliers")
     m = s.extra["monitor"]
