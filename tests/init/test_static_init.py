@@ -91,7 +91,8 @@ def _load_euroc():
 
 @pytest.mark.skipif(not EUROC.exists(), reason="workspace EuRoC snippet not available")
 def test_static_init_on_real_euroc_imu():
-    """EuRoC V1_01 at rest: biases and roll/pitch against the ground-truth file.
+    """EuRoC V1_01 at rest, then the take-off: the initializer fires at the take-off; biases
+    and roll/pitch against the ground-truth file.
 
     The horizontal accelerometer bias is not separable from roll/pitch at rest, so the tilt
     error may exceed the part that bias explains (atan(|b_a,horizontal| / g)) by 0.25 deg at
@@ -105,6 +106,13 @@ def test_static_init_on_real_euroc_imu():
         if res is not None:
             break
     assert res is not None, init.reason
+    # it fires at the take-off: the jerk precedes the motion the ground truth shows (V1_01:
+    # speed above 0.05 m/s 5.20 s after the first IMU reading; fired at 5.015 s here), and the
+    # returned state is from the still older half window
+    fired = imu[k - 1, 0]
+    onset = gt.t[int(np.argmax(np.linalg.norm(gt.v, axis=1) > 0.05))]
+    assert onset - 0.5 < fired < onset + 0.2, (fired - imu[0, 0], onset - imu[0, 0])
+    assert res.timestamp <= onset - 0.5 * opt.init_window_time + 1e-9
     i = int(np.argmin(np.abs(gt.t - res.timestamp)))
     R_true = quat_2_rot(gt.q_xyzw[i])  # Hamilton body->world == JPL q_GtoI
     R_est = quat_2_rot(res.imu_state[:4])
