@@ -13,13 +13,21 @@ from ..utils.cli_guard import DEBUG_FLAG, run_guarded
 
 
 def add_common_args(ap):
-    ap.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                    help="override a config key (YAML value), e.g. --set use_fej=false; repeatable")
+    add_set_arg(ap)
     ap.add_argument("--json", metavar="FILE", help="also write the summary numbers as JSON")
     ap.add_argument("--verbose", "-v", action="store_true", help="log at DEBUG level")
+    add_quiet_arg(ap)
+    add_debug_arg(ap)
+
+
+def add_set_arg(ap):
+    ap.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                    help="override a config key (YAML value), e.g. --set use_fej=false; repeatable")
+
+
+def add_quiet_arg(ap):
     ap.add_argument("--quiet", "-q", action="store_true",
                     help="no progress on stderr (frames, frames/s, ETA, initialization status)")
-    add_debug_arg(ap)
 
 
 def add_debug_arg(ap):

@@ -28,7 +28,8 @@ from ..sim.render import RenderError, Renderer, prepare_output, write_asl
 from ..sim.simulator import SimulationError
 from ..sim.trajectory import TrajectoryError
 from ..runs.progress import Progress
-from .common import add_debug_arg, input_error_types, parse_overrides, setup_logging
+from .common import (add_debug_arg, add_quiet_arg, add_set_arg, input_error_types,
+                     parse_overrides, setup_logging)
 from ..utils.cli_guard import run_guarded
 
 
@@ -40,9 +41,8 @@ def _body(argv):
     ap.add_argument("--seed", type=int, help="measurement seed; replaces sim_seed_measurements")
     ap.add_argument("--duration", type=float, help="render only this many seconds")
     ap.add_argument("--out", required=True, help="output folder (the sequence folder holding mav0/)")
-    ap.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                    help="override a config key (YAML value); repeatable")
-    ap.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+    add_set_arg(ap)
+    add_quiet_arg(ap)
     add_debug_arg(ap)
     args = ap.parse_args(argv)
     setup_logging(False)
@@ -77,19 +77,10 @@ def _body(argv):
     true_opts.calib_camimu_dt = sim.true_calib_dt
     sync_shared_options(true_opts)
     save_config(true_opts, out)
-    bar = {}
-
-    def progress(k, n):
-        if "p" not in bar:
-            bar["p"] = Progress(n, desc="render_sequence", unit="frame", quiet=args.quiet)
-            bar["done"] = 0
-        bar["p"].update(k - bar["done"])
-        bar["done"] = k
-
+    bar = Progress(sim.num_frames, desc="render_sequence", unit="frame", quiet=args.quiet)
     meta = write_asl(renderer, out, info={"config": str(config.resolve()), "command": sys.argv},
-                     progress=progress)
-    if "p" in bar:
-        bar["p"].close()
+                     progress=lambda k, n: bar.update(1))
+    bar.close()
     print(f"{meta['frames']} frames x {meta['cameras']} camera(s), {meta['imu_readings']} IMU readings "
           f"-> {out / 'mav0'} | render {meta['ms_per_image_render']:.1f} + noise "
           f"{meta['ms_per_image_noise']:.1f} + png {meta['ms_per_image_png']:.1f} ms/image")
