@@ -192,13 +192,17 @@ class StateHelper:
 
     # ------------------------------------------------------------------ update
     @staticmethod
-    def EKFUpdate(state, H_order, H, res, R):
+    def EKFUpdate(state, H_order, H, res, R, observe_gain=None):
         """EKF update with a Jacobian ``H`` whose columns are the variables of ``H_order``.
 
         ``P H^T`` is formed from the touched columns only; the covariance update
         ``P -= P H^T S^-1 H P`` is written as ``W W^T`` with ``W = P H^T L^-T`` (``S = L L^T``),
         symmetric by construction. The correction is applied to every variable in
         ``state.variables`` (and camera objects are refreshed when intrinsics are estimated).
+
+        ``observe_gain(W, z)`` (optional), with ``z = L^-1 res`` (the correction is ``W z``),
+        sees the update's factorization before it is applied; when it returns True it has
+        changed ``state.Cov`` (the innovation monitor's recovery) and the gain is formed again.
         """
         idx = _indices(H_order, "EKFUpdate(H_order)")
         H = np.atleast_2d(np.asarray(H, dtype=np.float64))
@@ -212,7 +216,17 @@ class StateHelper:
             raise ValueError(f"EKFUpdate: R must be {(m, m)}, got {R.shape}")
         if not (np.all(np.isfinite(H)) and np.all(np.isfinite(res)) and np.all(np.isfinite(R))):
             raise ValueError("EKFUpdate: H, res or R contains a non-finite value")
-        P = state.Cov
+        W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+        if observe_gain is not None and observe_gain(W, z):
+            W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+        dx = W @ z
+        state.Cov -= W @ W.T
+        StateHelper.check_covariance(state, "EKFUpdate")
+        StateHelper._apply_correction(state, dx)
+
+    @staticmethod
+    def _gain(P, idx, H, res, R):
+        """``(W, z)``: ``W = P H^T L^-T`` (n x m) and ``z = L^-1 res`` with ``L L^T = S``."""
         M = P[:, idx] @ H.T                          # P H^T  (n x m)
         S = H @ M[idx, :] + R
         S = 0.5 * (S + S.T)
@@ -221,12 +235,7 @@ class StateHelper:
         except np.linalg.LinAlgError as exc:
             raise CovarianceError("innovation not positive definite", 0, 0, "EKFUpdate",
                                   "EKFUpdate", str(exc)) from exc
-        W = _solve_lower(L, M.T).T  # n x m
-        z = _solve_lower(L, res)
-        dx = W @ z
-        P -= W @ W.T
-        StateHelper.check_covariance(state, "EKFUpdate")
-        StateHelper._apply_correction(state, dx)
+        return _solve_lower(L, M.T).T, _solve_lower(L, res)
 
     @staticmethod
     def _apply_correction(state, dx):

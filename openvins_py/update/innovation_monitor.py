@@ -280,10 +280,8 @@ class InnovationMonitor:
             return {}
         cols = np.asarray(H_cols, dtype=np.int64)
         i0 = state.imu.id
-        gidx = np.concatenate([np.arange(i0 + 6, i0 + 9), np.arange(i0 + 9, i0 + 12),
-                               np.arange(i0 + 12, i0 + 15)])
         Cov = state.Cov
-        P_gc = Cov[np.ix_(gidx, cols)]
+        P_gc = Cov[i0 + 6:i0 + 15][:, cols]
         S = H @ Cov[np.ix_(cols, cols)] @ H.T + sigma2 * np.eye(H.shape[0])
         try:
             L = np.linalg.cholesky(S)
@@ -291,8 +289,25 @@ class InnovationMonitor:
             return {}
         A = np.linalg.solve(L, H @ P_gc.T)          # L^-1 H P_cg
         w = np.linalg.solve(L, res)
-        dx = A.T @ w
-        C = A.T @ A
+        return self._observe_drift(state, A.T @ w, A.T @ A)
+
+    def observe_update_gain(self, state, W, z):
+        """:meth:`observe_correction` from the EKF update's own factorization
+        (``StateHelper.EKFUpdate(..., observe_gain=)``): ``W = P H^T L^-T`` and ``z = L^-1 r``
+        give the correction ``W_g z`` and its covariance ``W_g W_g^T`` of the rows ``g`` of
+        ``[v, bg, ba]``, without factorizing ``S`` a second time. Returns True when an alarm
+        inflated ``state.Cov`` (the update must form its gain again)."""
+        if not self.enabled:
+            return False
+        i0 = state.imu.id
+        W_g = W[i0 + 6:i0 + 15]
+        alarms = len(self.alarms)
+        self._observe_drift(state, W_g @ z, W_g @ W_g.T)
+        return len(self.alarms) != alarms
+
+    def _observe_drift(self, state, dx, C):
+        """Adds one update's correction ``dx`` of ``[v, bg, ba]`` and its covariance ``C`` to
+        the window; tests the window sums (:meth:`observe_correction`)."""
         self._drift.append((dx, C))
         W = max(2, int(self.options.monitor_drift_window))
         while len(self._drift) > W:

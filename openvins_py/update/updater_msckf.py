@@ -51,9 +51,9 @@ class UpdaterMSCKF:
             for k in self.totals:
                 self.totals[k] += stats.get(k, 0)
 
-    def _gate(self, state, good, oc, stack_all=False, reproj=True):
-        """``(window, H, res, status, chi2, dof, thresholds)`` of the triangulated features."""
-        window = UpdateWindow(state, current_jacobians=oc)
+    def _gate(self, state, window, good, stack_all=False, reproj=True):
+        """``(H, res, status, chi2, dof, thresholds)`` of the triangulated features, on the
+        ``window`` of the current estimates."""
         rep = rep_code(state.options.feat_rep_msckf)
         P_win = window.marginal_covariance()
         sigma2 = self.options.sigma_pix_sq
@@ -69,7 +69,7 @@ class UpdaterMSCKF:
             window.calib_ext, window.calib_intr, P_win, float(sigma2), mult, thr,
             float(self.robust.max_reproj_sigma) * float(self.options.sigma_pix) if reproj else np.inf,
             np.ones(len(good), dtype=np.bool_))
-        return window, H, res, status, chi2, dof, thr
+        return H, res, status, chi2, dof, thr
 
     def _apply(self, state, window, H, res, oc):
         if res.size == 0:
@@ -78,16 +78,17 @@ class UpdaterMSCKF:
             H, res = uk.measurement_compress_householder_inplace(H, res)
         if oc:  # after the compression (Q^T H P = (Q^T H) P), which keeps H's sparsity
             H = project_out(H, window.unobservable_directions())
-        if self.monitor is not None:
-            cols = np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])
-            self.monitor.observe_correction(state, cols, H, res, self.options.sigma_pix_sq)
+        observe = None
+        if self.monitor is not None and self.monitor.enabled:
+            def observe(W, z):  # the drift test reuses the update's factorization
+                return self.monitor.observe_update_gain(state, W, z)
         R = self.options.sigma_pix_sq * np.eye(res.size)
-        StateHelper.EKFUpdate(state, window.H_order, H, res, R)
+        StateHelper.EKFUpdate(state, window.H_order, H, res, R, observe_gain=observe)
 
-    def _diagnose(self, state, good, oc, chi2, dof, status, reproj=True):
+    def _diagnose(self, state, window, good, oc, chi2, dof, status, reproj=True):
         """The monitor's diagnosis and recovery on the system of all the frame's features
         (the chi2-rejected ones too, the reprojection outliers not)."""
-        window, H, res, st_all, _, _, _ = self._gate(state, good, oc, stack_all=True, reproj=reproj)
+        H, res, st_all, _, _, _ = self._gate(state, window, good, stack_all=True, reproj=reproj)
         if res.size == 0:
             return
         if H.shape[0] > H.shape[1]:
@@ -118,15 +119,16 @@ class UpdaterMSCKF:
         stats["triangulated"] = len(good)
         if not good:
             return
-        window, H, res, status, chi2, dof, thr = self._gate(state, good, oc)
+        H, res, status, chi2, dof, thr = self._gate(state, window, good)
         counted = status != uk.FEATURE_REPROJ_REJECTED
         reproj = True
         mon = self.monitor
         if mon is not None:
             mon._state_t = float(state.timestamp)
         if mon is not None and mon.should_diagnose(chi2[counted], dof[counted]):
-            self._diagnose(state, good, oc, chi2[counted], dof[counted], status, reproj)
-            window, H, res, status, chi2, dof, thr = self._gate(state, good, oc, reproj=reproj)
+            # the recovery changed the covariance, not the estimates: same window
+            self._diagnose(state, window, good, oc, chi2[counted], dof[counted], status, reproj)
+            H, res, status, chi2, dof, thr = self._gate(state, window, good, reproj=reproj)
             counted = status != uk.FEATURE_REPROJ_REJECTED
         rejected = status == uk.FEATURE_CHI2_REJECTED
         stats["reproj_rejected"] = int(np.count_nonzero(~counted))
@@ -144,11 +146,11 @@ class UpdaterMSCKF:
         close = [f for f, r, c, lim in zip(good, rejected, chi2, limit) if r and c < lim]
         if not close:
             return
-        window = UpdateWindow(state, current_jacobians=oc)
+        window.refresh()  # the update changed the estimates, not the window's layout
         close = [f for f, ok in zip(close, window.triangulate(self.initializer, close)) if ok]
         if not close:
             return
-        window, H, res, status2, _, _, _ = self._gate(state, close, oc)
+        H, res, status2, _, _, _ = self._gate(state, window, close)
         n = int(np.count_nonzero(status2 == uk.FEATURE_USED))
         stats["retest_used"] = n
         stats["used"] += n

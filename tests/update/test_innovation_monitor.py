@@ -96,3 +96,31 @@ def test_drift_alarm_names_the_bias_and_inflates(caplog):
     assert np.all(np.linalg.eigvalsh(st.Cov) > 0)
     assert any("likely cause: accel bias step" in r.getMessage() for r in caplog.records)
     assert mon.summary()["alarms"] == 1
+
+
+def test_drift_from_the_ekf_update_gain_matches_dense_formulas():
+    """The MSCKF path hands the EKF update's own factorization to the monitor
+    (``EKFUpdate(..., observe_gain=)``): the recorded correction of ``[v, bg, ba]`` and its
+    covariance equal ``P_g H^T S^-1 r`` and ``P_g H^T S^-1 H P_g`` (dense NumPy on the prior
+    covariance), and the update is the same as without the observer."""
+    from openvins_py.state.state_helper import StateHelper
+    rng = np.random.default_rng(5)
+    st, st_ref = _state(), _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=50))
+    order = [st.imu]
+    H = rng.normal(size=(8, 15))
+    r = 0.01 * rng.normal(size=8)
+    R = 1e-4 * np.eye(8)
+    P = st.Cov[0:15, 0:15].copy()
+    S = H @ P @ H.T + R
+    dx_ref = P[6:15] @ H.T @ np.linalg.solve(S, r)
+    C_ref = P[6:15] @ H.T @ np.linalg.solve(S, H @ P[:, 6:15])
+    StateHelper.EKFUpdate(st, order, H, r, R,
+                          observe_gain=lambda W, z: mon.observe_update_gain(st, W, z))
+    StateHelper.EKFUpdate(st_ref, [st_ref.imu], H, r, R)
+    dx, C = mon._drift[-1]
+    tol = 1e-12 * np.linalg.cond(S)
+    assert np.allclose(dx, dx_ref, rtol=tol, atol=tol * np.abs(dx_ref).max())
+    assert np.allclose(C, C_ref, rtol=tol, atol=tol * np.abs(C_ref).max())
+    assert np.array_equal(st.Cov, st_ref.Cov)
+    assert np.array_equal(st.imu.value, st_ref.imu.value)
