@@ -38,6 +38,16 @@ def _indices(variables, what):
     return np.asarray(idx, dtype=np.int64)
 
 
+def _square_block(P, idx):
+    """``P[np.ix_(idx, idx)]`` (a new C-ordered array): a slice copy when ``idx`` is one
+    increasing run (the usual window of clones), else the gather."""
+    n = idx.size
+    if n and idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool(np.all(np.diff(idx) == 1))):
+        a = int(idx[0])
+        return P[a:a + n, a:a + n].copy()
+    return P[np.ix_(idx, idx)]
+
+
 def _solve_lower(L, B):
     """``L^-1 B`` for a lower-triangular float64 ``L`` (m x m) and ``B`` (m,) or (m, k).
 
@@ -137,7 +147,7 @@ def _correction_layout(variables):
 class StateHelper:
     """Static EKF helpers (names follow OpenVINS's StateHelper)."""
 
-    _rng = np.random.default_rng(12345)  # rows sampled by the cheap symmetry check
+    _check_row = [0]  # first row of the next cheap symmetry check (rotates over the matrix)
 
     # ------------------------------------------------------------------ health
     @staticmethod
@@ -146,7 +156,8 @@ class StateHelper:
         diagonal or an asymmetry beyond ``SYMMETRY_REL_TOL`` (relative).
 
         The whole diagonal is always checked; symmetry and finiteness of off-diagonal entries on
-        8 random rows, or on all rows with ``full=True``.
+        8 rows, or on all rows with ``full=True``. The 8 rows rotate over the matrix from call
+        to call (every row is checked within ``n / 8`` calls), cheaper than a random draw.
         """
         P = state.Cov
         n = P.shape[0]
@@ -155,7 +166,10 @@ class StateHelper:
         if full or n <= 8:
             rows = np.arange(n, dtype=np.int64)
         else:
-            rows = StateHelper._rng.choice(n, size=8, replace=False).astype(np.int64)
+            r0 = StateHelper._check_row[0] % n
+            StateHelper._check_row[0] = r0 + 8
+            rows = np.arange(r0, r0 + 8, dtype=np.int64)
+            rows[rows >= n] -= n
         code, i, j = kernels.covariance_health(np.ascontiguousarray(P), rows, SYMMETRY_REL_TOL)
         if code != 0:
             var = state.variable_at_row(i)
@@ -265,7 +279,7 @@ class StateHelper:
     def get_marginal_covariance(state, small_variables):
         """Covariance of the listed variables (in the given order)."""
         idx = _indices(small_variables, "get_marginal_covariance")
-        return state.Cov[np.ix_(idx, idx)].copy()
+        return _square_block(state.Cov, idx)
 
     # ------------------------------------------------------------------ structure
     @staticmethod
@@ -354,7 +368,7 @@ class StateHelper:
         H_up, res_up = H_R[nf:], res[nf:]
         sigma2 = R[0, 0]
         if H_up.shape[0] > 0:
-            P_small = state.Cov[np.ix_(idx, idx)]
+            P_small = _square_block(state.Cov, idx)
             S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
             chi2 = float(res_up @ np.linalg.solve(S, res_up))
             if chi2 > chi_2_mult * chi2_threshold(H_up.shape[0]):
