@@ -141,20 +141,21 @@ class UpdateWindow:
         """The clone camera poses ``(R_GtoC, p_CinG)`` of every camera as a ``StackedClones``
         (built directly, for triangulation)."""
         order = np.argsort(self.times, kind="stable")
-        R_list, p_list = [], []
         sc = StackedClones.__new__(StackedClones)
         sc.times, sc.offsets = {}, {}
+        R_GtoI, p_IinG = self.R_GtoI[order], self.p_IinG[order]
+        R_parts, p_parts = [], []
         for cid in self.cam_ids:
             i = self.cam_index[cid]
-            R_ItoC, p_IinC = self.R_ItoC[i], self.p_IinC[i]
-            sc.offsets[cid] = len(R_list)
+            sc.offsets[cid] = len(order) * len(R_parts)
             sc.times[cid] = self.times[order]
-            for k in order.tolist():
-                R_GtoC = R_ItoC @ self.R_GtoI[k]
-                R_list.append(R_GtoC)
-                p_list.append(self.p_IinG[k] - R_GtoC.T @ p_IinC)
-        sc.R_GtoC = np.ascontiguousarray(np.array(R_list, dtype=np.float64).reshape(-1, 3, 3))
-        sc.p_CinG = np.ascontiguousarray(np.array(p_list, dtype=np.float64).reshape(-1, 3))
+            # the per-clone products R_ItoC R_GtoI and R_GtoC^T p_IinC, batched (same
+            # matmul inner loop per clone, so the same numbers)
+            R_GtoC = self.R_ItoC[i] @ R_GtoI
+            R_parts.append(R_GtoC)
+            p_parts.append(p_IinG - np.matmul(R_GtoC.transpose(0, 2, 1), self.p_IinC[i]))
+        sc.R_GtoC = np.ascontiguousarray(np.concatenate(R_parts).reshape(-1, 3, 3))
+        sc.p_CinG = np.ascontiguousarray(np.concatenate(p_parts).reshape(-1, 3))
         return sc
 
     def triangulate(self, initializer, features):
