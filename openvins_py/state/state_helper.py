@@ -42,7 +42,7 @@ def _square_block(P, idx):
     """``P[np.ix_(idx, idx)]`` (a new C-ordered array): a slice copy when ``idx`` is one
     increasing run (the usual window of clones), else the gather."""
     n = idx.size
-    if n and idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool(np.all(np.diff(idx) == 1))):
+    if n and idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool((np.diff(idx) == 1).all())):
         a = int(idx[0])
         return P[a:a + n, a:a + n].copy()
     return P[np.ix_(idx, idx)]
@@ -228,7 +228,7 @@ class StateHelper:
                              f"sizes), got {H.shape}")
         if R.shape != (m, m):
             raise ValueError(f"EKFUpdate: R must be {(m, m)}, got {R.shape}")
-        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(res)) and np.all(np.isfinite(R))):
+        if not (np.isfinite(H).all() and np.isfinite(res).all() and np.isfinite(R).all()):
             raise ValueError("EKFUpdate: H, res or R contains a non-finite value")
         W, z = StateHelper._gain(state.Cov, idx, H, res, R)
         if observe_gain is not None and observe_gain(W, z):
@@ -257,7 +257,7 @@ class StateHelper:
         on the stacked values at once: one kernel adds the additive entries and corrects all
         quaternions (:func:`kernels.stacked_correction`), then every variable takes its slice
         of the result (same numbers as the per-variable updates)."""
-        if not np.all(np.isfinite(dx)):
+        if not np.isfinite(dx).all():
             raise ValueError("EKFUpdate: the state correction is not finite")
         lay = _correction_layout(state.variables)
         if lay.stacked:
