@@ -93,13 +93,22 @@ class _CorrectionLayout:
     ``(value offset, dx offset)`` for :func:`kernels.stacked_correction`."""
 
     __slots__ = ("key", "stacked", "entries", "others", "seg_val", "seg_dx", "seg_len",
-                 "quat_val", "quat_dx")
+                 "quat_val", "quat_dx", "_lists")
 
-    def __init__(self, variables, key):
+    def __init__(self, variables, key, base=None):
+        """``base``: the layout of the leading variables (``variables`` are then only the ones
+        appended after them, e.g. a new SLAM landmark): extended, not rebuilt."""
         self.key = key
-        self.stacked, self.entries, self.others = [], [], []
-        seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
-        pos = 0
+        if base is None:
+            self.stacked, self.entries, self.others = [], [], []
+            seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
+            pos = 0
+        else:
+            self.stacked, self.entries, self.others = (list(base.stacked), list(base.entries),
+                                                       list(base.others))
+            seg_val, seg_dx, seg_len, quat_val, quat_dx, pos = base._lists
+            seg_val, seg_dx, seg_len = list(seg_val), list(seg_dx), list(seg_len)
+            quat_val, quat_dx = list(quat_val), list(quat_dx)
         for var in variables:
             kind = _stacked_kind(type(var))
             n_val, i0, size = var._value_len, var._id, var._size
@@ -122,6 +131,7 @@ class _CorrectionLayout:
             self.stacked.append(var)
             self.entries.append((var, pos, pos + n_val, k))
             pos += n_val
+        self._lists = (seg_val, seg_dx, seg_len, quat_val, quat_dx, pos)
         self.seg_val = np.array(seg_val, dtype=np.int64)
         self.seg_dx = np.array(seg_dx, dtype=np.int64)
         self.seg_len = np.array(seg_len, dtype=np.int64)
@@ -139,7 +149,11 @@ def _correction_layout(variables):
     key = tuple([(id(v), v._id) for v in variables])
     lay = _layout_cache[0]
     if lay is None or lay.key != key:
-        lay = _CorrectionLayout(variables, key)
+        n = 0 if lay is None else len(lay.key)
+        if 0 < n < len(key) and key[:n] == lay.key:   # variables appended: extend
+            lay = _CorrectionLayout(variables[n:], key, base=lay)
+        else:
+            lay = _CorrectionLayout(variables, key)
         _layout_cache[0] = lay
     return lay
 

@@ -339,7 +339,8 @@ def test_stacked_correction_matches_per_variable_updates():
     StateHelper.initialize_invertible(state, lm, [state.imu], np.zeros((1, 15)), np.eye(1),
                                       np.eye(1), np.zeros(1))
     n = state.max_covariance_size()
-    for trial in range(3):  # the cached layout is reused, then rebuilt after a change
+    for trial in range(4):  # the cached layout: reused, extended by an appended landmark,
+        # rebuilt after a marginalization
         ref = copy.deepcopy(state)
         dx = 0.05 * rng.normal(size=n)
         for var in ref.variables:
@@ -359,6 +360,12 @@ def test_stacked_correction_matches_per_variable_updates():
             [imu.quat(), imu.pos(), imu.vel(), imu.bias_g(), imu.bias_a()]))
         np.testing.assert_allclose(imu.Rot() @ imu.Rot().T, np.eye(3), atol=1e-14)
         if trial == 1:
+            lm3 = Landmark("GLOBAL_3D", featid=7001)
+            lm3.set_value(rng.normal(size=3))
+            StateHelper.initialize_invertible(state, lm3, [state.imu], np.zeros((3, 15)),
+                                              np.eye(3), np.eye(3), np.zeros(3))
+            n = state.max_covariance_size()
+        if trial == 2:
             StateHelper.marginalize(state, list(state.clones_IMU.values())[0])
             del state.clones_IMU[min(state.clones_IMU)]
             n = state.max_covariance_size()
