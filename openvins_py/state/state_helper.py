@@ -38,6 +38,16 @@ def _indices(variables, what):
     return np.asarray(idx, dtype=np.int64)
 
 
+def _square_block(P, idx):
+    """``P[np.ix_(idx, idx)]`` (a new C-ordered array): a slice copy when ``idx`` is one
+    increasing run (the usual window of clones), else the gather."""
+    n = idx.size
+    if n and idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool((np.diff(idx) == 1).all())):
+        a = int(idx[0])
+        return P[a:a + n, a:a + n].copy()
+    return P[np.ix_(idx, idx)]
+
+
 def _solve_lower(L, B):
     """``L^-1 B`` for a lower-triangular float64 ``L`` (m x m) and ``B`` (m,) or (m, k).
 
@@ -83,13 +93,22 @@ class _CorrectionLayout:
     ``(value offset, dx offset)`` for :func:`kernels.stacked_correction`."""
 
     __slots__ = ("key", "stacked", "entries", "others", "seg_val", "seg_dx", "seg_len",
-                 "quat_val", "quat_dx")
+                 "quat_val", "quat_dx", "_lists")
 
-    def __init__(self, variables, key):
+    def __init__(self, variables, key, base=None):
+        """``base``: the layout of the leading variables (``variables`` are then only the ones
+        appended after them, e.g. a new SLAM landmark): extended, not rebuilt."""
         self.key = key
-        self.stacked, self.entries, self.others = [], [], []
-        seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
-        pos = 0
+        if base is None:
+            self.stacked, self.entries, self.others = [], [], []
+            seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
+            pos = 0
+        else:
+            self.stacked, self.entries, self.others = (list(base.stacked), list(base.entries),
+                                                       list(base.others))
+            seg_val, seg_dx, seg_len, quat_val, quat_dx, pos = base._lists
+            seg_val, seg_dx, seg_len = list(seg_val), list(seg_dx), list(seg_len)
+            quat_val, quat_dx = list(quat_val), list(quat_dx)
         for var in variables:
             kind = _stacked_kind(type(var))
             n_val, i0, size = var._value_len, var._id, var._size
@@ -112,6 +131,7 @@ class _CorrectionLayout:
             self.stacked.append(var)
             self.entries.append((var, pos, pos + n_val, k))
             pos += n_val
+        self._lists = (seg_val, seg_dx, seg_len, quat_val, quat_dx, pos)
         self.seg_val = np.array(seg_val, dtype=np.int64)
         self.seg_dx = np.array(seg_dx, dtype=np.int64)
         self.seg_len = np.array(seg_len, dtype=np.int64)
@@ -129,7 +149,11 @@ def _correction_layout(variables):
     key = tuple([(id(v), v._id) for v in variables])
     lay = _layout_cache[0]
     if lay is None or lay.key != key:
-        lay = _CorrectionLayout(variables, key)
+        n = 0 if lay is None else len(lay.key)
+        if 0 < n < len(key) and key[:n] == lay.key:   # variables appended: extend
+            lay = _CorrectionLayout(variables[n:], key, base=lay)
+        else:
+            lay = _CorrectionLayout(variables, key)
         _layout_cache[0] = lay
     return lay
 
@@ -137,7 +161,7 @@ def _correction_layout(variables):
 class StateHelper:
     """Static EKF helpers (names follow OpenVINS's StateHelper)."""
 
-    _rng = np.random.default_rng(12345)  # rows sampled by the cheap symmetry check
+    _check_row = [0]  # first row of the next cheap symmetry check (rotates over the matrix)
 
     # ------------------------------------------------------------------ health
     @staticmethod
@@ -146,7 +170,8 @@ class StateHelper:
         diagonal or an asymmetry beyond ``SYMMETRY_REL_TOL`` (relative).
 
         The whole diagonal is always checked; symmetry and finiteness of off-diagonal entries on
-        8 random rows, or on all rows with ``full=True``.
+        8 rows, or on all rows with ``full=True``. The 8 rows rotate over the matrix from call
+        to call (every row is checked within ``n / 8`` calls), cheaper than a random draw.
         """
         P = state.Cov
         n = P.shape[0]
@@ -155,7 +180,10 @@ class StateHelper:
         if full or n <= 8:
             rows = np.arange(n, dtype=np.int64)
         else:
-            rows = StateHelper._rng.choice(n, size=8, replace=False).astype(np.int64)
+            r0 = StateHelper._check_row[0] % n
+            StateHelper._check_row[0] = r0 + 8
+            rows = np.arange(r0, r0 + 8, dtype=np.int64)
+            rows[rows >= n] -= n
         code, i, j = kernels.covariance_health(np.ascontiguousarray(P), rows, SYMMETRY_REL_TOL)
         if code != 0:
             var = state.variable_at_row(i)
@@ -192,13 +220,17 @@ class StateHelper:
 
     # ------------------------------------------------------------------ update
     @staticmethod
-    def EKFUpdate(state, H_order, H, res, R):
+    def EKFUpdate(state, H_order, H, res, R, observe_gain=None):
         """EKF update with a Jacobian ``H`` whose columns are the variables of ``H_order``.
 
         ``P H^T`` is formed from the touched columns only; the covariance update
         ``P -= P H^T S^-1 H P`` is written as ``W W^T`` with ``W = P H^T L^-T`` (``S = L L^T``),
         symmetric by construction. The correction is applied to every variable in
         ``state.variables`` (and camera objects are refreshed when intrinsics are estimated).
+
+        ``observe_gain(W, z)`` (optional), with ``z = L^-1 res`` (the correction is ``W z``),
+        sees the update's factorization before it is applied; when it returns True it has
+        changed ``state.Cov`` (the innovation monitor's recovery) and the gain is formed again.
         """
         idx = _indices(H_order, "EKFUpdate(H_order)")
         H = np.atleast_2d(np.asarray(H, dtype=np.float64))
@@ -210,9 +242,19 @@ class StateHelper:
                              f"sizes), got {H.shape}")
         if R.shape != (m, m):
             raise ValueError(f"EKFUpdate: R must be {(m, m)}, got {R.shape}")
-        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(res)) and np.all(np.isfinite(R))):
+        if not (np.isfinite(H).all() and np.isfinite(res).all() and np.isfinite(R).all()):
             raise ValueError("EKFUpdate: H, res or R contains a non-finite value")
-        P = state.Cov
+        W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+        if observe_gain is not None and observe_gain(W, z):
+            W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+        dx = W @ z
+        state.Cov -= W @ W.T
+        StateHelper.check_covariance(state, "EKFUpdate")
+        StateHelper._apply_correction(state, dx)
+
+    @staticmethod
+    def _gain(P, idx, H, res, R):
+        """``(W, z)``: ``W = P H^T L^-T`` (n x m) and ``z = L^-1 res`` with ``L L^T = S``."""
         M = P[:, idx] @ H.T                          # P H^T  (n x m)
         S = H @ M[idx, :] + R
         S = 0.5 * (S + S.T)
@@ -221,12 +263,7 @@ class StateHelper:
         except np.linalg.LinAlgError as exc:
             raise CovarianceError("innovation not positive definite", 0, 0, "EKFUpdate",
                                   "EKFUpdate", str(exc)) from exc
-        W = _solve_lower(L, M.T).T  # n x m
-        z = _solve_lower(L, res)
-        dx = W @ z
-        P -= W @ W.T
-        StateHelper.check_covariance(state, "EKFUpdate")
-        StateHelper._apply_correction(state, dx)
+        return _solve_lower(L, M.T).T, _solve_lower(L, res)
 
     @staticmethod
     def _apply_correction(state, dx):
@@ -234,7 +271,7 @@ class StateHelper:
         on the stacked values at once: one kernel adds the additive entries and corrects all
         quaternions (:func:`kernels.stacked_correction`), then every variable takes its slice
         of the result (same numbers as the per-variable updates)."""
-        if not np.all(np.isfinite(dx)):
+        if not np.isfinite(dx).all():
             raise ValueError("EKFUpdate: the state correction is not finite")
         lay = _correction_layout(state.variables)
         if lay.stacked:
@@ -256,7 +293,7 @@ class StateHelper:
     def get_marginal_covariance(state, small_variables):
         """Covariance of the listed variables (in the given order)."""
         idx = _indices(small_variables, "get_marginal_covariance")
-        return state.Cov[np.ix_(idx, idx)].copy()
+        return _square_block(state.Cov, idx)
 
     # ------------------------------------------------------------------ structure
     @staticmethod
@@ -345,7 +382,7 @@ class StateHelper:
         H_up, res_up = H_R[nf:], res[nf:]
         sigma2 = R[0, 0]
         if H_up.shape[0] > 0:
-            P_small = state.Cov[np.ix_(idx, idx)]
+            P_small = _square_block(state.Cov, idx)
             S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
             chi2 = float(res_up @ np.linalg.solve(S, res_up))
             if chi2 > chi_2_mult * chi2_threshold(H_up.shape[0]):
