@@ -53,8 +53,16 @@ CURRENT_FACTOR = 1.25
 IMPLAUSIBLE_FACTOR = 15.0
 # Updates whose medians set the run's own consistency level (threshold()).
 BASELINE_UPDATES = 200
+# The window median must also exceed this many times the run's own high quantile
+# (SPREAD_QUANTILE) of its past window medians (threshold()).
+SPREAD_FACTOR = 1.25
+SPREAD_QUANTILE = 0.99
 # Below this z (corrections in standard deviations) no group is named.
 MIN_CAUSE_Z = 2.0
+# Median of the chi2 distribution with 3 dof: a consistent filter's median drift statistic.
+CHI2_3_MEDIAN = 2.365974
+# Drift statistics a bias needs in its history before its own level is judged (drift_level()).
+DRIFT_BASELINE_MIN = 20
 
 
 class InnovationMonitor:
@@ -64,6 +72,7 @@ class InnovationMonitor:
         self.options = options
         self._nis = deque()      # per update: array of chi2_f / dof_f
         self._medians = deque(maxlen=BASELINE_UPDATES)  # per update: median chi2_f / dof_f
+        self._window_medians = deque(maxlen=BASELINE_UPDATES)  # per update: the window's median
         self._counts = deque()   # per update: (used, rejected)
         self.updates = 0
         self.alarms = []         # dicts: t, median, reject, cause, z
@@ -71,6 +80,8 @@ class InnovationMonitor:
         self._since_implausible = 10 ** 9
         self.implausible = 0     # frames judged a camera fault (no inflation)
         self._drift = deque()    # per update: (dx of [v, bg, ba] (9,), its covariance (9,9))
+        self._drift_T = {"gyro bias": deque(maxlen=BASELINE_UPDATES),   # per update: T
+                         "accel bias": deque(maxlen=BASELINE_UPDATES)}
         self.last_drift = {}
         self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
         self._state_t = np.nan
@@ -94,6 +105,10 @@ class InnovationMonitor:
         while len(self._nis) > W:
             self._nis.popleft()
             self._counts.popleft()
+        if self._since_alarm >= 1:
+            med, _, n = self.window_stats()
+            if n >= int(self.options.monitor_min_features) and med <= self.threshold():
+                self._window_medians.append(med)
         self.updates += 1
         self._since_alarm += 1
         self._since_implausible += 1
@@ -163,9 +178,21 @@ class InnovationMonitor:
         small sits above, and is then judged against its own level after its first 20
         updates). A fault that persists for about half of ``BASELINE_UPDATES`` becomes the
         level: the monitor recovers from sudden changes and stops repeating itself on a
-        permanent one."""
+        permanent one.
+
+        It is also at least ``SPREAD_FACTOR`` times the ``SPREAD_QUANTILE`` quantile of the
+        past window medians that did not exceed the threshold (after 20 of them): the run's
+        own spread. With ~150 features a window the medians of a consistent filter stay within
+        a few percent of the level and this term stays below the first one (clean simulated
+        runs: quantile 1.04, 1.25x that 1.30 < 1.35). With few features, or measurements
+        whose ground truth wanders about the IMU's attitude for a second or two (semi-real
+        EuRoC recordings: windows of 20-40 features, medians up to 1.3 in bursts that pass),
+        the bursts set the bar and an abrupt fault still stands out of it."""
         base = float(np.median(self._medians)) if len(self._medians) >= 20 else 1.0
-        return float(self.options.monitor_nis_threshold) * max(1.0, base)
+        thr = float(self.options.monitor_nis_threshold) * max(1.0, base)
+        if len(self._window_medians) >= 20:
+            thr = max(thr, SPREAD_FACTOR * float(np.quantile(self._window_medians, SPREAD_QUANTILE)))
+        return thr
 
     # ------------------------------------------------------------------ diagnosis, recovery
     @staticmethod
@@ -310,28 +337,49 @@ class InnovationMonitor:
             except np.linalg.LinAlgError:
                 out[name] = 0.0
         self.last_drift = out
-        bias = {k: v for k, v in out.items() if k != "velocity"}
-        cause = max(bias, key=bias.get)
-        if (bias[cause] > float(self.options.monitor_drift_threshold)
-                and self._since_alarm >= int(self.options.monitor_cooldown)):
+        # each bias judged against its own level (drift_level), then the level learns this T
+        thr = float(self.options.monitor_drift_threshold)
+        over = {k: out[k] / (thr * self.drift_level(k)) for k in self._drift_T}
+        for k, hist in self._drift_T.items():
+            hist.append(out[k])
+        cause = max(over, key=over.get)
+        if over[cause] > 1.0 and self._since_alarm >= int(self.options.monitor_cooldown):
             self._drift_alarm(state, cause, Z, out)
         return out
+
+    def drift_level(self, name):
+        """The run's own level of the drift statistic of bias ``name``: the median of its last
+        ``BASELINE_UPDATES`` values over the chi2(3) median, at least 1 (inf before
+        ``DRIFT_BASELINE_MIN`` values: no drift alarm yet). A consistent filter's corrections
+        are independent from update to update and its level is 1. When the measurements
+        disagree with the IMU model in a way that is correlated over a few updates but
+        zero-mean (a real IMU against a ground truth whose attitude wanders ~1e-3 rad/s about
+        the gyro-integrated one, with a correlation time of 1-2 s), the summed corrections
+        grow like a random walk, not linearly: T scales by a constant factor (5-15 on the
+        semi-real EuRoC recordings) and that factor becomes the level. A bias step makes the
+        corrections one-signed, T grows with the window and stands out of the level."""
+        hist = self._drift_T[name]
+        if len(hist) < DRIFT_BASELINE_MIN:
+            return float("inf")
+        return max(1.0, float(np.median(hist)) / CHI2_3_MEDIAN)
 
     def _drift_alarm(self, state, cause, Z, T):
         i0 = state.imu.id
         dx = np.zeros(state.Cov.shape[0])
         dx[i0 + 6:i0 + 15] = Z   # the summed corrections of [v, bg, ba]
         inflate = self._recover(state, cause, dx)
+        level = self.drift_level(cause)
         self.alarms.append({"t": float(state.timestamp), "update": self.updates, "kind": "drift",
-                            "cause": cause, "T": dict(T)})
+                            "cause": cause, "T": dict(T), "level": level})
         self._since_alarm = 0
         self._drift.clear()
         ts = ", ".join(f"{k} {v:.0f}" for k, v in sorted(T.items(), key=lambda kv: -kv[1]))
         log.warning("innovation monitor at t=%.3f: the updates keep correcting the %s the same "
                     "way (corrections over %d updates against their covariance, chi2 3 dof: %s; "
-                    "threshold %g); likely cause: %s step; inflated the covariance of %s",
-                    state.timestamp, cause, int(self.options.monitor_drift_window), ts,
-                    float(self.options.monitor_drift_threshold), cause, ", ".join(inflate))
+                    "threshold %g x the run's level %.1f); likely cause: %s step; inflated the "
+                    "covariance of %s", state.timestamp, cause,
+                    int(self.options.monitor_drift_window), ts,
+                    float(self.options.monitor_drift_threshold), level, cause, ", ".join(inflate))
 
     def summary(self):
         """Counts for the run summary."""

@@ -37,7 +37,7 @@ class RobustOptions:
     monitor_enabled: bool = True          # monitor_enabled
     monitor_window: int = 5               # monitor_window [updates]
     monitor_nis_threshold: float = 1.35   # monitor_nis_threshold (window median chi2/dof over the run's level)
-    monitor_min_features: int = 20        # monitor_min_features
+    monitor_min_features: int = 30        # monitor_min_features
     monitor_cooldown: int = 3             # monitor_cooldown [updates]
     monitor_inflation: float = 4.0        # monitor_inflation (k of k dx dx^T)
     monitor_drift_window: int = 30        # monitor_drift_window [updates] of the correction test

@@ -79,7 +79,18 @@ def test_correction_drift_statistic_is_chi2_3_when_consistent():
     assert Tb["accel bias"] > 30.0
 
 
+def _errors(rng, L, n, rho):
+    """``n`` state errors ``~ N(0, L L^T)`` each, AR(1) over the updates with coefficient
+    ``rho`` (0: independent)."""
+    x = L @ rng.normal(size=L.shape[0])
+    for _ in range(n):
+        yield x
+        x = rho * x + np.sqrt(1.0 - rho ** 2) * (L @ rng.normal(size=L.shape[0]))
+
+
 def test_drift_alarm_names_the_bias_and_inflates(caplog):
+    """After a consistent start (the run's level: 1) a constant accelerometer-bias error
+    raises one drift alarm naming it, and the recovery inflates the bias covariance."""
     caplog.set_level(logging.WARNING, logger="openvins_py")
     rng = np.random.default_rng(11)
     st = _state()
@@ -87,12 +98,38 @@ def test_drift_alarm_names_the_bias_and_inflates(caplog):
     H = np.random.default_rng(1).normal(size=(8, 15))
     L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
     ba_var = np.trace(st.Cov[12:15, 12:15])
-    for _ in range(20):
-        x_err = L @ rng.normal(size=15)
-        x_err[12:15] += [0.05, -0.04, 0.05]
+    for k, x_err in enumerate(_errors(rng, L, 60, 0.0)):
+        if k >= 40:
+            x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
         mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
     assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
+    assert mon.drift_level("accel bias") < 2.0   # consistent start: level about 1
     assert np.trace(st.Cov[12:15, 12:15]) > ba_var + 3 * 0.2 ** 2 * 0.99  # the floor at least
     assert np.all(np.linalg.eigvalsh(st.Cov) > 0)
     assert any("likely cause: accel bias step" in r.getMessage() for r in caplog.records)
     assert mon.summary()["alarms"] == 1
+
+
+def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
+    """Zero-mean errors correlated over the updates (AR(1), rho 0.9: a measurement model that
+    wanders about the IMU's for ~10 updates, as the semi-real EuRoC ground truth does) sum
+    like a random walk: T is chi2(3) times (1 + rho) / (1 - rho) = 19 about (mean > 20 here,
+    the fixed threshold 30 is crossed). The run's own level absorbs that factor: no alarm
+    over 600 updates. A constant bias error on top still raises the alarm."""
+    rng = np.random.default_rng(5)
+    st = _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=30))
+    H = np.random.default_rng(1).normal(size=(8, 15))
+    L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
+    Ts = []
+    for x_err in _errors(rng, L, 600, 0.9):
+        T = mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+        if T:
+            Ts.append(T["accel bias"])
+    assert np.mean(Ts) > 20.0 and max(Ts) > 30.0   # the fixed threshold alone would fire
+    assert mon.alarms == []
+    assert mon.drift_level("accel bias") > 4.0
+    for k, x_err in enumerate(_errors(rng, L, 30, 0.9)):
+        x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
+        mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+    assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"

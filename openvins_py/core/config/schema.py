@@ -134,7 +134,7 @@ KEYS = (
     _k("monitor_nis_threshold", "robust.monitor_nis_threshold", "float", gt(1.0, 100.0), "faults",
        "alarm when the window's median chi2/dof exceeds this times the run's own level"),
     _k("monitor_min_features", "robust.monitor_min_features", "int", ge(1), "faults",
-       "features the NIS window needs before it judges"),
+       "features the NIS window (and a frame alone) needs before it judges"),
     _k("monitor_cooldown", "robust.monitor_cooldown", "int", ge(0), "faults",
        "updates after an alarm before the next"),
     _k("monitor_inflation", "robust.monitor_inflation", "float", ge(0, 1000.0), "faults",
@@ -142,7 +142,8 @@ KEYS = (
     _k("monitor_drift_window", "robust.monitor_drift_window", "int", ge(2, 10000), "faults",
        "updates whose bias/velocity corrections the drift test sums"),
     _k("monitor_drift_threshold", "robust.monitor_drift_threshold", "float", _POS, "faults",
-       "chi2 (3 dof) of the summed corrections that raises the drift alarm"),
+       "chi2 (3 dof) of the summed corrections, times the run's own level of it (1 for a "
+       "consistent filter), that raises the drift alarm"),
     _k("up_msckf_max_reproj_sigma", "robust.max_reproj_sigma", "float", _POS, "faults",
        "a track whose largest reprojection residual through its triangulated point exceeds this "
        "many up_msckf_sigma_px is refused before the chi2 gate (a large value: off)"),
