@@ -55,7 +55,7 @@ IMPLAUSIBLE_FACTOR = 15.0
 BASELINE_UPDATES = 200
 # The window median must also exceed this many times the run's own high quantile
 # (SPREAD_QUANTILE) of its past window medians (threshold()).
-SPREAD_FACTOR = 1.25
+SPREAD_FACTOR = 1.4
 SPREAD_QUANTILE = 0.99
 # Below this z (corrections in standard deviations) no group is named.
 MIN_CAUSE_Z = 2.0
@@ -183,8 +183,8 @@ class InnovationMonitor:
         It is also at least ``SPREAD_FACTOR`` times the ``SPREAD_QUANTILE`` quantile of the
         past window medians that did not exceed the threshold (after 20 of them): the run's
         own spread. With ~150 features a window the medians of a consistent filter stay within
-        a few percent of the level and this term stays below the first one (clean simulated
-        runs: quantile 1.04, 1.25x that 1.30 < 1.35). With few features, or measurements
+        a few percent of the level and this term is 1.4-1.5 (clean simulated runs: quantile
+        1.04-1.07). With few features, or measurements
         whose ground truth wanders about the IMU's attitude for a second or two (semi-real
         EuRoC recordings: windows of 20-40 features, medians up to 1.3 in bursts that pass),
         the bursts set the bar and an abrupt fault still stands out of it."""
@@ -355,9 +355,11 @@ class InnovationMonitor:
         disagree with the IMU model in a way that is correlated over a few updates but
         zero-mean (a real IMU against a ground truth whose attitude wanders ~1e-3 rad/s about
         the gyro-integrated one, with a correlation time of 1-2 s), the summed corrections
-        grow like a random walk, not linearly: T scales by a constant factor (5-15 on the
-        semi-real EuRoC recordings) and that factor becomes the level. A bias step makes the
-        corrections one-signed, T grows with the window and stands out of the level."""
+        grow like a random walk, not linearly: T scales by a factor (5-15 on the semi-real
+        EuRoC recordings), in bursts, and the factor becomes the level. A bias step makes the
+        corrections one-signed, T grows with the window and stands out of the level. The
+        median, not a higher quantile: the values of a fault that builds up enter the history
+        before the alarm, and a median ignores them until they are half of it."""
         hist = self._drift_T[name]
         if len(hist) < DRIFT_BASELINE_MIN:
             return float("inf")

@@ -160,13 +160,15 @@ def test_slam_orientation_nees_stays_near_the_msckf_only_run(tmp_path):
     its full-length runs; the bound 1.5x sits between the fixed and the broken filter."""
     rec_dir = tmp_path / "rec"
     make_semireal(EUROC, rec_dir, SemirealOptions(cams=1, seed=1, duration=20.0))
-    # The innovation monitor off: it reacts to this recording's real IMU / ground-truth
-    # disagreement (gyro-integrated attitude drifts ~0.1 deg/s from the truth) by inflating
-    # the covariance, which would hide the landmark linearization this test is about.
+    # The defaults, innovation monitor on: this recording's real IMU / ground-truth
+    # disagreement (the truth's attitude wanders ~1e-3 rad/s about the gyro-integrated one)
+    # is no fault, and an alarm's covariance inflation would hide the landmark linearization
+    # this test is about.
     base = ["max_cameras=1", "use_stereo=false", "calib_cam_extrinsics=false",
-            "calib_cam_intrinsics=false", "calib_cam_timeoffset=false", "monitor_enabled=false"]
+            "calib_cam_intrinsics=false", "calib_cam_timeoffset=false"]
     msckf = _run(rec_dir, tmp_path / "msckf", base + ["max_slam=0"])
     slam = _run(rec_dir, tmp_path / "slam", base + ["max_slam=50"])
+    assert msckf.extra["monitor"]["alarms"] == 0 and slam.extra["monitor"]["alarms"] == 0
     assert np.isfinite(msckf.nees_ori) and np.isfinite(slam.nees_ori)
     assert slam.nees_ori <= 1.5 * msckf.nees_ori
     assert slam.nees_pos <= 2.0 * msckf.nees_pos

@@ -25,11 +25,12 @@ def _feed(mon, rng, scale, updates, n=40, dof=12):
 
 def test_nis_alarm_only_when_inconsistent():
     """Consistent distances (chi2/dof with median ~0.95 for 12 dof) never raise the alarm over
-    2000 frames; distances twice too large raise it at once (the window median ~1.9 > 1.35)."""
+    2000 frames; distances 2.5x too large raise it at once (the frame's median ~2.4 > 1.25 x the
+    threshold, which is 1.4x the run's 99 % window median ~1.03, i.e. ~1.8)."""
     rng = np.random.default_rng(3)
     mon = InnovationMonitor(RobustOptions())
     assert _feed(mon, rng, 1.0, 2000) == 0
-    assert mon.should_diagnose(2.0 * rng.chisquare(12, 40), np.full(40, 12))
+    assert mon.should_diagnose(2.5 * rng.chisquare(12, 40), np.full(40, 12))
     # outliers: 30 % of features with 20x distances move the mean, not the median
     chi2 = rng.chisquare(12, 40)
     chi2[:12] *= 20
@@ -114,7 +115,7 @@ def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
     """Zero-mean errors correlated over the updates (AR(1), rho 0.9: a measurement model that
     wanders about the IMU's for ~10 updates, as the semi-real EuRoC ground truth does) sum
     like a random walk: T is chi2(3) times (1 + rho) / (1 - rho) = 19 about (mean > 20 here,
-    the fixed threshold 30 is crossed). The run's own level absorbs that factor: no alarm
+    the fixed threshold 60 is crossed). The run's own level absorbs that factor: no alarm
     over 600 updates. A constant bias error on top still raises the alarm."""
     rng = np.random.default_rng(5)
     st = _state()
@@ -126,10 +127,10 @@ def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
         T = mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
         if T:
             Ts.append(T["accel bias"])
-    assert np.mean(Ts) > 20.0 and max(Ts) > 30.0   # the fixed threshold alone would fire
+    assert np.mean(Ts) > 20.0 and max(Ts) > 60.0   # the fixed threshold alone would fire
     assert mon.alarms == []
     assert mon.drift_level("accel bias") > 4.0
-    for k, x_err in enumerate(_errors(rng, L, 30, 0.9)):
-        x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
+    for x_err in _errors(rng, L, 30, 0.9):
+        x_err = x_err + np.r_[np.zeros(12), 0.1, -0.08, 0.1]
         mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
     assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
