@@ -59,8 +59,10 @@ SPREAD_FACTOR = 1.4
 SPREAD_QUANTILE = 0.99
 # Below this z (corrections in standard deviations) no group is named.
 MIN_CAUSE_Z = 2.0
-# Median of the chi2 distribution with 3 dof: a consistent filter's median drift statistic.
-CHI2_3_MEDIAN = 2.365974
+# The drift statistic's run level is its DRIFT_LEVEL_QUANTILE quantile over chi2(3)'s
+# (6.2514 for 0.9): a consistent filter's level is 1 (drift_level()).
+DRIFT_LEVEL_QUANTILE = 0.9
+CHI2_3_QUANTILE = 6.251389
 # Drift statistics a bias needs in its history before its own level is judged (drift_level()).
 DRIFT_BASELINE_MIN = 20
 
@@ -348,22 +350,23 @@ class InnovationMonitor:
         return out
 
     def drift_level(self, name):
-        """The run's own level of the drift statistic of bias ``name``: the median of its last
-        ``BASELINE_UPDATES`` values over the chi2(3) median, at least 1 (inf before
-        ``DRIFT_BASELINE_MIN`` values: no drift alarm yet). A consistent filter's corrections
-        are independent from update to update and its level is 1. When the measurements
-        disagree with the IMU model in a way that is correlated over a few updates but
-        zero-mean (a real IMU against a ground truth whose attitude wanders ~1e-3 rad/s about
-        the gyro-integrated one, with a correlation time of 1-2 s), the summed corrections
-        grow like a random walk, not linearly: T scales by a factor (5-15 on the semi-real
-        EuRoC recordings), in bursts, and the factor becomes the level. A bias step makes the
-        corrections one-signed, T grows with the window and stands out of the level. The
-        median, not a higher quantile: the values of a fault that builds up enter the history
-        before the alarm, and a median ignores them until they are half of it."""
+        """The run's own level of the drift statistic of bias ``name``: the
+        ``DRIFT_LEVEL_QUANTILE`` quantile of its last ``BASELINE_UPDATES`` values over
+        chi2(3)'s, at least 1 (inf before ``DRIFT_BASELINE_MIN`` values: no drift alarm yet). A
+        consistent filter's corrections are independent from update to update and its level
+        is 1. When the measurements disagree with the IMU model in a way that is correlated
+        over a few updates but zero-mean (a real IMU against a ground truth whose attitude
+        wanders ~1e-3 rad/s about the gyro-integrated one, with a correlation time of 1-2 s),
+        the summed corrections grow like a random walk, not linearly: T scales by a factor
+        (5-20 on the semi-real EuRoC recordings), in bursts, and the factor becomes the level.
+        The upper quantile follows the bursts (the median learns too low a level in the first
+        seconds of such a run). A bias step makes the corrections one-signed, T grows with the
+        window and stands out of the level while its values are fewer than 10 % of the
+        history."""
         hist = self._drift_T[name]
         if len(hist) < DRIFT_BASELINE_MIN:
             return float("inf")
-        return max(1.0, float(np.median(hist)) / CHI2_3_MEDIAN)
+        return max(1.0, float(np.quantile(hist, DRIFT_LEVEL_QUANTILE)) / CHI2_3_QUANTILE)
 
     def _drift_alarm(self, state, cause, Z, T):
         i0 = state.imu.id

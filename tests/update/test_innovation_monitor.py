@@ -99,8 +99,8 @@ def test_drift_alarm_names_the_bias_and_inflates(caplog):
     H = np.random.default_rng(1).normal(size=(8, 15))
     L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
     ba_var = np.trace(st.Cov[12:15, 12:15])
-    for k, x_err in enumerate(_errors(rng, L, 60, 0.0)):
-        if k >= 40:
+    for k, x_err in enumerate(_errors(rng, L, 240, 0.0)):
+        if k >= 220:
             x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
         mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
     assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
@@ -115,7 +115,7 @@ def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
     """Zero-mean errors correlated over the updates (AR(1), rho 0.9: a measurement model that
     wanders about the IMU's for ~10 updates, as the semi-real EuRoC ground truth does) sum
     like a random walk: T is chi2(3) times (1 + rho) / (1 - rho) = 19 about (mean > 20 here,
-    the fixed threshold 60 is crossed). The run's own level absorbs that factor: no alarm
+    the fixed threshold 45 is crossed). The run's own level absorbs that factor: no alarm
     over 600 updates. A constant bias error on top still raises the alarm."""
     rng = np.random.default_rng(5)
     st = _state()
@@ -127,7 +127,7 @@ def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
         T = mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
         if T:
             Ts.append(T["accel bias"])
-    assert np.mean(Ts) > 20.0 and max(Ts) > 60.0   # the fixed threshold alone would fire
+    assert np.mean(Ts) > 20.0 and max(Ts) > 45.0   # the fixed threshold alone would fire
     assert mon.alarms == []
     assert mon.drift_level("accel bias") > 4.0
     for x_err in _errors(rng, L, 30, 0.9):
