@@ -37,11 +37,11 @@ class RobustOptions:
     monitor_enabled: bool = True          # monitor_enabled
     monitor_window: int = 5               # monitor_window [updates]
     monitor_nis_threshold: float = 1.35   # monitor_nis_threshold (window median chi2/dof over the run's level)
-    monitor_min_features: int = 20        # monitor_min_features
+    monitor_min_features: int = 30        # monitor_min_features
     monitor_cooldown: int = 3             # monitor_cooldown [updates]
     monitor_inflation: float = 4.0        # monitor_inflation (k of k dx dx^T)
     monitor_drift_window: int = 30        # monitor_drift_window [updates] of the correction test
-    monitor_drift_threshold: float = 30.0  # monitor_drift_threshold (chi2, 3 dof; p 1.4e-6)
+    monitor_drift_threshold: float = 45.0  # monitor_drift_threshold (chi2 3 dof, times the run level)
     # A track whose largest reprojection residual through its triangulated point exceeds this
     # many sigma_px is refused before the chi2 gate (inf: off).
     max_reproj_sigma: float = 8.0         # up_msckf_max_reproj_sigma

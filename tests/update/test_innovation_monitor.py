@@ -25,11 +25,12 @@ def _feed(mon, rng, scale, updates, n=40, dof=12):
 
 def test_nis_alarm_only_when_inconsistent():
     """Consistent distances (chi2/dof with median ~0.95 for 12 dof) never raise the alarm over
-    2000 frames; distances twice too large raise it at once (the window median ~1.9 > 1.35)."""
+    2000 frames; distances 2.5x too large raise it at once (the frame's median ~2.4 > 1.25 x the
+    threshold, which is 1.4x the run's 99 % window median ~1.03, i.e. ~1.8)."""
     rng = np.random.default_rng(3)
     mon = InnovationMonitor(RobustOptions())
     assert _feed(mon, rng, 1.0, 2000) == 0
-    assert mon.should_diagnose(2.0 * rng.chisquare(12, 40), np.full(40, 12))
+    assert mon.should_diagnose(2.5 * rng.chisquare(12, 40), np.full(40, 12))
     # outliers: 30 % of features with 20x distances move the mean, not the median
     chi2 = rng.chisquare(12, 40)
     chi2[:12] *= 20
@@ -79,7 +80,18 @@ def test_correction_drift_statistic_is_chi2_3_when_consistent():
     assert Tb["accel bias"] > 30.0
 
 
+def _errors(rng, L, n, rho):
+    """``n`` state errors ``~ N(0, L L^T)`` each, AR(1) over the updates with coefficient
+    ``rho`` (0: independent)."""
+    x = L @ rng.normal(size=L.shape[0])
+    for _ in range(n):
+        yield x
+        x = rho * x + np.sqrt(1.0 - rho ** 2) * (L @ rng.normal(size=L.shape[0]))
+
+
 def test_drift_alarm_names_the_bias_and_inflates(caplog):
+    """After a consistent start (the run's level: 1) a constant accelerometer-bias error
+    raises one drift alarm naming it, and the recovery inflates the bias covariance."""
     caplog.set_level(logging.WARNING, logger="openvins_py")
     rng = np.random.default_rng(11)
     st = _state()
@@ -87,11 +99,12 @@ def test_drift_alarm_names_the_bias_and_inflates(caplog):
     H = np.random.default_rng(1).normal(size=(8, 15))
     L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
     ba_var = np.trace(st.Cov[12:15, 12:15])
-    for _ in range(20):
-        x_err = L @ rng.normal(size=15)
-        x_err[12:15] += [0.05, -0.04, 0.05]
+    for k, x_err in enumerate(_errors(rng, L, 240, 0.0)):
+        if k >= 220:
+            x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
         mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
     assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
+    assert mon.drift_level("accel bias") < 2.0   # consistent start: level about 1
     assert np.trace(st.Cov[12:15, 12:15]) > ba_var + 3 * 0.2 ** 2 * 0.99  # the floor at least
     assert np.all(np.linalg.eigvalsh(st.Cov) > 0)
     assert any("likely cause: accel bias step" in r.getMessage() for r in caplog.records)
@@ -124,3 +137,28 @@ def test_drift_from_the_ekf_update_gain_matches_dense_formulas():
     assert np.allclose(C, C_ref, rtol=tol, atol=tol * np.abs(C_ref).max())
     assert np.array_equal(st.Cov, st_ref.Cov)
     assert np.array_equal(st.imu.value, st_ref.imu.value)
+
+
+def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
+    """Zero-mean errors correlated over the updates (AR(1), rho 0.9: a measurement model that
+    wanders about the IMU's for ~10 updates, as the semi-real EuRoC ground truth does) sum
+    like a random walk: T is chi2(3) times (1 + rho) / (1 - rho) = 19 about (mean > 20 here,
+    the fixed threshold 45 is crossed). The run's own level absorbs that factor: no alarm
+    over 600 updates. A constant bias error on top still raises the alarm."""
+    rng = np.random.default_rng(5)
+    st = _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=30))
+    H = np.random.default_rng(1).normal(size=(8, 15))
+    L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
+    Ts = []
+    for x_err in _errors(rng, L, 600, 0.9):
+        T = mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+        if T:
+            Ts.append(T["accel bias"])
+    assert np.mean(Ts) > 20.0 and max(Ts) > 45.0   # the fixed threshold alone would fire
+    assert mon.alarms == []
+    assert mon.drift_level("accel bias") > 4.0
+    for x_err in _errors(rng, L, 30, 0.9):
+        x_err = x_err + np.r_[np.zeros(12), 0.1, -0.08, 0.1]
+        mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+    assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
