@@ -3,6 +3,14 @@
 
     python benchmarks/acceptance_calib.py [--seeds 1 2 3] [--cases sim nocalib rec] [--out DIR]
                                           [--duration S] [--max-slam N]
+    python benchmarks/acceptance_calib.py --imu [--seeds 1 2 3] [--out DIR] [--duration S]
+
+``--imu`` (issue 17 item 1, IMU intrinsics): the same mono case with every camera and IMU
+calibration on (``calib_imu_intrinsics``, ``calib_imu_g_sensitivity``: D_w, D_a, T_g and
+R_GYROtoIMU of the config's kalibr IMU model), ``sim_do_perturbation: true`` (cameras and IMU
+intrinsics), ``max_slam 50``; per seed ATE, NEES, ms/frame and the final IMU intrinsic errors
+(largest |entry| of D_w, D_a, T_g; angle of R_GYROtoIMU), then the mean against OpenVINS C++
+(``OV_IMU``) with the issue's criteria: ATE <= 1.3x, NEES in [0.5, 6], errors <= 1.5x.
 
 The case is ``udel_gore.txt`` with cam0 of the workspace's ``rpng_sim`` config (mono radtan),
 ``max_slam 0`` (``--max-slam`` to change), ``max_msckf_in_update 40``; per seed ``N`` the
@@ -179,6 +187,96 @@ def run_recording_case(seed, out_dir, duration=None, max_slam=0):
     return {k: (float("nan") if v is None else v) for k, v in json.loads(summary_json.read_text()).items()}
 
 
+# ----------------------------------------------------------------------------- --imu
+IMU_ON = ["calib_imu_intrinsics=true", "calib_imu_g_sensitivity=true"]
+# OpenVINS C++ on this case (issue 17, mean of seeds 1-3, measured on this machine).
+OV_IMU = {"ate_pos": 0.078, "ate_ori": 0.34, "nees_pos": 1.73, "nees_ori": 1.05, "ms_per_frame": 13.3,
+          "dw": 5.7e-4, "da": 1.8e-3, "tg": 9.8e-5, "rot_deg": 0.098}
+IMU_ERR_KEYS = ("dw", "da", "tg", "rot_deg")
+
+
+def imu_intrinsic_errors(run_dir, row=-1):
+    """Errors of one row of a run's state files: the largest |entry| of D_w, D_a, T_g and the
+    angle [deg] of the model's calibrated rotation (R_GYROtoIMU kalibr, R_ACCtoIMU rpng), with the
+    largest |error| / (3 std) over all of them (``ratio3s``)."""
+    from openvins_py.eval.loaders import load_state, load_state_std
+    run_dir = Path(run_dir)
+    E, G = load_state(run_dir / "state_estimate.txt"), load_state(run_dir / "state_groundtruth.txt")
+    S = load_state_std(run_dir / "state_std.txt")
+    kalibr = int(E.imu_model[row]) == 0
+    q = "q_GYROtoIMU" if kalibr else "q_ACCtoIMU"
+    rot = _rot_err(getattr(E, q)[row], getattr(G, q)[row])
+    errs = {k: getattr(E, k)[row] - getattr(G, k)[row] for k in ("dw", "da", "tg")}
+    stds = {k: getattr(S, k)[row] for k in ("dw", "da", "tg")}
+    errs["rot"], stds["rot"] = rot, getattr(S, q)[row]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = max(float(np.max(np.where(stds[k] > 0, np.abs(errs[k]) / (3 * stds[k]), np.inf)))
+                    for k in errs)
+    return {"dw": float(np.max(np.abs(errs["dw"]))), "da": float(np.max(np.abs(errs["da"]))),
+            "tg": float(np.max(np.abs(errs["tg"]))), "rot_deg": math.degrees(float(np.linalg.norm(rot))),
+            "ratio3s": ratio}
+
+
+def run_imu_case(seed, out_dir, duration=None, max_slam=50):
+    from openvins_py.cli.common import parse_overrides
+    from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
+    sets = BASE + CALIB_ON + IMU_ON + [f"max_slam={max_slam}", "sim_do_perturbation=true",
+                                       f"sim_seed_preturb={seed}"]
+    est, sim = build_simulation(str(CONFIG_DIR / "estimator_config.yaml"), str(TRAJ), seed,
+                                duration, parse_overrides(sets))
+    s = run_estimator_on_simulation(est, sim, str(out_dir))
+    return {k: v for k, v in s.as_dict().items() if k != "vio"}
+
+
+def imu_verdicts(mean):
+    """``[(criterion, value text, bound text, ok)]`` of the issue's acceptance on the means."""
+    out = []
+    for k, unit in (("ate_pos", "m"), ("ate_ori", "deg")):
+        bound = 1.3 * OV_IMU[k]
+        out.append((f"ATE {unit}", f"{mean[k]:.3f}", f"<= {bound:.3f} (1.3x {OV_IMU[k]})", mean[k] <= bound))
+    for k in ("nees_pos", "nees_ori"):
+        out.append((k.replace("_", " "), f"{mean[k]:.2f}", "in [0.5, 6]", 0.5 <= mean[k] <= 6.0))
+    for k in IMU_ERR_KEYS:
+        bound = 1.5 * OV_IMU[k]
+        name = {"dw": "max|Dw|", "da": "max|Da|", "tg": "max|Tg|", "rot_deg": "R_IMUtoGYRO deg"}[k]
+        out.append((f"final {name}", f"{mean[k]:.3g}", f"<= {bound:.3g} (1.5x {OV_IMU[k]:g})", mean[k] <= bound))
+    return out
+
+
+def main_imu(args, root):
+    head = (f"{'seed':>4} {'ATE m':>7} {'ATE deg':>8} {'NEES p':>7} {'NEES o':>7} {'ms/fr':>6} "
+            f"{'max|Dw| 0>end':>19} {'max|Da| 0>end':>19} {'max|Tg| 0>end':>19} {'R deg 0>end':>15} {'3s':>5}")
+    print(head)
+    rows = []
+    for seed in args.seeds:
+        out = root / f"imu_seed{seed}"
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            s = run_imu_case(seed, out, args.duration, args.max_slam if args.max_slam else 50)
+        e0, e1 = imu_intrinsic_errors(out, 0), imu_intrinsic_errors(out, -1)
+        rows.append({**{k: s[k] for k in ("ate_pos", "ate_ori", "nees_pos", "nees_ori", "ms_per_frame")},
+                     **{k: e1[k] for k in IMU_ERR_KEYS}})
+        cells = [f"{seed:>4}", f"{s['ate_pos']:7.3f}", f"{s['ate_ori']:8.3f}", f"{s['nees_pos']:7.2f}",
+                 f"{s['nees_ori']:7.2f}", f"{s['ms_per_frame']:6.1f}"]
+        cells += [f"{e0[k]:9.2e}>{e1[k]:<9.2e}" for k in ("dw", "da", "tg")]
+        cells += [f"{e0['rot_deg']:7.3f}>{e1['rot_deg']:<7.3f}", f"{e1['ratio3s']:5.2f}"]
+        print(" ".join(cells) + f"   ({time.perf_counter() - t0:.0f} s)", flush=True)
+        if s["error"]:
+            print(f"     stopped early: {s['error']}")
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+    print(f"mean: ATE {mean['ate_pos']:.3f} m / {mean['ate_ori']:.3f} deg, NEES pos {mean['nees_pos']:.2f} "
+          f"ori {mean['nees_ori']:.2f}, {mean['ms_per_frame']:.1f} ms/frame (OpenVINS {OV_IMU['ms_per_frame']}); "
+          + ", ".join(f"{k} {mean[k]:.3g}" for k in IMU_ERR_KEYS))
+    print(f"{'criterion':<22} {'mean':>10}  {'bound':<28} verdict")
+    failures = 0
+    for name, value, bound, ok in imu_verdicts(mean):
+        failures += not ok
+        print(f"{name:<22} {value:>10}  {bound:<28} {'PASS' if ok else 'FAIL'}")
+    print(f"runs in {root}")
+    return 1 if failures else 0
+
+
 # ----------------------------------------------------------------------------- main
 def _fmt_row(seed, case, s, e0, e1, extrap):
     f = lambda x: f"{x:.3f}" if math.isfinite(x) else "-"
@@ -199,13 +297,16 @@ def main(argv=None):
                     default=["sim", "nocalib", "rec"])
     ap.add_argument("--out", default=None, help="keep the run folders here")
     ap.add_argument("--duration", type=float, default=None, help="shorter runs (debugging)")
-    ap.add_argument("--max-slam", type=int, default=0)
+    ap.add_argument("--max-slam", type=int, default=0, help="SLAM landmarks (--imu: default 50)")
+    ap.add_argument("--imu", action="store_true", help="the IMU intrinsics acceptance (see above)")
     args = ap.parse_args(argv)
     if not TRAJ.is_file():
         sys.exit(f"acceptance_calib: needs the workspace data in {SHARED}")
     from openvins_py.utils.threads import limit_blas_threads
     limit_blas_threads()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_calib_"))
+    if args.imu:
+        return main_imu(args, root)
     head = (f"{'seed':>4} {'case':<8} {'ATE m':>8} {'ATE deg':>8} " +
             " ".join(f"{k + ' 0>end':>15}" for k in LIMITS) + f" {'3s':>6} {'hold':>5}")
     print(head)

@@ -27,6 +27,7 @@ from ..update.options import RobustOptions
 from ..update.updater_msckf import UpdaterMSCKF
 from ..update.updater_slam import UpdaterSLAM
 from ..update.updater_zupt import UpdaterZeroVelocity
+from ..utils.sensor_calib import IMU_MODEL_CODES
 from ..utils.threads import limit_blas_threads
 
 log = logging.getLogger("openvins_py")
@@ -79,7 +80,8 @@ class VioManager:
     def __init__(self, options):
         self.options = options
         limit_blas_threads()
-        self.state = State(options.state, options.cameras, options.calib_camimu_dt)
+        self.state = State(options.state, options.cameras, options.calib_camimu_dt,
+                           options.imu_intrinsics)
         self.propagator = Propagator(options.imu_noises, options.gravity_mag,
                                      options.state.integration, options.state.do_fej,
                                      options.state.imu_max_gap)
@@ -565,6 +567,8 @@ class VioManager:
         vals = [st.imu.value, st.calib_dt_CAMtoIMU.value, [len(st.cam_intrinsics)]]
         for c in sorted(st.cam_intrinsics):
             vals += [st.cam_intrinsics[c].value, st.calib_IMUtoCAM[c].value]
+        vals += [[IMU_MODEL_CODES[st.imu_model]], st.calib_imu_dw.value, st.calib_imu_da.value,
+                 st.calib_imu_tg.value, st.calib_imu_GYROtoIMU.value, st.calib_imu_ACCtoIMU.value]
         return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])
 
     def full_std_row(self):
@@ -575,4 +579,6 @@ class VioManager:
         vals = [std(st.imu), std(st.calib_dt_CAMtoIMU), [len(st.cam_intrinsics)]]
         for c in sorted(st.cam_intrinsics):
             vals += [std(st.cam_intrinsics[c]), std(st.calib_IMUtoCAM[c])]
+        vals += [[IMU_MODEL_CODES[st.imu_model]], std(st.calib_imu_dw), std(st.calib_imu_da),
+                 std(st.calib_imu_tg), std(st.calib_imu_GYROtoIMU), std(st.calib_imu_ACCtoIMU)]
         return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])

@@ -287,6 +287,10 @@ _STATE_BASE = 1 + 4 + 3 + 3 + 3 + 3 + 1 + 1   # ... t_offset num_cams
 _STATE_PER_CAM = 8 + 4 + 3
 _STD_BASE = 1 + 3 + 3 + 3 + 3 + 3 + 1 + 1
 _STD_PER_CAM = 8 + 3 + 3
+# After the cameras (OpenVINS v2.7, optional for files of earlier writers): imu_model, dw (6),
+# da (6), tg (9), q_GYROtoIMU, q_ACCtoIMU (4 each; 3 each in the std file).
+_STATE_IMU_INTR = 1 + 6 + 6 + 9 + 4 + 4
+_STD_IMU_INTR = 1 + 6 + 6 + 9 + 3 + 3
 
 
 @dataclass
@@ -297,6 +301,9 @@ class FullState:
     ``t_offset (N,)``, ``intrinsics (N,C,8)``, ``q_ItoC (N,C,4)``, ``p_IinC (N,C,3)``.
     Std files: ``ori`` holds the 3 orientation sigmas in place of ``q_GtoI``; ``q_ItoC`` holds
     3 extrinsic-orientation sigmas.
+    IMU intrinsics (None in files without them): ``imu_model (N,)`` (0 kalibr, 1 rpng),
+    ``dw``, ``da`` (N,6), ``tg`` (N,9, T_g column-wise), ``q_GYROtoIMU``, ``q_ACCtoIMU`` (N,4; N,3
+    sigmas in std files).
     """
     timestamps: np.ndarray
     q_GtoI: np.ndarray
@@ -311,16 +318,28 @@ class FullState:
     p_IinC: np.ndarray
     is_std: bool = False
     path: str = ""
+    imu_model: np.ndarray = None
+    dw: np.ndarray = None
+    da: np.ndarray = None
+    tg: np.ndarray = None
+    q_GYROtoIMU: np.ndarray = None
+    q_ACCtoIMU: np.ndarray = None
 
     def __len__(self):
         return len(self.timestamps)
 
+    @property
+    def has_imu_intrinsics(self) -> bool:
+        return self.dw is not None
+
     def subset(self, idx) -> "FullState":
         idx = np.asarray(idx)
+        intr = [None if a is None else a[idx] for a in (self.imu_model, self.dw, self.da, self.tg,
+                                                         self.q_GYROtoIMU, self.q_ACCtoIMU)]
         return FullState(self.timestamps[idx], self.q_GtoI[idx], self.p_IinG[idx],
                          self.v_IinG[idx], self.b_g[idx], self.b_a[idx], self.t_offset[idx],
                          self.num_cams, self.intrinsics[idx], self.q_ItoC[idx],
-                         self.p_IinC[idx], self.is_std, self.path)
+                         self.p_IinC[idx], self.is_std, self.path, *intr)
 
     def to_trajectory(self, name=None) -> Trajectory:
         """Pose part as a TUM trajectory (JPL q_GtoI has the TUM components)."""
@@ -332,6 +351,8 @@ def _load_state_like(path, is_std):
     path = _check_file(path)
     rows, lines, _ = _read_numeric_rows(path)
     base, per_cam = (_STD_BASE, _STD_PER_CAM) if is_std else (_STATE_BASE, _STATE_PER_CAM)
+    n_intr = _STD_IMU_INTR if is_std else _STATE_IMU_INTR
+    with_intr = None
     what = "state std" if is_std else "full state"
     if not rows:
         raise EvalInputError(f"{path}: empty file (no {what} rows)")
@@ -348,12 +369,25 @@ def _load_state_like(path, is_std):
             raise EvalInputError(f"{path}:{lineno}: num_cams {nc} differs from first row "
                                  f"({num_cams})")
         expect = base + per_cam * nc
-        if len(row) != expect:
+        if len(row) not in (expect, expect + n_intr) or (
+                with_intr is not None and (len(row) == expect + n_intr) != with_intr):
             raise EvalInputError(f"{path}:{lineno}: wrong column count {len(row)} for a "
-                                 f"{what} row with {nc} cameras (expected {expect})")
+                                 f"{what} row with {nc} cameras (expected {expect}, or "
+                                 f"{expect + n_intr} with the IMU intrinsics, as the first row)")
+        with_intr = len(row) == expect + n_intr
     d = np.array(rows, dtype=np.float64)
     C = num_cams
-    cams = d[:, base:].reshape(len(d), C, per_cam)
+    end = base + per_cam * C
+    cams = d[:, base:end].reshape(len(d), C, per_cam)
+    intr = [None] * 6
+    if with_intr:
+        nr = 3 if is_std else 4
+        sizes = (1, 6, 6, 9, nr, nr)
+        o = end
+        for i, n in enumerate(sizes):
+            intr[i] = d[:, o:o + n].copy()
+            o += n
+        intr[0] = np.round(intr[0][:, 0]).astype(int)
     o = 1
     nq = 3 if is_std else 4
     q = d[:, o:o + nq]; o += nq
@@ -365,7 +399,7 @@ def _load_state_like(path, is_std):
     ne = 3 if is_std else 4
     return FullState(d[:, 0].copy(), q.copy(), p.copy(), v.copy(), bg.copy(), ba.copy(),
                      toff.copy(), C, cams[:, :, 0:8].copy(), cams[:, :, 8:8 + ne].copy(),
-                     cams[:, :, 8 + ne:8 + ne + 3].copy(), is_std, str(path))
+                     cams[:, :, 8 + ne:8 + ne + 3].copy(), is_std, str(path), *intr)
 
 
 def load_state(path) -> FullState:

@@ -14,6 +14,7 @@ from ..eval.loaders import Trajectory
 from ..eval.metrics import ate, left_orientation_errors
 from ..utils.quat_ops import quat_2_rot, rot_2_quat
 from ..utils.cli_guard import raise_if_signalled
+from ..utils.sensor_calib import ImuIntrinsics
 from ..core.config.options import VERBOSITY_LOG_LEVELS
 from ..core.vio_manager import TIMING_COMPONENTS, VioManager
 from .streams import frames_after_imu
@@ -82,11 +83,14 @@ def interpolated_truth(states):
     return gt_fn
 
 
-def true_state_row(gt17, calib_dt, cameras):
-    """A ``state_groundtruth.txt`` row (after the timestamp) from a true IMU state and calibration."""
+def true_state_row(gt17, calib_dt, cameras, imu_intrinsics=None):
+    """A ``state_groundtruth.txt`` row (after the timestamp) from a true IMU state and calibration
+    (``imu_intrinsics``: the true :class:`ImuIntrinsics`, default the ideal IMU)."""
+    intr = imu_intrinsics if imu_intrinsics is not None else ImuIntrinsics.identity()
     vals = [gt17[1:17], [calib_dt, len(cameras)]]
     for c in cameras:
         vals += [c.calib8, c.q_ItoC, c.p_IinC]
+    vals += [[intr.model_code], intr.packed()]
     return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in vals])
 
 
@@ -130,7 +134,8 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     (tracks) or ``('image', t_cam, cam_ids, {cam_id: image}[, extra])`` in time order; ``extra`` ({component: seconds}, e.g. the front-end's ``tracking``) is added to
     the frame's timing. ``gt_fn(t_imu) -> 17-vector`` gives the true state (``gt_fn=None``: no
     ground truth, no ground-truth files; ``gt_fn`` returning None: none at that time);
-    ``true_calib = (calib_dt, cameras)``. ``init_state`` (17-vector) starts the filter from that
+    ``true_calib = (calib_dt, cameras[, imu_intrinsics])`` (without the true IMU intrinsics, the
+    options' ones are written as the truth). ``init_state`` (17-vector) starts the filter from that
     state before the first IMU reading; without it the filter's initializers start it
     (``init_dyn_use``: dynamic, else static) and the outputs begin at the first initialized
     image; the NEES is then taken with the truth moved into the estimator's frame (yaw and
@@ -143,7 +148,8 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
     """
     apply_verbosity(options.verbosity)
     vio = VioManager(options) if vio is None else vio
-    true_dt, true_cams = true_calib
+    true_dt, true_cams = true_calib[0], true_calib[1]
+    true_imu = true_calib[2] if len(true_calib) > 2 else options.imu_intrinsics
     if init_state is not None:
         vio.initialize_with_gt(init_state)
     summary = RunSummary()
@@ -218,7 +224,7 @@ def run_stream(options, stream, gt_fn, true_calib, out_dir, init_state=None, ski
                 if gt is None:
                     continue
                 writer.write_pose("groundtruth", t_true, gt[1:5], gt[5:8])
-                writer.write_full_state("state_groundtruth", t_true, true_state_row(gt, true_dt, true_cams))
+                writer.write_full_state("state_groundtruth", t_true, true_state_row(gt, true_dt, true_cams, true_imu))
                 est_rows.append(np.concatenate([[t_true], p_est, q_est]))
                 gt_rows.append(np.concatenate([[t_true], gt[5:8], gt[1:5]]))
                 if t_true - t_start >= skip_nees_s:

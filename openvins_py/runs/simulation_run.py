@@ -36,6 +36,7 @@ def build_simulation(config, traj=None, seed=None, duration=None, overrides=None
     for c in est_opts.cameras:
         c.timeshift_cam_imu = sim.perturbed_calib_dt
     est_opts.calib_camimu_dt = sim.perturbed_calib_dt
+    est_opts.imu_intrinsics = sim.perturbed_imu_intrinsics.copy()
     sync_shared_options(est_opts)
     return est_opts, sim
 
@@ -88,5 +89,5 @@ def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth", quie
     else:
         est_opts.init.init_dyn_use = init == "dynamic"
     progress = Progress(sim.num_frames, desc="simulation", quiet=quiet)
-    return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras),
+    return run_stream(est_opts, stream, sim.get_state, (sim.true_calib_dt, sim.true_cameras, sim.true_imu_intrinsics),
                       out_dir, init_state=init_state, vio=vio, progress=progress)

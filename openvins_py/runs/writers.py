@@ -86,12 +86,23 @@ def ov_timing_header(with_slam):
     return "# timestamp (sec)," + ",".join(cols) + ",total\n"
 
 
+# OpenVINS's IMU-intrinsics columns after the camera blocks (the model as its enum number:
+# 0 kalibr, 1 rpng); the std file has 3 per rotation.
+IMU_INTRINSIC_COLUMNS = (["imu_model"] + [f"dw{i}" for i in range(1, 7)] + [f"da{i}" for i in range(1, 7)]
+                         + [f"tg{i}" for i in range(1, 10)])
+IMU_ROT_COLUMNS = (["q_GYROtoIMU_" + k for k in ("x", "y", "z", "w")]
+                   + ["q_ACCtoIMU_" + k for k in ("x", "y", "z", "w")])
+IMU_ROT_STD_COLUMNS = (["th_GYROtoIMU_" + k for k in ("x", "y", "z")]
+                       + ["th_ACCtoIMU_" + k for k in ("x", "y", "z")])
+
+
 def full_state_header(num_cams):
     cols = ["timestamp", "qx", "qy", "qz", "qw", "px", "py", "pz", "vx", "vy", "vz",
             "bgx", "bgy", "bgz", "bax", "bay", "baz", "t_offset", "num_cams"]
     for c in range(num_cams):
         cols += [f"cam{c}_{k}" for k in ("fx", "fy", "cx", "cy", "d0", "d1", "d2", "d3",
                                          "qx", "qy", "qz", "qw", "px", "py", "pz")]
+    cols += IMU_INTRINSIC_COLUMNS + IMU_ROT_COLUMNS
     return "# " + " ".join(cols) + "\n"
 
 
@@ -101,6 +112,7 @@ def full_std_header(num_cams):
     for c in range(num_cams):
         cols += [f"cam{c}_{k}" for k in ("fx", "fy", "cx", "cy", "d0", "d1", "d2", "d3",
                                          "thx", "thy", "thz", "px", "py", "pz")]
+    cols += IMU_INTRINSIC_COLUMNS + IMU_ROT_STD_COLUMNS
     return "# " + " ".join(cols) + "\n"
 
 

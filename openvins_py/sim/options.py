@@ -3,7 +3,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..utils.sensor_calib import ImuNoises
+from ..utils.sensor_calib import ImuIntrinsics, ImuNoises
 
 
 @dataclass
@@ -49,3 +49,6 @@ class SimOptions:
     max_cameras: int = 1                    # max_cameras
     imu_noises: ImuNoises = field(default_factory=ImuNoises)
     cameras: list = field(default_factory=list)  # list[CameraCalib] (true calibration)
+    imu_intrinsics: ImuIntrinsics = field(default_factory=ImuIntrinsics.identity)  # true IMU intrinsics
+    calib_imu_intrinsics: bool = False      # calib_imu_intrinsics: perturb D_w, D_a, the model's rotation
+    calib_imu_g_sensitivity: bool = False   # calib_imu_g_sensitivity: perturb T_g

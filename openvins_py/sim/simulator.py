@@ -11,14 +11,17 @@ Clocks and conventions:
 - IMU model (seed, "Inertial Measurements"):
   ``w_m = w_I + b_g + n_g`` and ``a_m = R_GtoI (a_G + g) + b_a + n_a`` with ``g = [0, 0, gravity_mag]``
   (the seed's ``a + R_GtoI g``), white noise ``sigma / sqrt(dt)`` and bias random walk
-  ``sigma_b * sqrt(dt)`` per IMU step, per scalar. Biases start at zero.
+  ``sigma_b * sqrt(dt)`` per IMU step, per scalar. Biases start at zero. With IMU intrinsics
+  (``options.imu_intrinsics``, seed "Analytical Propagation") the readings are those of the
+  true intrinsics: ``a_m = (R_a D_a)^-1 a_I + b_a + n_a``, ``w_m = (R_w D_w)^-1 w_I + T_g a_I + b_g + n_g``.
 - Map generation (OpenVINS): every ``1/sim_freq_cam`` from the spline start, each camera must see
   ``num_pts`` map points; the missing ones are created along random pixel rays at a random depth
   in ``[sim_min_feature_gen_dist, sim_max_feature_gen_dist]``. Points are visible if in front
   (``0.1 m <= z <= sim_max_feature_gen_dist``), inside the field of view and inside the image.
   Pixel noise ``sigma_pix`` is added to the raw pixels (a noisy pixel may fall slightly outside
   the image, as in OpenVINS).
-- Randomness: ``sim_seed_state_init`` -> map, ``sim_seed_preturb`` -> calibration perturbation,
+- Randomness: ``sim_seed_state_init`` -> map, ``sim_seed_preturb`` -> calibration perturbation
+  (cameras, then the IMU intrinsics when calibrated),
   ``sim_seed_measurements`` -> IMU and pixel noise (independent child streams per sensor).
 """
 import math
@@ -35,7 +38,8 @@ from .bspline import BsplineSE3
 from .options import SimOptions
 
 __all__ = ["Simulator", "SimulationError", "synthesize_imu", "perturb_calibration",
-           "PERTURB_STD", "MIN_FEATURE_DEPTH"]
+           "perturb_imu_intrinsics", "imu_readings_through_intrinsics", "PERTURB_STD",
+           "PERTURB_IMU_STD", "MIN_FEATURE_DEPTH"]
 
 # Standard deviations of the calibration perturbation (OpenVINS simulator values).
 PERTURB_STD = {
@@ -45,6 +49,9 @@ PERTURB_STD = {
     "rotation": 0.001,       # [rad] per axis, R_ItoC <- exp(w) R_ItoC
     "position": 0.01,        # [m] per axis of p_IinC
 }
+# Standard deviations of the IMU intrinsics perturbation (OpenVINS v2.7 simulator values): each
+# entry of D_w, D_a and T_g, and the calibrated rotation R <- exp(w) R per axis [rad].
+PERTURB_IMU_STD = {"dw": 0.004, "da": 0.004, "tg": 0.004, "rotation": 0.002}
 # Points nearer than this along the optical axis are not projected.
 MIN_FEATURE_DEPTH = 0.1
 # Map generation retries per frame when new points fail the visibility test.
@@ -100,6 +107,38 @@ def perturb_calibration(cameras, calib_dt, rng, std=None):
         c.timeshift_cam_imu = dt_out
         out.append(c)
     return out, dt_out
+
+
+def perturb_imu_intrinsics(intrinsics, rng, g_sensitivity, std=None):
+    """A perturbed copy of :class:`ImuIntrinsics` (draw order as OpenVINS: 6 D_w and 6 D_a
+    entries interleaved, the model's rotation (R_GYROtoIMU for kalibr, R_ACCtoIMU for rpng),
+    then the 9 T_g entries with ``g_sensitivity``)."""
+    std = dict(PERTURB_IMU_STD if std is None else std)
+    out = intrinsics.copy()
+    dw, da = np.array(out.dw, float), np.array(out.da, float)
+    for j in range(6):
+        dw[j] += std["dw"] * rng.standard_normal()
+        da[j] += std["da"] * rng.standard_normal()
+    out.dw, out.da = dw, da
+    w = std["rotation"] * rng.standard_normal(3)
+    if out.model == "kalibr":
+        out.q_GYROtoIMU = rot_2_quat(np.ascontiguousarray(exp_so3(w) @ out.R_GYROtoIMU()))
+    else:
+        out.q_ACCtoIMU = rot_2_quat(np.ascontiguousarray(exp_so3(w) @ out.R_ACCtoIMU()))
+    if g_sensitivity:
+        out.tg = np.asarray(out.tg, float) + std["tg"] * rng.standard_normal(9)
+    return out
+
+
+def imu_readings_through_intrinsics(w_I, a_I, intrinsics):
+    """Noise-free raw readings ``(w, a)`` (N,3) of an IMU with ``intrinsics`` whose frame turns
+    at ``w_I`` and feels the specific force ``a_I``: the inverse of the correction
+    ``a_I = R_a D_a a``, ``w_I = R_w D_w (w - T_g a_I)``."""
+    RwDw = intrinsics.R_GYROtoIMU() @ intrinsics.Dw()
+    RaDa = intrinsics.R_ACCtoIMU() @ intrinsics.Da()
+    a = np.linalg.solve(RaDa, np.asarray(a_I, float).T).T
+    w = np.linalg.solve(RwDw, np.asarray(w_I, float).T).T + np.asarray(a_I, float) @ intrinsics.Tg().T
+    return np.ascontiguousarray(w), np.ascontiguousarray(a)
 
 
 def _fov_radius(cam_model, width, height, model_code, samples=64):
@@ -216,6 +255,12 @@ class Simulator:
         else:
             self.perturbed_cameras = [c.copy() for c in self.true_cameras]
             self.perturbed_calib_dt = self.true_calib_dt
+        self.true_imu_intrinsics = options.imu_intrinsics.copy()
+        if options.sim_do_perturbation and options.calib_imu_intrinsics:
+            self.perturbed_imu_intrinsics = perturb_imu_intrinsics(
+                self.true_imu_intrinsics, rng_p, bool(options.calib_imu_g_sensitivity))
+        else:
+            self.perturbed_imu_intrinsics = self.true_imu_intrinsics.copy()
 
         self._build_time_grid(duration)
         self._generate_map()
@@ -329,8 +374,11 @@ class Simulator:
         seeds = np.random.SeedSequence(o.sim_seed_measurements).spawn(1 + len(self._cams))
         self._cam_rngs = [np.random.default_rng(s) for s in seeds[1:]]
         rng_imu = np.random.default_rng(seeds[0])
+        w_read, a_read = self.imu_w_true, self.imu_a_true
+        if not self.true_imu_intrinsics.is_ideal():
+            w_read, a_read = imu_readings_through_intrinsics(w_read, a_read, self.true_imu_intrinsics)
         self.imu_wm, self.imu_am, self.imu_bg, self.imu_ba = synthesize_imu(
-            self.imu_w_true, self.imu_a_true, 1.0 / o.sim_freq_imu, o.imu_noises, rng_imu)
+            w_read, a_read, 1.0 / o.sim_freq_imu, o.imu_noises, rng_imu)
 
     def _generate_camera(self):
         o = self.options

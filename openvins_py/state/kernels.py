@@ -358,3 +358,242 @@ def covariance_health(P, rows, rel_tol):
                 if diff > rel_tol * scale:
                     return 2, i, j
     return 0, -1, -1
+
+
+# ---------------------------------------------------------------- IMU intrinsics
+# Error order of the intrinsic block that follows the IMU (OpenVINS's state order):
+# dw (6), da (6), [tg (9) with g-sensitivity], dtheta of R_GYROtoIMU (kalibr) or R_ACCtoIMU (rpng).
+IMU_MODEL_KALIBR = 0
+IMU_MODEL_RPNG = 1
+
+
+@njit(cache=True)
+def triangular_matrix(model, d):
+    """``D`` from its 6 column-wise entries: lower triangle (kalibr) or upper triangle (rpng)."""
+    D = np.zeros((3, 3))
+    if model == IMU_MODEL_KALIBR:
+        D[0, 0] = d[0]
+        D[1, 0] = d[1]
+        D[2, 0] = d[2]
+        D[1, 1] = d[3]
+        D[2, 1] = d[4]
+        D[2, 2] = d[5]
+    else:
+        D[0, 0] = d[0]
+        D[0, 1] = d[1]
+        D[1, 1] = d[2]
+        D[0, 2] = d[3]
+        D[1, 2] = d[4]
+        D[2, 2] = d[5]
+    return D
+
+
+@njit(cache=True)
+def triangular_jacobian(model, u):
+    """``d(D u)/d(d6)`` (3x6): seed's ``H_Dw`` / ``H_Da`` for the model."""
+    H = np.zeros((3, 6))
+    if model == IMU_MODEL_KALIBR:
+        H[0, 0] = u[0]
+        H[1, 1] = u[0]
+        H[2, 2] = u[0]
+        H[1, 3] = u[1]
+        H[2, 4] = u[1]
+        H[2, 5] = u[2]
+    else:
+        H[0, 0] = u[0]
+        H[0, 1] = u[1]
+        H[1, 2] = u[1]
+        H[0, 3] = u[2]
+        H[1, 4] = u[2]
+        H[2, 5] = u[2]
+    return H
+
+
+@njit(cache=True)
+def intrinsic_block_size(calib, g_sens):
+    """Error dofs of the intrinsic block (0 when the intrinsics are not calibrated)."""
+    if not calib:
+        return 0
+    return 6 + 6 + 3 + (9 if g_sens else 0)
+
+
+@njit(cache=True)
+def corrected_reading(wm, am, bg, ba, RwDw, RaDa, Tg):
+    """``(w_I, a_I, w_raw, a_raw)``: ``a_raw = a_m - b_a``, ``a_I = R_a D_a a_raw``,
+    ``w_raw = w_m - T_g a_I - b_g``, ``w_I = R_w D_w w_raw``."""
+    a_raw = am - ba
+    a_I = RaDa @ a_raw
+    w_raw = wm - Tg @ a_I - bg
+    w_I = RwDw @ w_raw
+    return w_I, a_I, w_raw, a_raw
+
+
+@njit(cache=True)
+def intrinsic_step_jacobians(model, calib, g_sens, A, w_I, a_I, w_raw, a_raw, Rw, Ra, RwDw, RaDa, Tg):
+    """Columns of one step's transition for the biases (9x6) and the intrinsics (9 x n).
+
+    ``A`` are the step blocks of :func:`step_blocks` for readings ``w = w_m - b_g``: the
+    sensitivities of ``[dtheta, dp, dv]`` to the corrected rate and force are
+    ``J_w = -[A_t_bg; A_p_bg; A_v_bg]``, ``J_a = -[0; A_p_ba; A_v_ba]``; each column is then
+    ``J_w dw_I/dx + J_a da_I/dx`` (seed "IMU Reading Linearization")."""
+    Jw = np.zeros((9, 3))
+    Ja = np.zeros((9, 3))
+    for i in range(3):
+        for j in range(3):
+            Jw[i, j] = -A[1, i, j]
+            Jw[3 + i, j] = -A[3, i, j]
+            Jw[6 + i, j] = -A[6, i, j]
+            Ja[3 + i, j] = -A[4, i, j]
+            Ja[6 + i, j] = -A[7, i, j]
+    RwDwTg = RwDw @ Tg
+    B = np.zeros((9, 6))
+    B[:, 0:3] = -(Jw @ RwDw)
+    B[:, 3:6] = Jw @ (RwDwTg @ RaDa) - Ja @ RaDa
+    n = intrinsic_block_size(calib, g_sens)
+    C = np.zeros((9, n))
+    if n == 0:
+        return B, C
+    C[:, 0:6] = Jw @ (Rw @ triangular_jacobian(model, w_raw))
+    Hda_a = Ra @ triangular_jacobian(model, a_raw)
+    C[:, 6:12] = Ja @ Hda_a - Jw @ (RwDwTg @ Hda_a)
+    c = 12
+    if g_sens:
+        for k in range(3):   # d(T_g a_I)/d(column k of T_g) = a_I[k] I
+            C[:, c + 3 * k:c + 3 * k + 3] = -a_I[k] * (Jw @ RwDw)
+        c += 9
+    if model == IMU_MODEL_KALIBR:   # R_w = (I - [dth]x) R_w_hat: dw_I = [w_I]x dth
+        C[:, c:c + 3] = Jw @ skew_x(w_I)
+    else:                            # da_I = [a_I]x dth, and through T_g into w_I
+        Sa = skew_x(a_I)
+        C[:, c:c + 3] = Ja @ Sa - Jw @ (RwDwTg @ Sa)
+    return B, C
+
+
+@njit(cache=True)
+def propagate_imu_interval_intrinsics(x, x_fej, ts, wms, ams, gravity_mag, method, do_fej, noise,
+                                      model, dw, da, tg, q_GYROtoIMU, q_ACCtoIMU, calib, g_sens):
+    """:func:`propagate_imu_interval` with the readings corrected by the IMU intrinsics.
+
+    Returns ``(x_new (16,), Phi (15 x (15+n)), Qd (15x15))``: ``Phi`` maps the error of
+    ``[IMU (15), intrinsics (n)]`` (n = :func:`intrinsic_block_size`; the intrinsics are
+    constant, their rows of the transition are ``[0 I]``) to the new IMU error, and
+    ``P+ = Phi_full P Phi_full^T + Qd`` on the IMU block. ``tg`` is ``T_g`` column-wise.
+    """
+    g = np.array([0.0, 0.0, gravity_mag])
+    Dw = triangular_matrix(model, dw)
+    Da = triangular_matrix(model, da)
+    Tg = np.empty((3, 3))
+    for j in range(3):
+        for i in range(3):
+            Tg[i, j] = tg[3 * j + i]
+    Rw = quat_2_rot(q_GYROtoIMU)
+    Ra = quat_2_rot(q_ACCtoIMU)
+    RwDw = Rw @ Dw
+    RaDa = Ra @ Da
+    n = intrinsic_block_size(calib, g_sens)
+    q = x[0:4].copy()
+    p = x[4:7].copy()
+    v = x[7:10].copy()
+    bg = x[10:13].copy()
+    ba = x[13:16].copy()
+    if do_fej:
+        qL = x_fej[0:4].copy()
+        pL = x_fej[4:7].copy()
+        vL = x_fej[7:10].copy()
+    else:
+        qL = q.copy()
+        pL = p.copy()
+        vL = v.copy()
+    Phi = np.zeros((15, 15 + n))
+    for i in range(15):
+        Phi[i, i] = 1.0
+    Qd = np.zeros((15, 15))
+    A = np.zeros((8, 3, 3))
+    F = np.zeros((15, 15))
+    sw2 = noise[0] * noise[0]
+    sa2 = noise[1] * noise[1]
+    for k in range(ts.shape[0] - 1):
+        dt = ts[k + 1] - ts[k]
+        w1, a1, wr1, ar1 = corrected_reading(wms[k], ams[k], bg, ba, RwDw, RaDa, Tg)
+        if method == METHOD_RK4:
+            w2, a2, wr2, ar2 = corrected_reading(wms[k + 1], ams[k + 1], bg, ba, RwDw, RaDa, Tg)
+            nq, np_, nv = imu_mean_rk4(q, p, v, w1, a1, w2, a2, dt, g)
+            # the corrections are affine in the readings: the mean reading's correction
+            w_lin = 0.5 * (w1 + w2)
+            a_lin = 0.5 * (a1 + a2)
+            wr_lin = 0.5 * (wr1 + wr2)
+            ar_lin = 0.5 * (ar1 + ar2)
+        elif method == METHOD_ANALYTICAL:
+            nq, np_, nv = imu_mean_analytical(q, p, v, w1, a1, dt, g)
+            w_lin, a_lin, wr_lin, ar_lin = w1, a1, wr1, ar1
+        else:
+            nq, np_, nv = imu_mean_discrete(q, p, v, w1, a1, dt, g)
+            w_lin, a_lin, wr_lin, ar_lin = w1, a1, wr1, ar1
+        step_blocks(method, quat_2_rot(qL), pL, vL, nq, np_, nv, w_lin, a_lin, dt, g, A)
+        B, C = intrinsic_step_jacobians(model, calib, g_sens, A, w_lin, a_lin, wr_lin, ar_lin,
+                                        Rw, Ra, RwDw, RaDa, Tg)
+        F[:, :] = 0.0
+        for i in range(3):
+            for j in range(3):
+                F[i, j] = A[0, i, j]
+                F[3 + i, j] = A[2, i, j]
+                F[6 + i, j] = A[5, i, j]
+            F[3 + i, 3 + i] = 1.0
+            F[3 + i, 6 + i] = dt
+            F[6 + i, 6 + i] = 1.0
+        for i in range(9):
+            for j in range(6):
+                F[i, 9 + j] = B[i, j]
+        for i in range(9, 15):
+            F[i, i] = 1.0
+        Phi_new = F @ Phi
+        for i in range(9):
+            for j in range(n):
+                Phi_new[i, 15 + j] += C[i, j]
+        Phi = Phi_new
+        Qd = F @ Qd @ F.T
+        # noise enters like the biases (seed: H_n = H_b)
+        for r in range(9):
+            for c in range(r, 9):
+                s = 0.0
+                for m in range(3):
+                    s += sw2 / dt * B[r, m] * B[c, m] + sa2 / dt * B[r, 3 + m] * B[c, 3 + m]
+                Qd[r, c] += s
+                if c != r:
+                    Qd[c, r] += s
+        for i in range(3):
+            Qd[9 + i, 9 + i] += noise[2] * noise[2] * dt
+            Qd[12 + i, 12 + i] += noise[3] * noise[3] * dt
+        Qd = 0.5 * (Qd + Qd.T)
+        q, p, v = nq, np_, nv
+        qL, pL, vL = nq, np_, nv
+    x_new = np.empty(16)
+    x_new[0:4] = q
+    x_new[4:7] = p
+    x_new[7:10] = v
+    x_new[10:13] = bg
+    x_new[13:16] = ba
+    return x_new, Phi, Qd
+
+
+@njit(cache=True)
+def apply_block_propagation(P, i0, Phi, Qd):
+    """In place: the IMU block (rows ``i0 .. i0+15``) and the intrinsics right after it
+    (``Phi`` is 15 x m, m = 15 + n) propagated by ``[[Phi], [0 I]]``:
+    ``P_II <- Phi P_BB Phi^T + Qd``, ``P_Ix <- Phi P_Bx`` for every other column x
+    (the intrinsic columns included); the intrinsic rows among themselves are unchanged."""
+    m = Phi.shape[1]
+    T = Phi @ np.ascontiguousarray(P[i0:i0 + m, :])          # 15 x N
+    PII = np.ascontiguousarray(T[:, i0:i0 + m]) @ Phi.T
+    N = P.shape[0]
+    for c in range(N):
+        if i0 <= c < i0 + 15:
+            continue
+        for i in range(15):
+            P[i0 + i, c] = T[i, c]
+            P[c, i0 + i] = T[i, c]
+    for i in range(15):
+        for j in range(i, 15):
+            s = 0.5 * (PII[i, j] + PII[j, i]) + 0.5 * (Qd[i, j] + Qd[j, i])
+            P[i0 + i, i0 + j] = s
+            P[i0 + j, i0 + i] = s

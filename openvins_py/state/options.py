@@ -23,6 +23,8 @@ class StateOptions:
     do_calib_camera_pose: bool = False       # calib_cam_extrinsics
     do_calib_camera_intrinsics: bool = False  # calib_cam_intrinsics
     do_calib_camera_timeoffset: bool = False  # calib_cam_timeoffset
+    do_calib_imu_intrinsics: bool = False    # calib_imu_intrinsics (D_w, D_a, one IMU rotation)
+    do_calib_imu_g_sensitivity: bool = False  # calib_imu_g_sensitivity (T_g; with the intrinsics)
     max_clone_size: int = 11                 # max_clones
     max_slam_features: int = 25              # max_slam
     max_slam_in_update: int = 1000           # max_slam_in_update
@@ -38,3 +40,7 @@ class StateOptions:
     prior_std_focal_center: float = 1.0      # prior_std_focal_center [px]
     prior_std_distortion: float = 0.005      # prior_std_distortion
     prior_std_timeoffset: float = 0.01       # prior_std_timeoffset [s]
+    prior_std_imu_dw: float = 0.005          # prior_std_imu_dw (each entry of D_w)
+    prior_std_imu_da: float = 0.008          # prior_std_imu_da (each entry of D_a)
+    prior_std_imu_tg: float = 0.005          # prior_std_imu_tg [rad/s per m/s^2]
+    prior_std_imu_rot: float = 0.005         # prior_std_imu_rot [rad] (R_GYROtoIMU or R_ACCtoIMU)

@@ -327,10 +327,14 @@ class Propagator:
         data = select_imu_readings(self.imu_data, t0, t1)
         gaps = self._check_gaps(data.t)
         imu = state.imu
-        x_new, Phi, Qd = kernels.propagate_imu_interval(
-            imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
-            self.do_fej, self.noise_vector)
-        kernels.apply_imu_propagation(state.Cov, imu.id, Phi, Qd)
+        if state.use_imu_intrinsics:
+            x_new, Phi, Qd = self._propagate_intrinsics(state, data)
+            kernels.apply_block_propagation(state.Cov, imu.id, Phi, Qd)
+        else:
+            x_new, Phi, Qd = kernels.propagate_imu_interval(
+                imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
+                self.do_fej, self.noise_vector)
+            kernels.apply_imu_propagation(state.Cov, imu.id, Phi, Qd)
         if gaps:
             self._gap_noise(state, data.t, gaps)
         imu.set_value(x_new)
@@ -338,7 +342,39 @@ class Propagator:
         state.timestamp = float(timestamp)
         self.last_prop_time_offset = t_off_new
         StateHelper.check_covariance(state, f"IMU propagation to t={timestamp:.6f}")
-        return data.wm[-1] - imu.bias_g()
+        return self.corrected_gyro(state, data.wm[-1], data.am[-1])
+
+    @staticmethod
+    def corrected_gyro(state, wm, am):
+        """The angular velocity of the IMU frame for the readings ``wm``, ``am`` with the current
+        biases (and IMU intrinsics: ``R_GYROtoIMU D_w (w_m - T_g a_I - b_g)``)."""
+        imu = state.imu
+        if not state.use_imu_intrinsics:
+            return wm - imu.bias_g()
+        intr = state.imu_intrinsics()
+        a_I = intr.R_ACCtoIMU() @ intr.Da() @ (am - imu.bias_a())
+        return intr.R_GYROtoIMU() @ intr.Dw() @ (wm - intr.Tg() @ a_I - imu.bias_g())
+
+    def _propagate_intrinsics(self, state, data, check_layout=True):
+        """``(x_new, Phi (15 x 15+n), Qd)`` of the interval with the readings through the IMU
+        intrinsics (n intrinsic error dofs right after the IMU in the covariance)."""
+        imu = state.imu
+        opt = state.options
+        calib = bool(opt.do_calib_imu_intrinsics)
+        g_sens = calib and bool(opt.do_calib_imu_g_sensitivity)
+        if check_layout and calib:
+            cur = imu.id + 15
+            for var in state.imu_intrinsic_variables():
+                if var.id != cur:
+                    raise ValueError(f"propagate: the IMU intrinsics must follow the IMU in the "
+                                     f"covariance ({state.variable_name(var)} at {var.id}, expected {cur})")
+                cur += var.size
+        return kernels.propagate_imu_interval_intrinsics(
+            imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
+            self.do_fej, self.noise_vector, kernels.IMU_MODEL_KALIBR if state.imu_model == "kalibr"
+            else kernels.IMU_MODEL_RPNG, state.calib_imu_dw.value, state.calib_imu_da.value,
+            state.calib_imu_tg.value, state.calib_imu_GYROtoIMU.value, state.calib_imu_ACCtoIMU.value,
+            calib, g_sens)
 
     def propagate_and_clone(self, state, timestamp):
         """Propagate to camera time ``timestamp`` (IMU time ``timestamp + t_d``) and add the
@@ -357,18 +393,31 @@ class Propagator:
         t0, t1, _ = self._interval(state, timestamp)
         imu = state.imu
         i0 = imu.id
-        P = np.ascontiguousarray(state.Cov[i0:i0 + 15, i0:i0 + 15])
         data = select_imu_readings(self.imu_data, t0, t1)
-        x_new, Phi, Qd = kernels.propagate_imu_interval(
-            imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
-            self.do_fej, self.noise_vector)
-        kernels.apply_imu_propagation(P, 0, Phi, Qd)
-        w = data.wm[-1] - x_new[10:13]
+        if state.use_imu_intrinsics:
+            x_new, Phi, Qd = self._propagate_intrinsics(state, data)
+            m = Phi.shape[1]
+            P = np.ascontiguousarray(state.Cov[i0:i0 + m, i0:i0 + m])
+            kernels.apply_block_propagation(P, 0, Phi, Qd)
+            P = np.ascontiguousarray(P[0:15, 0:15])
+            intr = state.imu_intrinsics()
+            a_I = intr.R_ACCtoIMU() @ intr.Da() @ (data.am[-1] - x_new[13:16])
+            w = intr.R_GYROtoIMU() @ intr.Dw() @ (data.wm[-1] - intr.Tg() @ a_I - x_new[10:13])
+            RwDw = intr.R_GYROtoIMU() @ intr.Dw()
+        else:
+            P = np.ascontiguousarray(state.Cov[i0:i0 + 15, i0:i0 + 15])
+            x_new, Phi, Qd = kernels.propagate_imu_interval(
+                imu.value, imu.fej, data.t, data.wm, data.am, self.gravity_mag, self.method_code,
+                self.do_fej, self.noise_vector)
+            kernels.apply_imu_propagation(P, 0, Phi, Qd)
+            w = data.wm[-1] - x_new[10:13]
+            RwDw = None
         state_plus = np.concatenate([x_new[0:10], w])
         J = np.zeros((12, 15))
         J[0:9, 0:9] = np.eye(9)
-        J[9:12, 9:12] = -np.eye(3)
+        J[9:12, 9:12] = -np.eye(3) if RwDw is None else -RwDw
         cov = J @ P @ J.T
         dt_last = data.t[-1] - data.t[-2] if data.t.shape[0] > 1 else 1.0 / max(self.noises.update_rate, 1.0)
-        cov[9:12, 9:12] += self.noises.sigma_w ** 2 / dt_last * np.eye(3)
+        Qw = self.noises.sigma_w ** 2 / dt_last * (np.eye(3) if RwDw is None else RwDw @ RwDw.T)
+        cov[9:12, 9:12] += Qw
         return state_plus, 0.5 * (cov + cov.T)

@@ -5,8 +5,7 @@ Static check (documented in docs/configuration.md): for each key in the shared O
 maps it to must be read (``.<field>``) by some module of ``openvins_py/`` outside the config
 package and the option records (``*/options.py``), which only declare and copy fields. A key
 whose values the project cannot honour is listed in ``schema.REFUSED_VALUES`` (then loading with
-that value must fail); ``schema.NO_OP_KEYS`` are deliberate no-ops whose doc says why; the two
-IMU-intrinsics keys (issue 17 item 1, not done) must at least warn when true. The same check runs
+that value must fail); ``schema.NO_OP_KEYS`` are deliberate no-ops whose doc says why. The same check runs
 over every schema key and the repo's own configs. The mapping from key to field is the schema's, so a key set by no field, or a field
 nobody reads, fails here.
 """
@@ -24,8 +23,8 @@ REPO = Path(__file__).resolve().parents[2]
 PACKAGE = REPO / "openvins_py"
 SHARED_CONFIGS = REPO.parent / "shared" / "data" / "openvins_configs"
 NAMES = ("euroc_mav", "rpng_sim", "tum_vi")
-# Accepted with a ConfigWarning when true (IMU intrinsics calibration, issue 17 item 1: not done).
-WARNED_KEYS = ("calib_imu_intrinsics", "calib_imu_g_sensitivity")
+# Accepted with a ConfigWarning when true (none left: the IMU intrinsics act, issue 17 item 1).
+WARNED_KEYS = ()
 # Keys read by the config loader itself, not through an option field.
 LOADER_KEYS = set(FILE_KEYS)
 # Keys that act only with use_aruco, exempt while the project refuses use_aruco: true (the

@@ -139,8 +139,10 @@ def test_tum_vi_uses_t_cam_imu_directly():
 
 def test_rpng_sim_four_cameras_and_sim_keys():
     path = shared("rpng_sim")
-    with pytest.warns(ConfigWarning, match="IMU intrinsic calibration is not supported"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # the IMU intrinsics keys act: no warning
         opts = load_config(path, overrides={"max_cameras": 4})
+    assert opts.state.do_calib_imu_intrinsics and opts.state.do_calib_imu_g_sensitivity
     assert len(opts.cameras) == 4 and opts.state.num_cameras == 4 and opts.sim.max_cameras == 4
     assert len(opts.sim.cameras) == 4 and len(opts.init.cameras) == 4
     T_CtoI = read_kalibr_matrix(path.parent / "kalibr_imucam_chain.yaml", "cam1", "T_imu_cam")

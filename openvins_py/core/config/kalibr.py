@@ -8,7 +8,7 @@ import re
 import numpy as np
 
 from ...utils.quat_ops import quat_2_rot, rot_2_quat
-from ...utils.sensor_calib import CameraCalib, ImuNoises
+from ...utils.sensor_calib import IMU_MODEL_ALIASES, CameraCalib, ImuIntrinsics, ImuNoises, off_triangle
 from .errors import ConfigError, warn, warn_unknown
 from ...utils.input_checks import intrinsics_problem
 from .schema import (KALIBR_CAM_KEY_BY_NAME, KALIBR_CAM_KEYS, KALIBR_IMU_KEY_BY_NAME,
@@ -31,8 +31,45 @@ def _imu_float(m, key):
     return checked(m[key], f"imu0: {key}", "float", KALIBR_IMU_KEY_BY_NAME[key].range)
 
 
-def load_imu_chain(path):
-    """:class:`ImuNoises` of ``imu0`` in a Kalibr IMU chain file."""
+# Relative size of the off-triangle part of D = T^-1 that the model cannot represent (OpenVINS
+# drops it silently; refused here). Kalibr's M matrices are triangular: their inverses are exact.
+TRIANGLE_TOL = 1e-9
+# Largest condition number of T_w / T_a (a singular matrix has no D = T^-1).
+MAX_INTRINSIC_COND = 1e6
+
+
+def _imu_intrinsics(m, path):
+    """:class:`ImuIntrinsics` of the ``imu0`` mapping ``m`` (OpenVINS v2.7: ``D_w = T_w^-1``,
+    ``D_a = T_a^-1``, ``R_GYROtoIMU = R_IMUtoGYRO^T``, ``R_ACCtoIMU = R_IMUtoACC^T``)."""
+    model = IMU_MODEL_ALIASES[checked(m["model"], "imu0: model", IMU_MODELS)] if "model" in m else "kalibr"
+    mats = {"Tw": np.eye(3), "Ta": np.eye(3), "Tg": np.zeros((3, 3)), "R_IMUtoGYRO": np.eye(3),
+            "R_IMUtoACC": np.eye(3)}
+    for key in mats:
+        if key in m:
+            mats[key] = matrix(m[key], f"imu0: {key}", 3, 3)
+            if key.startswith("R_"):
+                check_rotation(mats[key], m[key], f"imu0: {key}")
+    D = {}
+    for key in ("Tw", "Ta"):
+        T = mats[key]
+        where = m[key].where(f"imu0: {key}") if key in m else f"{path}: imu0: {key}"
+        cond = float(np.linalg.cond(T))
+        if not np.isfinite(cond) or cond > MAX_INTRINSIC_COND:
+            raise ConfigError(f"{where}: the matrix is singular (condition number {cond:.3g}); "
+                              f"D = {key}^-1 does not exist")
+        D[key] = np.linalg.inv(T)
+        off = off_triangle(model, D[key])
+        if off > TRIANGLE_TOL * float(np.abs(D[key]).max()):
+            tri = "lower" if model == "kalibr" else "upper"
+            raise ConfigError(f"{where}: {key}^-1 is not {tri} triangular (|off-triangle entry| up to "
+                              f"{off:.3g}) but the '{model}' IMU model holds only its {tri} triangle")
+    return ImuIntrinsics.from_matrices(model, D["Tw"], D["Ta"], mats["Tg"], mats["R_IMUtoGYRO"].T,
+                                       mats["R_IMUtoACC"].T)
+
+
+def load_imu_chain(path, with_intrinsics=False):
+    """:class:`ImuNoises` of ``imu0`` in a Kalibr IMU chain file (and its :class:`ImuIntrinsics`
+    with ``with_intrinsics``: returns ``(noises, intrinsics)``)."""
     entries = read_yaml(path)
     for key, entry in entries.items():
         if key != "imu0":
@@ -58,26 +95,13 @@ def load_imu_chain(path):
         checked(m["rostopic"], "imu0: rostopic", "str")
     if "time_offset" in m:
         _imu_float(m, "time_offset")
-    if "model" in m:
-        checked(m["model"], "imu0: model", IMU_MODELS)
     if "T_i_b" in m:
         check_transform(matrix(m["T_i_b"], "imu0: T_i_b", 4, 4), m["T_i_b"], "imu0: T_i_b")
-    unsupported = []
-    for key, reference in (("Tw", np.eye(3)), ("Ta", np.eye(3)), ("Tg", np.zeros((3, 3))),
-                           ("R_IMUtoGYRO", np.eye(3)), ("R_IMUtoACC", np.eye(3))):
-        if key in m:
-            M = matrix(m[key], f"imu0: {key}", 3, 3)
-            if key.startswith("R_"):
-                check_rotation(M, m[key], f"imu0: {key}")
-            if not np.allclose(M, reference, atol=1e-12, rtol=0.0):
-                unsupported.append(key)
-    if unsupported:
-        warn(f"{path}: imu0 IMU intrinsics {', '.join(unsupported)} differ from identity/zero but "
-             "IMU intrinsic calibration is not supported; they are ignored")
+    intrinsics = _imu_intrinsics(m, path)
     for key, entry in m.items():
         if key not in _IMU_KEYS:
             warn_unknown(f"{key}", entry, _IMU_KEYS, what="imu0 key")
-    return noises
+    return (noises, intrinsics) if with_intrinsics else noises
 
 
 def _cam_range(key):
@@ -177,10 +201,17 @@ def load_imucam_chain(path, max_cameras, max_cameras_where):
     return [parse_camera(path, i, cams[i]) for i in range(max_cameras)]
 
 
-def imu_to_yaml_dict(imu_noises):
-    """Kalibr ``kalibr_imu_chain.yaml`` content for ``imu_noises``."""
+def imu_to_yaml_dict(imu_noises, imu_intrinsics=None):
+    """Kalibr ``kalibr_imu_chain.yaml`` content for ``imu_noises`` (and the IMU intrinsics as
+    OpenVINS spells them: ``Tw = D_w^-1``, ``R_IMUtoGYRO``, ``Ta = D_a^-1``, ``R_IMUtoACC``, ``Tg``)."""
     imu = {key: float(getattr(imu_noises, attr)) for key, attr in IMU_NOISE_KEYS}
-    imu.update(update_rate=float(imu_noises.update_rate), rostopic="/imu0", time_offset=0.0, model="kalibr")
+    intr = imu_intrinsics if imu_intrinsics is not None else ImuIntrinsics.identity()
+    imu.update(update_rate=float(imu_noises.update_rate), rostopic="/imu0", time_offset=0.0,
+               model=str(intr.model))
+    if imu_intrinsics is not None:
+        imu.update(Tw=plain(np.linalg.inv(intr.Dw())), R_IMUtoGYRO=plain(intr.R_GYROtoIMU().T),
+                   Ta=plain(np.linalg.inv(intr.Da())), R_IMUtoACC=plain(intr.R_ACCtoIMU().T),
+                   Tg=plain(intr.Tg()))
     return {"imu0": imu}
 
 

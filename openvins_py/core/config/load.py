@@ -3,7 +3,7 @@ import copy
 import dataclasses
 import os
 
-from .errors import ConfigError, warn, warn_unknown
+from .errors import ConfigError, warn_unknown
 from .kalibr import load_imu_chain, load_imucam_chain
 from .options import VioManagerOptions
 from .schema import (CROSS_CHECKS, FILE_KEY_DEFAULTS, FILE_KEYS, KEY_BY_NAME, KEYS, KNOWN_KEYS,
@@ -21,6 +21,9 @@ def sync_shared_options(opts):
     sim.use_stereo = opts.use_stereo
     sim.max_cameras = opts.max_cameras
     sim.imu_noises = dataclasses.replace(opts.imu_noises)
+    sim.imu_intrinsics = opts.imu_intrinsics.copy()
+    sim.calib_imu_intrinsics = opts.state.do_calib_imu_intrinsics
+    sim.calib_imu_g_sensitivity = opts.state.do_calib_imu_g_sensitivity
     sim.cameras = [c.copy() for c in opts.cameras]
     init.gravity_mag = opts.gravity_mag
     init.sigma_pix = opts.msckf.sigma_pix
@@ -79,9 +82,7 @@ def load_config(path, overrides=None):
             shown = str(value).lower() if isinstance(value, bool) else repr(value)
             raise ConfigError(f"{where}: {shown} is not supported: {reason}")
     check_output_paths(opts, entries)
-    for key in ("calib_imu_intrinsics", "calib_imu_g_sensitivity"):
-        if get_attr(opts, KEY_BY_NAME[key].targets[0]):
-            warn(f"{entries[key].where(key)}: IMU intrinsic calibration is not supported; ignored")
+    check_imu_intrinsic_keys(opts, entries)
 
     folder = os.path.dirname(path)
     kalibr_paths = {}
@@ -94,12 +95,34 @@ def load_config(path, overrides=None):
             where = entry.where(key) if entry is not None else f"{path}: key '{key}' (absent, default '{default}')"
             raise ConfigError(f"{where}: Kalibr file not found: {full}")
         kalibr_paths[key] = full
-    opts.imu_noises = load_imu_chain(kalibr_paths["relative_config_imu"])
+    opts.imu_noises, opts.imu_intrinsics = load_imu_chain(kalibr_paths["relative_config_imu"],
+                                                          with_intrinsics=True)
+    if opts.zupt.try_zupt and not opts.imu_intrinsics.is_ideal():
+        e = entries["try_zupt"]
+        raise ConfigError(f"{e.where('try_zupt')}: true is not supported with the IMU intrinsics of "
+                          f"{kalibr_paths['relative_config_imu']} (Tw/Ta/Tg/R_IMUto* not ideal): the "
+                          "zero-velocity update reads the raw IMU")
     mc = entries.get("max_cameras")
     mc_where = "default" if mc is None else (f"line {mc.line} of {mc.source}" if mc.line else mc.source)
     opts.cameras = load_imucam_chain(kalibr_paths["relative_config_imucam"], opts.max_cameras, mc_where)
     opts.calib_camimu_dt = float(opts.cameras[0].timeshift_cam_imu)
     return sync_shared_options(opts)
+
+
+def check_imu_intrinsic_keys(opts, entries):
+    """ConfigError for IMU intrinsic settings the estimator cannot honour: g-sensitivity without
+    the intrinsics (OpenVINS calibrates T_g only with them) and the zero-velocity update with
+    intrinsics calibration (it reads the raw IMU, without the intrinsics)."""
+    st = opts.state
+
+    def where(key):
+        return entries[key].where(key) if key in entries else f"{opts.config_path}: key '{key}'"
+    if st.do_calib_imu_g_sensitivity and not st.do_calib_imu_intrinsics:
+        raise ConfigError(f"{where('calib_imu_g_sensitivity')}: true needs calib_imu_intrinsics: true "
+                          "(T_g is estimated with the IMU intrinsics, as in OpenVINS)")
+    if st.do_calib_imu_intrinsics and opts.zupt.try_zupt:
+        raise ConfigError(f"{where('try_zupt')}: true is not supported with calib_imu_intrinsics: true "
+                          "(the zero-velocity update reads the raw IMU, without the intrinsics)")
 
 
 def check_output_paths(opts, entries):

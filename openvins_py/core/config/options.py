@@ -8,7 +8,7 @@ from ...state.options import StateOptions
 from ...track.options import TrackerOptions
 from ...update.options import RobustOptions, UpdaterOptions, ZuptOptions
 from ...utils.input_checks import DEFAULT_MAX_ACCEL, DEFAULT_MAX_GYRO
-from ...utils.sensor_calib import ImuNoises
+from ...utils.sensor_calib import ImuIntrinsics, ImuNoises
 
 VERBOSITY_LEVELS = ("ALL", "DEBUG", "INFO", "WARNING", "ERROR", "SILENT")
 # The ``logging`` level of the ``openvins_py`` logger for each verbosity (SILENT: nothing).
@@ -27,8 +27,7 @@ class VioManagerOptions:
     use_stereo: bool = True                  # use_stereo
     max_cameras: int = 1                     # max_cameras
     dt_slam_delay: float = 2.0               # dt_slam_delay [s]
-    calib_imu_intrinsics: bool = False       # calib_imu_intrinsics (accepted, not supported)
-    calib_imu_g_sensitivity: bool = False    # calib_imu_g_sensitivity (accepted, not supported)
+    imu_intrinsics: ImuIntrinsics = field(default_factory=ImuIntrinsics.identity)  # Kalibr imu0 model, Tw, Ta, Tg, R_IMUto*
     imu_max_gyro: float = DEFAULT_MAX_GYRO     # imu_max_gyro [rad/s]: largest credible |gyro| axis reading
     imu_max_accel: float = DEFAULT_MAX_ACCEL   # imu_max_accel [m/s^2]: largest credible |accel| axis reading
     msckf: UpdaterOptions = field(default_factory=UpdaterOptions)  # up_msckf_*

@@ -47,7 +47,7 @@ def save_config(opts, out_dir, absolute_paths=True):
     cam_dict = calibration_to_yaml_dict(opts.cameras)
     cam_dict["cam0"]["timeshift_cam_imu"] = float(opts.calib_camimu_dt)
     source = f"saved by openvins_py from {opts.config_path or 'options built in code'}"
-    write_yaml(out_dir / IMU_FILE_NAME, imu_to_yaml_dict(opts.imu_noises), source)
+    write_yaml(out_dir / IMU_FILE_NAME, imu_to_yaml_dict(opts.imu_noises, opts.imu_intrinsics), source)
     write_yaml(out_dir / IMUCAM_FILE_NAME, cam_dict, source + "\nT_imu_cam: camera to IMU [R_CtoI | p_CinI]")
     return write_yaml(out_dir / CONFIG_FILE_NAME, options_to_dict(opts, absolute_paths=absolute_paths), source)
 
