@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from ..utils.kernels import mat3T_vec, mat3_vec, mat_mat
+from ..utils.sensor_calib import IMU_MODEL_CODES, TRI_INDEX
 
 from ..utils.quat_ops import Jl_so3, Jr_so3, exp_so3, quat_2_rot, quat_from_small_angle, \
     quat_multiply, quat_normalize, rotvec_2_quat, skew_x
@@ -363,49 +364,26 @@ def covariance_health(P, rows, rel_tol):
 # ---------------------------------------------------------------- IMU intrinsics
 # Error order of the intrinsic block that follows the IMU (OpenVINS's state order):
 # dw (6), da (6), [tg (9) with g-sensitivity], dtheta of R_GYROtoIMU (kalibr) or R_ACCtoIMU (rpng).
-IMU_MODEL_KALIBR = 0
-IMU_MODEL_RPNG = 1
+IMU_MODEL_KALIBR = IMU_MODEL_CODES["kalibr"]
+IMU_MODEL_RPNG = IMU_MODEL_CODES["rpng"]
 
 
 @njit(cache=True)
 def triangular_matrix(model, d):
     """``D`` from its 6 column-wise entries: lower triangle (kalibr) or upper triangle (rpng)."""
     D = np.zeros((3, 3))
-    if model == IMU_MODEL_KALIBR:
-        D[0, 0] = d[0]
-        D[1, 0] = d[1]
-        D[2, 0] = d[2]
-        D[1, 1] = d[3]
-        D[2, 1] = d[4]
-        D[2, 2] = d[5]
-    else:
-        D[0, 0] = d[0]
-        D[0, 1] = d[1]
-        D[1, 1] = d[2]
-        D[0, 2] = d[3]
-        D[1, 2] = d[4]
-        D[2, 2] = d[5]
+    for k in range(6):
+        D[TRI_INDEX[model, k, 0], TRI_INDEX[model, k, 1]] = d[k]
     return D
 
 
 @njit(cache=True)
 def triangular_jacobian(model, u):
-    """``d(D u)/d(d6)`` (3x6): seed's ``H_Dw`` / ``H_Da`` for the model."""
+    """``d(D u)/d(d6)`` (3x6): seed's ``H_Dw`` / ``H_Da`` for the model (entry k at (i, j)
+    moves row i by u_j)."""
     H = np.zeros((3, 6))
-    if model == IMU_MODEL_KALIBR:
-        H[0, 0] = u[0]
-        H[1, 1] = u[0]
-        H[2, 2] = u[0]
-        H[1, 3] = u[1]
-        H[2, 4] = u[1]
-        H[2, 5] = u[2]
-    else:
-        H[0, 0] = u[0]
-        H[0, 1] = u[1]
-        H[1, 2] = u[1]
-        H[0, 3] = u[2]
-        H[1, 4] = u[2]
-        H[2, 5] = u[2]
+    for k in range(6):
+        H[TRI_INDEX[model, k, 0], k] = u[TRI_INDEX[model, k, 1]]
     return H
 
 

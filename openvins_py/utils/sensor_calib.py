@@ -67,9 +67,11 @@ IMU_MODELS = ("kalibr", "rpng")
 IMU_MODEL_CODES = {"kalibr": 0, "rpng": 1}
 # Kalibr file spellings of the models ("calibrated" is Kalibr's name of the kalibr model).
 IMU_MODEL_ALIASES = {"kalibr": "kalibr", "calibrated": "kalibr", "rpng": "rpng"}
-# (row, col) of the 6 stored entries of D, column-wise over the non-zero triangle.
-_TRI_INDEX = {"kalibr": ((0, 0), (1, 0), (2, 0), (1, 1), (2, 1), (2, 2)),
-              "rpng": ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))}
+# (row, col) of the 6 stored entries of D, column-wise over the non-zero triangle, per model
+# code (the Numba kernels of state/ index with it too).
+TRI_INDEX = np.array([[(0, 0), (1, 0), (2, 0), (1, 1), (2, 1), (2, 2)],
+                      [(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)]], dtype=np.int64)
+_TRI_INDEX = {name: [tuple(ij) for ij in TRI_INDEX[code].tolist()] for name, code in IMU_MODEL_CODES.items()}
 
 
 def triangular_from_vec(model, d6):

@@ -10,6 +10,7 @@ from openvins_py.state import kernels as K
 from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, quat_multiply, rot_2_quat, \
     rotvec_2_quat
 from openvins_py.utils.sensor_calib import ImuIntrinsics, triangular_from_vec
+from test_propagator import boxminus, boxplus  # the IMU error (+)/(-) of the plain propagation's tests
 
 G = 9.81
 NOISE = np.array([1.6968e-04, 2.0e-3, 1.9393e-05, 3.0e-3])  # [w, a, wb, ab] (rpng_sim)
@@ -42,20 +43,6 @@ def _prop(x, intr, ts, wms, ams, code, calib=True, g_sens=True):
     return K.propagate_imu_interval_intrinsics(
         x, x, ts, wms, ams, G, code, True, NOISE, intr.model_code, intr.dw, intr.da, intr.tg,
         intr.q_GYROtoIMU, intr.q_ACCtoIMU, calib, g_sens)
-
-
-def boxplus(x, e):
-    y = x.copy()
-    y[0:4] = quat_multiply(rotvec_2_quat(e[0:3]), x[0:4])
-    y[4:16] = x[4:16] + e[3:15]
-    return y
-
-
-def boxminus(xa, xb):
-    e = np.empty(15)
-    e[0:3] = -log_so3(quat_2_rot(xa[0:4]) @ quat_2_rot(xb[0:4]).T)
-    e[3:15] = xa[4:16] - xb[4:16]
-    return e
 
 
 def intr_plus(intr, e, g_sens):
