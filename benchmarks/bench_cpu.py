@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Estimator CPU time per frame on the rpng_mono case, for A/B comparisons on a loaded machine.
 
-    python benchmarks/bench_cpu.py [--slam] [--duration S] [--seed N]
+    python benchmarks/bench_cpu.py [--slam] [--duration S] [--seed N] [--set KEY=VALUE ...]
 
 Same case as ``bench_sim.py --case rpng_mono`` (``--slam`` adds ``max_slam=50``,
 ``feat_rep_slam=ANCHORED_MSCKF_INVERSE_DEPTH``). After an 8 s warm-up run (kernels compiled or
@@ -34,6 +34,8 @@ def main(argv=None):
     ap.add_argument("--slam", action="store_true", help="50 SLAM landmarks (the SLAM case)")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds (default 30)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override after the case's (e.g. calib_imu_intrinsics=true)")
     args = ap.parse_args(argv)
 
     from bench_sim import case_args
@@ -42,7 +44,7 @@ def main(argv=None):
     from openvins_py.core.vio_manager import VioManager
 
     cfg, traj, sets = case_args("rpng_mono")
-    overrides = parse_overrides(sets + (SLAM if args.slam else []))
+    overrides = parse_overrides(sets + (SLAM if args.slam else []) + args.set)
     acc = {"cpu": [], "wall": 0.0, "imu_cpu": 0.0}
 
     def timed(fn, per_frame):
@@ -70,7 +72,8 @@ def main(argv=None):
     n = max(len(acc["cpu"]), 1)
     per = np.array(acc["cpu"])
     total = per.sum() + acc["imu_cpu"]
-    print(f"case rpng_mono{' + SLAM' if args.slam else ''}: {n} frames, {summary.line()}")
+    print(f"case rpng_mono{' + SLAM' if args.slam else ''}{' ' + ' '.join(args.set) if args.set else ''}: "
+          f"{n} frames, {summary.line()}")
     print(f"estimator CPU {1e3 * total / n:.3f} ms/frame (median frame "
           f"{1e3 * np.median(per):.3f}), estimator wall {1e3 * acc['wall'] / n:.3f} ms/frame, "
           f"whole-run CPU {1e3 * proc / n:.3f} ms/frame, load {os.getloadavg()[0]:.1f}")

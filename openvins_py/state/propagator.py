@@ -389,6 +389,9 @@ class Propagator:
         Returns ``(state_plus, cov)``: ``state_plus = [q_GtoI (4), p_IinG (3), v_IinG (3),
         w (3)]`` with ``w`` the bias-corrected angular velocity, and the 12x12 covariance of
         ``[dtheta, dp, dv, dw]`` (``dw = -dbg`` plus the gyro white noise of the last step).
+        With IMU intrinsics the readings go through them (``dw = -R_w D_w dbg``, the white noise
+        mapped the same way; the intrinsics' own uncertainty is propagated into ``dtheta, dp,
+        dv`` but not added to ``dw``).
         """
         t0, t1, _ = self._interval(state, timestamp)
         imu = state.imu
