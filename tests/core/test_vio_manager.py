@@ -81,12 +81,15 @@ def test_outputs_have_documented_layout(short_run):
     sd = load_state_std(out / "state_std.txt")
     assert len(st) == len(sg) == len(sd) == summary.frames
     raw = np.loadtxt(out / "state_estimate.txt")
-    assert raw.shape[1] == 1 + 4 + 3 + 3 + 3 + 3 + 1 + 1 + 15 * 1
+    # ... camera blocks, then OpenVINS's IMU intrinsics: imu_model dw(6) da(6) tg(9) 2 x quat(4)
+    assert raw.shape[1] == 1 + 4 + 3 + 3 + 3 + 3 + 1 + 1 + 15 * 1 + 30
     raw_std = np.loadtxt(out / "state_std.txt")
-    assert raw_std.shape[1] == 1 + 15 + 1 + 1 + 14 * 1
+    assert raw_std.shape[1] == 1 + 15 + 1 + 1 + 14 * 1 + 28   # 3 per rotation
     assert np.all(raw_std[:, 1:16] > 0)
-    # Calibration is not estimated here: its std is reported as zero.
+    # Calibration is not estimated here: its std is reported as zero (imu_model 0: kalibr).
     assert np.all(raw_std[:, 16] == 0) and np.all(raw_std[:, 18:] == 0)
+    np.testing.assert_array_equal(raw[:, -30:], np.tile(np.r_[0, 1, 0, 0, 1, 0, 1, 1, 0, 0, 1, 0, 1,
+                                                                  np.zeros(9), 0, 0, 0, 1, 0, 0, 0, 1], (len(raw), 1)))
     timing = load_timing(out / "timing.csv")
     assert timing.names[-1] == "total"
     np.testing.assert_allclose(timing.values[:, -1], timing.values[:, :-1].sum(axis=1), atol=1e-8)
