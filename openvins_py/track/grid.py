@@ -48,7 +48,11 @@ def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_featur
         dedupe_px = 0.5 * min_px_dist
     cells = grid_x * grid_y
     budget = int(math.ceil(num_features / cells))
-    order = np.argsort(-np.asarray(cand_response, dtype=np.float64), kind="stable").astype(np.int64)
+    cand_response = np.asarray(cand_response)
+    if cand_response.dtype != np.int16:
+        cand_response = cand_response.astype(np.float64)
+    # Stable: equal responses keep the detector's order (int16 FAST responses: a radix sort).
+    order = np.argsort(-cand_response, kind="stable").astype(np.int64)
     # The quota of new features depends on how many existing ones survive: first dedupe alone.
     keep, _ = _k.select_spaced_features(existing_uv, cand_uv[:0], order[:0], float(width),
                                         float(height), int(grid_x), int(grid_y), budget, 0,
@@ -78,14 +82,22 @@ def refine_subpixel(img, uv):
     return refined
 
 
+_FAST_DETECTORS = {}
+
+
 def _fast_corners(img, fast_threshold, mask):
-    detector = cv2.FastFeatureDetector_create(int(fast_threshold), True)
+    """FAST corners ``(uv (M,2) float64, response (M,) int16)`` in OpenCV's order. OpenCV finds
+    them; the responses come from a kernel instead of M Python ``KeyPoint`` reads (which
+    cost more than the detection)."""
+    detector = _FAST_DETECTORS.get(int(fast_threshold))
+    if detector is None:
+        detector = _FAST_DETECTORS[int(fast_threshold)] = cv2.FastFeatureDetector_create(int(fast_threshold), True)
     cv_mask = None if mask is None else np.where(mask > 127, 0, 255).astype(np.uint8)
     kps = detector.detect(img, cv_mask)
     if not kps:
-        return np.zeros((0, 2)), np.zeros(0)
-    uv = np.array([kp.pt for kp in kps], dtype=np.float64)
-    resp = np.array([kp.response for kp in kps], dtype=np.float64)
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int16)
+    uv = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float64)
+    resp = _k.fast_responses(np.ascontiguousarray(img), uv)
     return uv, resp
 
 

@@ -1,4 +1,5 @@
-"""Numba kernels of the front-end: spaced feature selection and Hamming k-NN matching.
+"""Numba kernels of the front-end: FAST responses, spaced feature selection and Hamming k-NN
+matching.
 
 All kernels compile lazily on first call (``cache=True``, no signatures).
 """
@@ -124,6 +125,49 @@ def select_spaced_features(existing_uv, cand_uv, cand_order, width, height, grid
             counts[g] += 1
             n_new += 1
     return keep, accept
+
+
+# The 16 pixels of the radius-3 Bresenham circle of FAST, in cyclic order (dx, dy).
+_FAST_CIRCLE = np.array([[0, -3], [1, -3], [2, -2], [3, -1], [3, 0], [3, 1], [2, 2], [1, 3],
+                         [0, 3], [-1, 3], [-2, 2], [-3, 1], [-3, 0], [-3, -1], [-2, -2], [-1, -3]],
+                        dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _fast_score(flat, i, offsets, d):
+    """FAST-9 response of the pixel at flat index ``i``: the largest ``t`` at which 9
+    contiguous circle pixels all differ from the centre by more than ``t`` with one sign
+    (``d``: scratch of 25 int32)."""
+    v = np.int32(flat[i])
+    for k in range(16):
+        d[k] = v - np.int32(flat[i + offsets[k]])
+    for k in range(16, 25):
+        d[k] = d[k - 16]
+    best = np.int32(0)
+    for k in range(16):
+        lo = d[k]   # min over the arc k..k+8 (circle darker by lo) ...
+        hi = d[k]   # ... and max (circle brighter by -hi)
+        for m in range(1, 9):
+            e = d[k + m]
+            lo = min(lo, e)
+            hi = max(hi, e)
+        best = max(best, lo, -hi)
+    return best - 1   # strict inequality: every arc pixel beyond t = best - 1
+
+
+@numba.njit(cache=True)
+def fast_responses(img, uv):
+    """FAST-9 responses (int16, the values of OpenCV's ``KeyPoint.response``) of the corners
+    ``uv`` (M,2) [x, y] (integer pixels at least 3 px from the border) of the C-contiguous
+    uint8 ``img``."""
+    w = img.shape[1]
+    flat = img.ravel()
+    offsets = (_FAST_CIRCLE[:, 1] * w + _FAST_CIRCLE[:, 0]).astype(np.int64)
+    d = np.empty(25, dtype=np.int32)
+    out = np.empty(uv.shape[0], dtype=np.int16)
+    for j in range(uv.shape[0]):
+        out[j] = _fast_score(flat, int(uv[j, 1]) * w + int(uv[j, 0]), offsets, d)
+    return out
 
 
 @numba.njit(cache=True)

@@ -1,5 +1,6 @@
 """Grid FAST extraction and the spaced-selection kernel against brute-force references."""
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -7,6 +8,8 @@ import pytest
 
 from openvins_py.track import kernels as K
 from openvins_py.track.grid import detect_grid_features, refine_subpixel, select_spaced
+
+EUROC_CAM0 = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "euroc_micro" / "mav0" / "cam0"
 
 
 def _reference_select(existing, cand, order, w, h, gx, gy, budget, max_new, min_dist, dedupe):
@@ -160,3 +163,41 @@ def test_detect_rejects_bad_image():
         detect_grid_features(np.zeros((10, 10)), 10, 2, 2, 20, 5)
     with pytest.raises(ValueError, match="mask shape"):
         detect_grid_features(np.zeros((10, 10), np.uint8), 10, 2, 2, 20, 5, mask=np.zeros((5, 5), np.uint8))
+
+
+def _fast_test_images():
+    rng = np.random.default_rng(7)
+    noise = rng.integers(0, 256, (90, 120)).astype(np.uint8)
+    smooth = cv2.GaussianBlur(noise, (7, 7), 2.0)
+    smooth = cv2.normalize(smooth, None, 0, 255, cv2.NORM_MINMAX)
+    imgs = [noise, smooth, _corner_image()[0], np.full((40, 40), 128, np.uint8)]
+    if (EUROC_CAM0 / "data.csv").is_file():
+        names = [ln.split(",")[1].strip() for ln in (EUROC_CAM0 / "data.csv").read_text().splitlines()
+                 if ln and not ln.startswith("#")]
+        imgs.append(cv2.equalizeHist(cv2.imread(str(EUROC_CAM0 / "data" / names[0]), cv2.IMREAD_GRAYSCALE)))
+    return imgs
+
+
+@pytest.mark.parametrize("threshold", [1, 10, 20, 60])
+def test_fast_responses_equal_opencv_keypoint_responses(threshold):
+    # OpenCV's KeyPoint.response is the reference; the kernel must give the same integers.
+    for img in _fast_test_images():
+        kps = cv2.FastFeatureDetector_create(threshold, True).detect(img)
+        uv = np.array([kp.pt for kp in kps], dtype=np.float64).reshape(-1, 2)
+        ref = np.array([kp.response for kp in kps])
+        got = K.fast_responses(img, uv)
+        assert got.dtype == np.int16
+        np.testing.assert_array_equal(got.astype(np.float64), ref)
+
+
+def test_fast_corners_order_and_values_match_opencv():
+    from openvins_py.track.grid import _fast_corners
+    for img in _fast_test_images():
+        mask = np.zeros_like(img)
+        mask[:, : img.shape[1] // 3] = 255
+        for m in (None, mask):
+            kps = cv2.FastFeatureDetector_create(20, True).detect(
+                img, None if m is None else np.where(m > 127, 0, 255).astype(np.uint8))
+            uv, resp = _fast_corners(img, 20, m)
+            np.testing.assert_array_equal(uv, np.array([kp.pt for kp in kps], np.float64).reshape(-1, 2))
+            np.testing.assert_array_equal(resp, [kp.response for kp in kps])
