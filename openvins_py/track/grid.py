@@ -102,12 +102,14 @@ def _fast_corners(img, fast_threshold, mask):
 
 
 def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_px_dist,
-                         existing_uv=None, mask=None, subpixel=True, dedupe_px=None, border=0):
+                         existing_uv=None, mask=None, subpixel=True, dedupe_px=None, border=0,
+                         min_missing=0):
     """Top up ``existing_uv`` to ``num_features`` spread-out FAST corners on ``img`` (uint8).
 
     Returns ``(new_uv (M,2) float64, keep_existing (N,) bool)``: existing features off the
     image, on the mask or converged onto an older one are flagged False; FAST runs only when
-    new features are needed. Corners closer than ``border`` px to the image edge are ignored.
+    new features are needed: at least ``min(min_missing, num_features // 2)`` of them, or one.
+    Corners closer than ``border`` px to the image edge are ignored.
     """
     if img.ndim != 2 or img.dtype != np.uint8:
         raise ValueError(f"detect_grid_features: need a 2-D uint8 image, got {img.dtype} {img.shape}")
@@ -121,7 +123,8 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
     ex[on_mask] = -1.0
     keep, _ = select_spaced(ex, np.zeros((0, 2)), np.zeros(0), w, h, num_features, grid_x,
                             grid_y, min_px_dist, dedupe_px)
-    if keep.sum() >= num_features:
+    missing = int(num_features) - int(keep.sum())
+    if missing < max(min(int(min_missing), int(num_features) // 2), 1):
         return np.zeros((0, 2)), keep
     cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
     if border > 0 and cand_uv.shape[0]:

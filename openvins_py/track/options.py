@@ -12,6 +12,7 @@ class TrackerOptions:
     grid_x: int = 5                 # grid_x
     grid_y: int = 5                 # grid_y
     min_px_dist: int = 10           # min_px_dist
+    detect_min_missing: int = 0     # detect_min_missing (KLT top-up; OpenVINS hard-codes 20)
     knn_ratio: float = 0.70         # knn_ratio
     track_frequency: float = 20.0   # track_frequency [Hz]
     downsample_cameras: bool = False  # downsample_cameras

@@ -82,6 +82,8 @@ class TrackBase:
         if o.min_px_dist < 0 or o.fast_threshold < 1:
             raise ValueError(f"TrackerOptions: min_px_dist >= 0 and fast_threshold >= 1 required, "
                              f"got {o.min_px_dist!r}, {o.fast_threshold!r}")
+        if int(o.detect_min_missing) < 0:
+            raise ValueError(f"TrackerOptions.detect_min_missing must be >= 0, got {o.detect_min_missing!r}")
         if not (0.0 < o.knn_ratio <= 1.0):
             raise ValueError(f"TrackerOptions.knn_ratio must be in (0, 1], got {o.knn_ratio!r}")
         if o.use_aruco and int(o.num_aruco) < 1:

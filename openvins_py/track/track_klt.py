@@ -70,7 +70,8 @@ class TrackKLT(TrackBase):
         """Drop converged/masked tracks, add new FAST corners: ``(ids, uv, uvn, n_new)``."""
         o = self.options
         new_uv, keep = detect_grid_features(img, o.num_pts, o.grid_x, o.grid_y, o.fast_threshold,
-                                            o.min_px_dist, uv, self._mask(cam_id))
+                                            o.min_px_dist, uv, self._mask(cam_id),
+                                            min_missing=o.detect_min_missing)
         new_uvn, valid = self._undistort(cam_id, new_uv)
         new_uv, new_uvn = new_uv[valid], new_uvn[valid]
         if keep.sum() > o.num_pts:

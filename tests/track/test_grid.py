@@ -201,3 +201,20 @@ def test_fast_corners_order_and_values_match_opencv():
             uv, resp = _fast_corners(img, 20, m)
             np.testing.assert_array_equal(uv, np.array([kp.pt for kp in kps], np.float64).reshape(-1, 2))
             np.testing.assert_array_equal(resp, [kp.response for kp in kps])
+
+
+def test_detect_min_missing_skips_small_top_ups():
+    img, _ = _corner_image()
+    uv, _ = detect_grid_features(img, 40, 4, 3, 20, 10)
+    assert uv.shape[0] == 40
+    few = uv[:35]     # 5 missing
+    new, keep = detect_grid_features(img, 40, 4, 3, 20, 10, existing_uv=few, min_missing=6)
+    assert new.shape[0] == 0 and keep.all()
+    new, keep = detect_grid_features(img, 40, 4, 3, 20, 10, existing_uv=few, min_missing=5)
+    assert new.shape[0] > 0 and keep.all()
+    # capped at half of num_features: 5 missing of 10 is enough whatever min_missing says
+    new, _ = detect_grid_features(img, 10, 4, 3, 20, 10, existing_uv=uv[:5], min_missing=20)
+    assert new.shape[0] > 0
+    # 0 (and 1): top up whenever one feature is missing, as before the option
+    new, _ = detect_grid_features(img, 40, 4, 3, 20, 10, existing_uv=uv[:39], min_missing=0)
+    assert new.shape[0] == 1

@@ -252,6 +252,9 @@ KEYS = (
     _k("grid_x", "tracker.grid_x", "int", ge(1), "tracker", "extraction grid columns"),
     _k("grid_y", "tracker.grid_y", "int", ge(1), "tracker", "extraction grid rows"),
     _k("min_px_dist", "tracker.min_px_dist", "int", _NONNEG, "tracker", "min distance between features [px]"),
+    _k("detect_min_missing", "tracker.detect_min_missing", "int", _NONNEG, "tracker",
+       "KLT: new FAST corners only when at least min(this, num_pts/2) features are missing (0: whenever "
+       "one is; OpenVINS: 20)"),
     _k("knn_ratio", "tracker.knn_ratio", "float", gt(0, 1.0), "tracker", "descriptor ratio test threshold"),
     _k("track_frequency", "tracker.track_frequency", "float", _POS, "tracker", "max tracking rate [Hz]"),
     _k("downsample_cameras", "tracker.downsample_cameras", "bool", None, "tracker", "halve the images"),
