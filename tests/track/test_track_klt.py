@@ -60,6 +60,32 @@ def test_klt_follows_known_subpixel_shift(method):
     assert len(feat.timestamps[0]) == len(shifts)
 
 
+def _top_ups_sliding(min_missing):
+    """Frames with new ids while a texture slides 3 px per frame out of the image."""
+    big = _texture(h=240, w=620, seed=3)
+    opts = TrackerOptions(num_pts=60, grid_x=4, grid_y=3, fast_threshold=10, min_px_dist=10,
+                          detect_min_missing=min_missing)
+    tr = TrackKLT({0: _pinhole()}, opts)
+    seen, top_ups = set(), 0
+    for k in range(60):
+        img = np.ascontiguousarray(big[:, 3 * k:3 * k + 320]).clip(0, 255).astype(np.uint8)
+        tr.feed_monocular(0.05 * k, img, 0)
+        ids = tr.get_last_obs()[0][0]
+        if k and set(ids.tolist()) - seen:
+            top_ups += 1
+        elif k:
+            # no detection: fewer than min(min_missing, 30) were missing (at least 1 with 0)
+            assert ids.size > 60 - max(min(min_missing, 30), 1)
+        seen |= set(ids.tolist())
+    return top_ups
+
+
+def test_klt_detect_min_missing():
+    every, rare = _top_ups_sliding(0), _top_ups_sliding(20)
+    assert every >= 15
+    assert 1 <= rare <= every / 3
+
+
 def test_klt_mono_rejects_bad_input():
     tr = TrackKLT({0: _pinhole()}, TrackerOptions(num_pts=50))
     img = _shift(_texture(), 0, 0)
