@@ -48,7 +48,11 @@ def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_featur
         dedupe_px = 0.5 * min_px_dist
     cells = grid_x * grid_y
     budget = int(math.ceil(num_features / cells))
-    order = np.argsort(-np.asarray(cand_response, dtype=np.float64), kind="stable").astype(np.int64)
+    cand_response = np.asarray(cand_response)
+    if cand_response.dtype != np.int16:
+        cand_response = cand_response.astype(np.float64)
+    # Stable: equal responses keep the detector's order (int16 FAST responses: a radix sort).
+    order = np.argsort(-cand_response, kind="stable").astype(np.int64)
     # The quota of new features depends on how many existing ones survive: first dedupe alone.
     keep, _ = _k.select_spaced_features(existing_uv, cand_uv[:0], order[:0], float(width),
                                         float(height), int(grid_x), int(grid_y), budget, 0,
@@ -78,24 +82,34 @@ def refine_subpixel(img, uv):
     return refined
 
 
+_FAST_DETECTORS = {}
+
+
 def _fast_corners(img, fast_threshold, mask):
-    detector = cv2.FastFeatureDetector_create(int(fast_threshold), True)
+    """FAST corners ``(uv (M,2) float64, response (M,) int16)`` in OpenCV's order. OpenCV finds
+    them; the responses come from a kernel instead of M Python ``KeyPoint`` reads (which
+    cost more than the detection)."""
+    detector = _FAST_DETECTORS.get(int(fast_threshold))
+    if detector is None:
+        detector = _FAST_DETECTORS[int(fast_threshold)] = cv2.FastFeatureDetector_create(int(fast_threshold), True)
     cv_mask = None if mask is None else np.where(mask > 127, 0, 255).astype(np.uint8)
     kps = detector.detect(img, cv_mask)
     if not kps:
-        return np.zeros((0, 2)), np.zeros(0)
-    uv = np.array([kp.pt for kp in kps], dtype=np.float64)
-    resp = np.array([kp.response for kp in kps], dtype=np.float64)
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int16)
+    uv = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float64)
+    resp = _k.fast_responses(np.ascontiguousarray(img), uv)
     return uv, resp
 
 
 def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_px_dist,
-                         existing_uv=None, mask=None, subpixel=True, dedupe_px=None, border=0):
+                         existing_uv=None, mask=None, subpixel=True, dedupe_px=None, border=0,
+                         min_missing=0):
     """Top up ``existing_uv`` to ``num_features`` spread-out FAST corners on ``img`` (uint8).
 
     Returns ``(new_uv (M,2) float64, keep_existing (N,) bool)``: existing features off the
     image, on the mask or converged onto an older one are flagged False; FAST runs only when
-    new features are needed. Corners closer than ``border`` px to the image edge are ignored.
+    new features are needed: at least ``min(min_missing, num_features // 2)`` of them, or one.
+    Corners closer than ``border`` px to the image edge are ignored.
     """
     if img.ndim != 2 or img.dtype != np.uint8:
         raise ValueError(f"detect_grid_features: need a 2-D uint8 image, got {img.dtype} {img.shape}")
@@ -109,7 +123,8 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
     ex[on_mask] = -1.0
     keep, _ = select_spaced(ex, np.zeros((0, 2)), np.zeros(0), w, h, num_features, grid_x,
                             grid_y, min_px_dist, dedupe_px)
-    if keep.sum() >= num_features:
+    missing = int(num_features) - int(keep.sum())
+    if missing < max(min(int(min_missing), int(num_features) // 2), 1):
         return np.zeros((0, 2)), keep
     cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
     if border > 0 and cand_uv.shape[0]:
