@@ -20,11 +20,13 @@ __all__ = ["TrackKLT"]
 
 class TrackKLT(TrackBase):
     """Pyramidal-LK tracker. ``win_size`` is the LK window, ``pyr_levels`` the pyramid levels
-    above the base image (3 -> 4 levels), ``stereo_fb_px`` the forward-backward gate of
-    left-right matches; other parameters as :class:`TrackBase`."""
+    above the base image (5 -> 6 levels, OpenVINS's ``pyr_levels``; the top level at 1/32
+    keeps fast frame-to-frame motions in the LK basin; 3 levels lose ~20 % of the tracks of a
+    60 px motion, and tracks left behind pass the epipolar RANSAC: docs/renderer.md), ``stereo_fb_px``
+    the forward-backward gate of left-right matches; other parameters as :class:`TrackBase`."""
 
     def __init__(self, cameras, options=None, database=None, ransac_px=1.0, win_size=15,
-                 pyr_levels=3, stereo_fb_px=1.0):
+                 pyr_levels=5, stereo_fb_px=1.0):
         super().__init__(cameras, options, database, ransac_px)
         # Forward-backward gate of stereo matches [px]; 0 or None disables it (saves one LK call).
         self.stereo_fb_px = float(stereo_fb_px) if stereo_fb_px else 0.0

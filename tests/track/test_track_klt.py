@@ -60,6 +60,40 @@ def test_klt_follows_known_subpixel_shift(method):
     assert len(feat.timestamps[0]) == len(shifts)
 
 
+def _multiscale_texture(h, w, seed=0):
+    """Value noise with 64, 24, 8 and 3 px cells: texture at every pyramid level."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((h, w), np.float32)
+    for cell, amp in ((64, 1.0), (24, 0.6), (8, 0.4), (3, 0.25)):
+        grid = rng.random((h // cell + 2, w // cell + 2)).astype(np.float32)
+        img += amp * cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def test_klt_default_pyramid_follows_60px_frame_motion():
+    """A 60 px image motion between two frames (fast rotation at 10 Hz: 0.13 rad on a 458 px
+    focal) stays in the LK basin of the default pyramid (OpenVINS: 5 levels above the image):
+    ~99 % of the tracks follow it to 0.5 px; with 3 levels ~20 % are lost or left behind (a
+    track left behind passes the epipolar RANSAC of a mostly translational motion)."""
+    H, W, shift, pad = 480, 752, 60, 100
+    cam = make_camera("radtan", [458.0, 458.0, W / 2, H / 2], [0, 0, 0, 0], [W, H])
+    followed = trackable = 0
+    for seed in range(3):
+        big = _multiscale_texture(H + 2 * pad, W + 2 * pad, seed)
+        tr = TrackKLT({0: cam}, TrackerOptions())
+        assert tr.pyr_levels == 5
+        tr.feed(0.0, {0: big[pad:pad + H, pad:pad + W].copy()}, stereo=False)
+        ids0, uv0, _ = (np.array(a) for a in tr.last_observations()[0])
+        tr.feed(0.1, {0: big[pad:pad + H, pad - shift:pad - shift + W].copy()}, stereo=False)
+        ids1, uv1, _ = (np.array(a) for a in tr.last_observations()[0])
+        _, i0, i1 = np.intersect1d(ids0, ids1, return_indices=True)
+        err = np.linalg.norm(uv1[i1] - uv0[i0] - [shift, 0.0], axis=1)
+        followed += np.count_nonzero(err < 0.5)
+        trackable += np.count_nonzero(uv0[:, 0] + shift < W - 8)
+    assert trackable >= 300
+    assert followed >= 0.93 * trackable
+
+
 def test_klt_mono_rejects_bad_input():
     tr = TrackKLT({0: _pinhole()}, TrackerOptions(num_pts=50))
     img = _shift(_texture(), 0, 0)
