@@ -22,7 +22,11 @@ EuRoC cameras (``configs/euroc_mav``, 752x480 radtan) and ``tumvi_handheld_walk_
    tracks, stereo match rate (fraction of cam0 features with a cam1 match), median pixel error
    of tracks 10 frames after their first observation against the true projection of the surface
    point seen at that first observation (ray cast in the scene: the renderer's depth; KLT
-   criterion < 0.5 px), and ms per frame of rendering, tracking and filter.
+   criterion < 0.5 px), and ms per frame of rendering, tracking and filter;
+5. with ``--decompose``: the image run once more on the front-end's own tracks with their pixels
+   replaced by the true projections plus ``up_msckf_sigma_px`` white noise (``TruePixels``):
+   its ATE against the image run's is the share of the front-end's pixel error, against the
+   simulation's the share of the track structure (counts, lengths, depths).
 
 Results: ``DIR/results.json`` and a markdown table ``DIR/results.md`` (printed).
 """
@@ -42,6 +46,7 @@ sys.path.insert(0, str(REPO))
 from openvins_py.cli.render_sequence import main as render_main  # noqa: E402
 from openvins_py.core.config import load_config  # noqa: E402
 from openvins_py.datasets.euroc import EurocDataset  # noqa: E402
+from openvins_py.core import vio_manager  # noqa: E402
 from openvins_py.runs import dataset_run  # noqa: E402
 from openvins_py.runs.simulation_run import build_simulation, run_estimator_on_simulation  # noqa: E402
 from openvins_py.sim.render import RENDER_INFO, Renderer  # noqa: E402
@@ -102,7 +107,8 @@ def overrides(case):
 
 
 class Recorder:
-    """Records the tracker's epipolar RANSAC calls and published observations."""
+    """Records the tracker's epipolar RANSAC calls and published observations (the manager
+    builds its tracker with ``vio_manager.make_tracker``: patched while the run lasts)."""
 
     def __init__(self):
         self.ransac = {"temporal": [0, 0], "stereo": [0, 0]}   # [points in, points rejected]
@@ -114,17 +120,14 @@ class Recorder:
         from openvins_py.track import make_tracker
         tr = make_tracker(cameras, options, **kw)
         orig_ransac = tr._ransac_inliers
-        orig_obs = tr.get_last_obs
-        orig_mono, orig_stereo = tr.feed_monocular, tr.feed_stereo
+        orig_feed = tr.feed
         rec = self
 
-        def mono(t, img, cam_id):
-            rec._t = t
-            return orig_mono(t, img, cam_id)
-
-        def stereo(t, *a, **k):
-            rec._t = t
-            return orig_stereo(t, *a, **k)
+        def feed(t, images, masks=None, stereo=True):
+            out = orig_feed(t, images, masks, stereo=stereo)
+            rec.frames.append({c: (np.array(o[0]), np.array(o[1])) for c, o in tr.last_observations().items()})
+            rec.times.append(float(t))
+            return out
 
         def ransac(uvn0, uvn1, cam_id0, cam_id1, scale=1.0):
             inl = orig_ransac(uvn0, uvn1, cam_id0, cam_id1, scale)
@@ -132,18 +135,45 @@ class Recorder:
             rec.ransac[key][0] += int(inl.shape[0])
             rec.ransac[key][1] += int(inl.shape[0] - np.count_nonzero(inl))
             return inl
-
-        def last_obs():
-            obs = orig_obs()
-            rec.frames.append(obs)
-            rec.times.append(rec._t)
-            return obs
         tr._ransac_inliers = ransac
-        tr.get_last_obs = last_obs
-        tr.feed_monocular = mono
-        tr.feed_stereo = stereo
+        tr.feed = feed
         self.tracker = tr
         return tr
+
+
+class TruePixels:
+    """Decomposition of the image run's error: the front-end's tracks (ids, lifetimes, which
+    camera) with their pixels replaced by the true projection of the surface point seen at each
+    track's first observation (the renderer's depth) plus white Gaussian noise of ``sigma`` px,
+    the feature-level simulation's noise model. Same data association, perfect pixels: the gap
+    to the image run is the front-end's pixel error, the gap to the simulation the track
+    structure (counts, lengths, depths)."""
+
+    def __init__(self, renderer, calib_dt, sigma, seed):
+        self.renderer = renderer
+        self.calib_dt = float(calib_dt)
+        self.sigma = float(sigma)
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x54525545]))
+        self.points = {}
+
+    def rewrite(self, vio, t, obs):
+        t_imu = t + self.calib_dt
+        out = {}
+        for c in sorted(obs):
+            ids, uv, _ = obs[c]
+            ids = np.asarray(ids, np.int64)
+            uv = np.asarray(uv, np.float64)
+            new = [j for j, i in enumerate(ids.tolist()) if i not in self.points]
+            if new:
+                for j, p in zip(new, self.renderer.surface_points(c, t_imu, uv[new])):
+                    self.points[int(ids[j])] = p
+            P = np.array([self.points[i] for i in ids.tolist()]).reshape(-1, 3)
+            uvt = self.renderer.project(c, t_imu, P) + self.sigma * self.rng.standard_normal((ids.size, 2))
+            ok = np.isfinite(uvt).all(axis=1)
+            uvn = np.asarray(vio.tracker.cameras[c].undistort(np.ascontiguousarray(uvt[ok])), np.float64)
+            good = np.isfinite(uvn).all(axis=1)
+            out[c] = (ids[ok][good], np.ascontiguousarray(uvt[ok][good]), np.ascontiguousarray(uvn[good]))
+        return out
 
 
 def save_tracks(path, rec, times_imu):
@@ -203,7 +233,27 @@ def frontend_stats(rec, frame_times_imu, renderer, stereo):
     }
 
 
-def run_case(case, out, duration, seed):
+def run_true_pixels(cfg, ov, folder, renderer, seed, out_dir):
+    """The image run again with :class:`TruePixels` (sigma = ``up_msckf_sigma_px``)."""
+    opts = load_config(cfg, overrides=ov)
+    ds = dataset_run.open_euroc(folder, opts)
+    opts = dataset_run.prepare_options(opts)
+    tp = TruePixels(renderer, opts.calib_camimu_dt, opts.msckf.sigma_pix, seed)
+
+    class TruePixelVio(vio_manager.VioManager):
+        def _feed_observations(self, t, obs, t0):
+            return super()._feed_observations(t, tp.rewrite(self, t, obs), t0)
+    orig = dataset_run.VioManager
+    dataset_run.VioManager = TruePixelVio
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return dataset_run.run_euroc(opts, ds, out_dir, init="groundtruth")
+    finally:
+        dataset_run.VioManager = orig
+
+
+def run_case(case, out, duration, seed, decompose=False):
     meta = ensure_render(out, case, duration, seed)
     folder = render_dir(out, case)
     cfg = config_path(case["config"])
@@ -215,14 +265,14 @@ def run_case(case, out, duration, seed):
         ds = dataset_run.open_euroc(folder, opts)
         opts = dataset_run.prepare_options(opts)
         rec = Recorder()
-        orig = dataset_run.make_tracker
-        dataset_run.make_tracker = rec.make_tracker
+        orig = vio_manager.make_tracker
+        vio_manager.make_tracker = rec.make_tracker
         try:
             t0 = time.perf_counter()
             img = dataset_run.run_euroc(opts, ds, out / f"run_{case['name']}", init="groundtruth")
             wall_img = time.perf_counter() - t0
         finally:
-            dataset_run.make_tracker = orig
+            vio_manager.make_tracker = orig
         # --- feature-level reference, same trajectory, seed, duration, noise
         sim_ov = dict(ov)
         est_opts, sim = build_simulation(cfg, REPO / "data" / "trajectories" / f"{case['traj']}.txt",
@@ -235,6 +285,9 @@ def run_case(case, out, duration, seed):
     save_tracks(out / f"tracks_{case['name']}.npz", rec, tracked_t)
     renderer = Renderer(sim)   # same scene (deterministic from sim_render_seed and the trajectory)
     fe = frontend_stats(rec, tracked_t, renderer, case["stereo"])
+    true_px = None
+    if decompose:
+        true_px = run_true_pixels(cfg, ov, folder, renderer, seed, out / f"truepx_{case['name']}")
     comps = img.extra.get("ms_components", {})
     track_ms = comps.get("tracking", float("nan"))
     ncam = 2 if case["stereo"] else 1
@@ -250,6 +303,10 @@ def run_case(case, out, duration, seed):
         "sim_filter_ms_per_frame": ref.ms_per_frame, "wall_image_run_s": wall_img, "wall_sim_run_s": wall_sim,
         **fe,
     }
+    if true_px is not None:
+        res.update(truepx_ate_pos=true_px.ate_pos, truepx_ate_ori=true_px.ate_ori,
+                   truepx_nees_pos=true_px.nees_pos, truepx_nees_ori=true_px.nees_ori,
+                   truepx_error=true_px.error)
     res["ate_ok"] = bool(res["ate_pos_ratio"] <= ATE_RATIO_LIMIT and res["ate_ori_ratio"] <= ATE_RATIO_LIMIT)
     res["nees_ok"] = bool(NEES_RANGE[0] <= img.nees_pos <= NEES_RANGE[1]
                           and NEES_RANGE[0] <= img.nees_ori <= NEES_RANGE[1])
@@ -259,16 +316,19 @@ def run_case(case, out, duration, seed):
 
 def table(results):
     head = ("| case | ATE pos img / sim [m] (ratio) | ATE ori img / sim [deg] (ratio) | NEES pos / ori | "
-            "track len (per obs) | RANSAC rej | stereo rate | pix err @10 med / p90 | render / track / filter ms |")
-    lines = [head, "|" + "---|" * 9]
+            "true-pixel ATE pos / ori | track len (per obs) | RANSAC rej | stereo rate | pix err @10 med / p90 | "
+            "render / track / filter ms |")
+    lines = [head, "|" + "---|" * 10]
     for r in results:
         if "skipped" in r:
-            lines.append(f"| {r['case']} | not run: {r['skipped']} |" + " |" * 7)
+            lines.append(f"| {r['case']} | not run: {r['skipped']} |" + " |" * 8)
             continue
         lines.append(
             f"| {r['case']} | {r['ate_pos']:.3f} / {r['sim_ate_pos']:.3f} ({r['ate_pos_ratio']:.2f}) | "
             f"{r['ate_ori']:.2f} / {r['sim_ate_ori']:.2f} ({r['ate_ori_ratio']:.2f}) | "
-            f"{r['nees_pos']:.2f} / {r['nees_ori']:.2f} | {r['median_track_length']:.0f} "
+            f"{r['nees_pos']:.2f} / {r['nees_ori']:.2f} | "
+            f"{r.get('truepx_ate_pos', float('nan')):.3f} / {r.get('truepx_ate_ori', float('nan')):.2f} | "
+            f"{r['median_track_length']:.0f} "
             f"({r.get('median_track_length_per_obs', float('nan')):.0f}) | "
             f"{r['ransac_temporal_rejected']:.3f} | {r['stereo_match_rate']:.2f} | "
             f"{r['median_pix_err_10']:.2f} / {r['p90_pix_err_10']:.2f} | "
@@ -286,6 +346,9 @@ def main(argv=None):
                     "processes with different --cases and --out share them")
     ap.add_argument("--collect", nargs="+", metavar="DIR",
                     help="only merge the results.json of these --out folders into --out")
+    ap.add_argument("--decompose", action="store_true",
+                    help="also run the image pipeline's tracks with true pixels + white noise "
+                         "(TruePixels): separates pixel error from track structure")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
     global RENDERS
@@ -312,7 +375,7 @@ def main(argv=None):
         cases = []
     for case in cases:
         print(f"acceptance_render: {case['name']} ...", flush=True)
-        r = run_case(case, out, args.duration, args.seed)
+        r = run_case(case, out, args.duration, args.seed, args.decompose)
         r["duration_s"] = args.duration
         r["seed"] = args.seed
         results[case["name"]] = r

@@ -86,13 +86,16 @@ def _body(argv):
         bar["p"].update(k - bar["done"])
         bar["done"] = k
 
-    meta = write_asl(renderer, out, info={"config": str(config.resolve()), "command": sys.argv},
+    meta = write_asl(renderer, out, info={"config": str(config.resolve()),
+                     # the arguments this rendering was made with (also when called in process)
+                     "command": [sys.argv[0]] + list(sys.argv[1:] if argv is None else argv)},
                      progress=progress)
     if "p" in bar:
         bar["p"].close()
     print(f"{meta['frames']} frames x {meta['cameras']} camera(s), {meta['imu_readings']} IMU readings "
           f"-> {out / 'mav0'} | render {meta['ms_per_image_render']:.1f} + noise "
-          f"{meta['ms_per_image_noise']:.1f} + png {meta['ms_per_image_png']:.1f} ms/image")
+          f"{meta['ms_per_image_noise']:.1f} + png {meta['ms_per_image_png']:.1f} ms/image "
+          f"(CPU {meta['cpu_ms_per_image']:.1f} ms/image)")
     return 0
 
 

@@ -598,6 +598,8 @@ def write_asl(renderer, out, info=None, progress=None):
         cam_dirs.append(d)
     csv_fh = [open(d / "data.csv", "w", newline="") for d in cam_dirs]
     write_s = 0.0
+    cpu0 = time.process_time()   # CPU of every thread: the cost on a loaded machine
+    images0 = renderer.timing["images"]
     try:
         for fh in csv_fh:
             fh.write("#timestamp [ns],filename\n")
@@ -618,6 +620,7 @@ def write_asl(renderer, out, info=None, progress=None):
     finally:
         for fh in csv_fh:
             fh.close()
+    cpu_s = time.process_time() - cpu0
     scene = renderer.scene
     with open(out / "aruco_tags.csv", "w", newline="") as fh:
         wr = csv.writer(fh)
@@ -642,6 +645,8 @@ def write_asl(renderer, out, info=None, progress=None):
         "ms_per_image_render": 1e3 * tm["render_s"] / max(1, tm["images"]),
         "ms_per_image_noise": 1e3 * tm["finish_s"] / max(1, tm["images"]),
         "ms_per_image_png": 1e3 * write_s / max(1, tm["images"]),
+        # process CPU time (all threads) per image, rendering + noise + PNG
+        "cpu_ms_per_image": 1e3 * cpu_s / max(1, tm["images"] - images0),
     }
     if info:
         meta.update(info)
