@@ -6,13 +6,16 @@
 Case ``slam`` (default, the issue's): the workspace ``rpng_sim`` config, mono (cam0), calibration
 off, ``max_slam 50`` (``ANCHORED_MSCKF_INVERSE_DEPTH``), ``max_msckf_in_update 40``, ZUPT as the
 config sets it (``zupt_chi2_multipler 1``, ``zupt_max_velocity 0.1``, ``zupt_noise_multiplier
-1``, ``zupt_max_disparity 0``); ``msckf``: the same with ``max_slam 0``. Started from the true
-state. Variants:
+1``, ``zupt_max_disparity 0``); ``msckf``: the same with ``max_slam 0``; ``config``: the
+shipped config's own ``feat_rep_slam GLOBAL_3D`` and ``max_msckf_in_update 10`` (calibration
+still off). Started from the true state. Variants:
 
 - ``ekf``: ``zupt_mode ekf``: plain EKF update of the whole state;
 - ``hold_position``: ``zupt_mode hold_position`` (the default): as ``ekf`` but the IMU
   position held (a Schmidt consider state while at rest);
 - ``hold``: ``zupt_mode hold``: the pose held as Schmidt consider states while at rest;
+- ``ekf_deferred``: ``zupt_mode ekf_deferred``: the ``ekf`` update with the IMU position's
+  correction kept aside while at rest and added when motion resumes;
 - ``seed``: OpenVINS's ZUPT (synthetic measurement only, no velocity constraint, no velocity
   chi2 test, no onset test, mean not propagated, plain EKF update);
 - ``off``: no ZUPT.
@@ -22,7 +25,10 @@ per true stationary stretch (true speed < ``--still-speed`` for over 1 s) how fa
 position moves: ``held`` = largest move after the first ZUPT frame of the stretch (the drift
 while the ZUPT holds it), ``max`` = largest move from the stretch's first frame (includes the
 one-off correction when the stop is first seen). Detection against the truth per frame.
-Pass (issue 17 item 4), printed for every ZUPT variant run: mean ATE over the seeds <= 1.0 x
+Where the ATE comes from: the aligned position RMSE over the moving and over the stationary
+frames, and the ATE the run would have with every stationary frame's position exact and the
+moving frames as they are (what a perfect hold of the truth at rest alone would give).
+PASS/FAIL (issue 17 item 4), printed per seed and for the mean of every ZUPT variant: ATE <= 1.0 x
 OpenVINS's 0.032 m and every stretch's ``held`` < 1 cm; the exit status follows the default
 mode (``hold_position``) when it was run. OpenVINS C++ moved 2.8-4.4 cm per stretch with ZUPT on.
 """
@@ -37,6 +43,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 DATA = REPO.parent / "shared" / "data"
+from openvins_py.update.options import ZUPT_MODES  # noqa: E402  (after the path insert)
 CASES = {
     "slam": {"max_cameras": 1, "use_stereo": False, "calib_cam_extrinsics": False,
              "calib_cam_intrinsics": False, "calib_cam_timeoffset": False,
@@ -44,9 +51,12 @@ CASES = {
              "feat_rep_slam": "ANCHORED_MSCKF_INVERSE_DEPTH", "max_msckf_in_update": 40},
 }
 CASES["msckf"] = dict(CASES["slam"], max_slam=0)
+# the shipped rpng_sim config's own SLAM/MSCKF values (calibration still off)
+CASES["config"] = dict(CASES["slam"], feat_rep_slam="GLOBAL_3D", max_msckf_in_update=10)
 OPENVINS_ATE = 0.032  # m, udel_gore_zupt mono 50 SLAM ZUPT on, seeds 1-2 (issue 17)
 DRIFT_MAX = 0.01  # m per stretch after the first ZUPT frame
 DEFAULT_VARIANT = "hold_position"  # ZuptOptions.zupt_mode default
+ZUPT_VARIANTS = ZUPT_MODES
 
 
 def true_stretches(sim, still_speed, min_len=1.0):
@@ -72,7 +82,7 @@ def configure_variant(opts, vio_factory, variant):
     """Options and a VioManager for ``variant``."""
     opts = copy.deepcopy(opts)
     opts.zupt.try_zupt = variant != "off"
-    if variant in ("ekf", "hold_position", "hold"):
+    if variant in ZUPT_VARIANTS:
         opts.zupt.zupt_mode = variant
     vio = vio_factory(opts)
     if variant == "seed":
@@ -132,6 +142,22 @@ def stretch_drift(run, t0, t1):
             held, float(err[0]), float(err[-1]))
 
 
+def error_split(run, t_imu, speed, still_speed):
+    """Position RMSE after SE(3) alignment (all frames) ``(all, moving frames, stationary
+    frames, oracle)``: where the ATE comes from. ``oracle``: the ATE (re-aligned) with every
+    stationary frame's position replaced by the truth and the moving frames as they are."""
+    from openvins_py.eval.alignment import umeyama
+
+    def aligned_err(p):
+        R, t, _ = umeyama(p, run["p_true"], with_scale=False)
+        return np.linalg.norm(p @ R.T + t - run["p_true"], axis=1)
+    still = np.interp(run["t"], t_imu, speed) < still_speed
+    err = aligned_err(run["p"])
+    oracle = aligned_err(np.where(still[:, None], run["p_true"], run["p"]))
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
+    return rms(err), rms(err[~still]), rms(err[still]), rms(oracle)
+
+
 def detection(run, t_imu, speed, still_speed):
     """``(true positives, true rest frames, false detections, moving frames)`` per frame; a frame
     is truly at rest when the true speed stays below ``still_speed`` since the previous one."""
@@ -166,10 +192,10 @@ def main(argv=None):
         print(f"acceptance_zupt: missing {config} or {traj}", file=sys.stderr)
         return 2
     variants = args.variants.split(",")
-    bad = [v for v in variants if v not in ("ekf", "hold_position", "hold", "seed", "off")]
+    known = ZUPT_VARIANTS + ("seed", "off")
+    bad = [v for v in variants if v not in known]
     if bad:
-        print(f"acceptance_zupt: --variants: unknown {bad} (ekf, hold_position, hold, seed, off)",
-              file=sys.stderr)
+        print(f"acceptance_zupt: --variants: unknown {bad} ({', '.join(known)})", file=sys.stderr)
         return 2
     import tempfile
     from openvins_py.cli.common import parse_overrides
@@ -210,11 +236,20 @@ def main(argv=None):
             results[v].append((s.ate_pos, s.ate_ori, s.nees_pos, s.nees_ori))
             det = (f"rest frames detected {tp}/{n_rest}, false detections {fp}/{n_move}"
                    if v != "off" else "")
+            held_max = float(np.nanmax(held + [0]))
+            verdict = ""
+            if v != "off":
+                ok_seed = s.ate_pos <= OPENVINS_ATE and held_max < DRIFT_MAX and not s.error
+                verdict = f" | {'PASS' if ok_seed else 'FAIL'} (ATE <= {OPENVINS_ATE} m, held < 1 cm)"
+            _, e_move, e_still, e_bound = error_split(r, t_imu, speed, args.still_speed)
             print(f"{v:>5} seed {seed}: ATE {s.ate_pos:.3f} m / {s.ate_ori:.3f} deg, NEES pos "
                   f"{s.nees_pos:.2f} ori {s.nees_ori:.2f}, {int(r['zupt'].sum())} ZUPT frames; "
-                  f"per stretch held max {100 * np.nanmax(held + [0]):.2f} cm, max from the "
+                  f"per stretch held max {100 * held_max:.2f} cm, max from the "
                   f"stretch start {100 * np.nanmax(mx + [0]):.2f} cm; {det}"
-                  + (f" STOPPED: {s.error}" if s.error else ""), flush=True)
+                  + (f" STOPPED: {s.error}" if s.error else "") + verdict, flush=True)
+            print(f"{'':>5}   position RMSE moving frames {e_move:.3f} m, stationary frames "
+                  f"{e_still:.3f} m; ATE with every stationary frame exact {e_bound:.3f} m",
+                  flush=True)
     print("\n# means over seeds " + " ".join(map(str, args.seeds)) + f" (OpenVINS ATE {OPENVINS_ATE} m)")
     ok = True
     for v, rows in results.items():
@@ -225,7 +260,7 @@ def main(argv=None):
             passed = m[0] <= OPENVINS_ATE and worst_held[v] < DRIFT_MAX
             if v == DEFAULT_VARIANT or DEFAULT_VARIANT not in results:
                 ok &= passed  # the exit status follows the default mode when it was run
-            line += f" | pass (ATE <= {OPENVINS_ATE} m, held < 1 cm): {'yes' if passed else 'NO'}"
+            line += f" | {'PASS' if passed else 'FAIL'} (mean ATE <= {OPENVINS_ATE} m, held < 1 cm)"
         print(line)
     return 0 if ok else 1
 

@@ -5,8 +5,10 @@ from dataclasses import dataclass
 # stationary stretches inform velocity, biases, tilt and, through their correlations, the
 # poses), "hold_position" (the same, but the current IMU position is a Schmidt consider state:
 # held while at rest, the clone poses are updated) or "hold" (IMU position and every clone
-# pose held as consider states while at rest).
-ZUPT_MODES = ("ekf", "hold_position", "hold")
+# pose held as consider states while at rest) or "ekf_deferred" (the plain EKF update, the
+# IMU position's correction kept aside while at rest and applied when motion resumes: the
+# estimates of "ekf" once moving, the IMU position held while at rest).
+ZUPT_MODES = ("ekf", "hold_position", "hold", "ekf_deferred")
 
 
 @dataclass
@@ -27,7 +29,7 @@ class ZuptOptions:
     zupt_noise_multiplier: float = 1.0  # zupt_noise_multiplier
     zupt_max_disparity: float = 1.0     # zupt_max_disparity [px] (0: IMU-only)
     zupt_only_at_beginning: bool = False  # zupt_only_at_beginning
-    zupt_mode: str = "hold_position"    # zupt_mode: ekf | hold_position | hold (ZUPT_MODES)
+    zupt_mode: str = "hold_position"    # zupt_mode: one of ZUPT_MODES
 
 
 @dataclass

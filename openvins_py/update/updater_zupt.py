@@ -11,7 +11,7 @@ is found at rest, the state is propagated to the image time without a clone and 
   whose synthetic measurement only says "constant velocity"; it is applied only behind the
   speed check ``|v_IinG| < zupt_max_velocity`` and the velocity chi2 test below).
 
-Two update modes (config key ``zupt_mode``):
+Update modes (config key ``zupt_mode``):
 
 - ``ekf``: a plain EKF update of the whole state. The stationary stretch informs the
   velocity, both biases and roll/pitch (through gravity), and through their correlations the
@@ -24,6 +24,11 @@ Two update modes (config key ``zupt_mode``):
 - ``hold``: the pose (IMU position and clone poses) is held while at rest: those states are
   Schmidt consider states of the ZUPT update (see :class:`UpdaterZeroVelocity`). The estimate
   does not move at all while stationary, but the poses learn nothing from the rest.
+- ``ekf_deferred``: the ``ekf`` update (same gain, same covariance), but the IMU position's
+  share of each correction is summed aside while at rest and added at the first image in
+  motion. No rest measurement depends on the position and the stationary model does not
+  integrate it, so the other states' updates are those of ``ekf`` exactly and, once moving,
+  so is the position: the estimate of ``ekf`` with the position held while stationary.
 
 Detection: besides the seed's chi2 test of the synthetic IMU measurement and the speed check,
 the zero-velocity hypothesis itself is tested, ``v^T (P_vv + velocity_sigma^2 I)^-1 v`` against
@@ -155,7 +160,8 @@ class UpdaterZeroVelocity:
             raise ValueError(f"UpdaterZeroVelocity: ZuptOptions.zupt_mode must be one of "
                              f"{ZUPT_MODES}, got {mode!r}")
         if consider == "auto":
-            consider = {"ekf": None, "hold_position": "position", "hold": "poses"}[mode]
+            consider = {"ekf": None, "hold_position": "position", "hold": "poses",
+                        "ekf_deferred": None}[mode]
         if consider not in (None, "position", "poses"):
             raise ValueError(f"UpdaterZeroVelocity: consider must be 'auto', None, 'position' "
                              f"or 'poses', got {consider!r}")
@@ -163,6 +169,9 @@ class UpdaterZeroVelocity:
         self.propagation = propagation
         self.onset = bool(onset)
         self.consider = consider
+        # ekf_deferred: the IMU position's correction summed while at rest (see module doc)
+        self.defer_position = mode == "ekf_deferred" and consider is None
+        self.pending_position = np.zeros(3)
         self.velocity_test = bool(velocity_test)
         self.gravity = np.array([0.0, 0.0, float(gravity_mag)])
         self.own_buffer = propagator is None
@@ -294,8 +303,25 @@ class UpdaterZeroVelocity:
     def try_update(self, state, timestamp, featdb=None):
         """Test for rest over [state time, ``timestamp``] (camera clock); if at rest, propagate
         the state to ``timestamp`` without a clone, apply the ZUPT, drop the image's
-        measurements from ``featdb`` and return True. Otherwise leave everything untouched and
-        return False. The outcome is kept in :attr:`last_decision`."""
+        measurements from ``featdb`` and return True. Otherwise leave everything untouched
+        (except, with ``ekf_deferred``, the position correction kept from the stationary
+        stretch, now added) and return False. The outcome is kept in :attr:`last_decision`."""
+        at_rest = self._try_update(state, timestamp, featdb)
+        if not at_rest:
+            self.release_deferred_position(state)
+        return at_rest
+
+    def release_deferred_position(self, state):
+        """Add the position correction summed while at rest (``ekf_deferred``) to the state."""
+        if not np.any(self.pending_position):
+            return
+        dx = np.zeros(state.Cov.shape[0])
+        i = state.imu.p().id
+        dx[i:i + 3] = self.pending_position
+        self.pending_position = np.zeros(3)
+        StateHelper._apply_correction(state, dx)
+
+    def _try_update(self, state, timestamp, featdb):
         o = self.options
         timestamp = float(timestamp)
         dec = ZuptDecision(timestamp=timestamp)
@@ -380,7 +406,7 @@ class UpdaterZeroVelocity:
         Hc, rc = kernels.measurement_compress_inplace(H, res)
         Hc, rc = np.array(Hc), np.array(rc)
         order = [imu.q(), imu.bg(), imu.ba(), imu.v()]
-        if self.consider is None:
+        if self.consider is None and not self.defer_position:
             StateHelper.EKFUpdate(state, order, Hc, rc, c * np.eye(rc.shape[0]))
         else:
             self._schmidt_update(state, order, Hc, rc, c)
@@ -388,6 +414,8 @@ class UpdaterZeroVelocity:
     def _consider_indices(self, state):
         imu = state.imu
         idx = [np.arange(imu.p().id, imu.p().id + 3)]
+        if self.defer_position:
+            return idx[0]
         if self.consider == "poses":
             idx += [np.arange(cl.id, cl.id + cl.size) for cl in state.clones_IMU.values()]
         return np.concatenate(idx)
@@ -395,7 +423,9 @@ class UpdaterZeroVelocity:
     def _schmidt_update(self, state, H_order, H, res, c):
         """Schmidt ("consider") EKF update: the consider states (:attr:`consider`) keep their
         mean and covariance; their cross-covariances with the updated states are corrected
-        (``P_ac -= K_a S K_a^T`` restricted), so the result stays consistent."""
+        (``P_ac -= K_a S K_a^T`` restricted), so the result stays consistent. With
+        :attr:`defer_position` the plain EKF update, the IMU position's correction summed into
+        :attr:`pending_position` instead of applied."""
         idx = np.concatenate([np.arange(v.id, v.id + v.size) for v in H_order])
         P = state.Cov
         M = P[:, idx] @ H.T
@@ -407,7 +437,10 @@ class UpdaterZeroVelocity:
         cidx = self._consider_indices(state)
         Wc = W[cidx]
         P -= W @ W.T
-        P[np.ix_(cidx, cidx)] += Wc @ Wc.T
+        if self.defer_position:
+            self.pending_position += dx[cidx]
+        else:
+            P[np.ix_(cidx, cidx)] += Wc @ Wc.T
         dx[cidx] = 0.0
         StateHelper.check_covariance(state, "ZUPT Schmidt update")
         StateHelper._apply_correction(state, dx)

@@ -260,6 +260,20 @@ def test_onset_starts_zupt_at_first_image_at_rest(onset):
     assert not upd2.try_update(sc2.state, t1) and not upd2.last_decision.onset
 
 
+def _dense_rows(ref, data, n, c=2.0, velocity_sigma=1e-3):
+    """Stacked synthetic-measurement rows plus ``v = 0`` over the ``n`` state columns (IMU
+    first), at the state ``ref``: ``(H, res, R)`` for a dense NumPy EKF reference."""
+    imu = ref.imu
+    res, H9 = kn.zupt_jacobian_kernel(imu.Rot(), imu.Rot_fej(), imu.vel(), imu.bias_g(),
+                                      imu.bias_a(), G, data.t, data.wm, data.am,
+                                      NOISES.sigma_w, NOISES.sigma_a, False, False)
+    H = np.zeros((len(res) + 3, n))
+    H[:len(res), 0:3], H[:len(res), 9:15] = H9[:, 0:3], H9[:, 3:9]
+    H[len(res):, 6:9] = np.eye(3)
+    R = np.diag(np.r_[c * np.ones(len(res)), velocity_sigma ** 2 * np.ones(3)])
+    return H, np.concatenate([res, -imu.vel()]), R
+
+
 @pytest.mark.parametrize("consider", ["position", "poses"])
 def test_schmidt_update_matches_joseph_reference(consider):
     sc = Scene(13, v_est=(0.004, 0.002, -0.003))
@@ -279,14 +293,7 @@ def test_schmidt_update_matches_joseph_reference(consider):
 
     # reference: stacked rows, plain gain with the consider rows zeroed, Joseph form
     imu = ref.imu
-    res, H9 = kn.zupt_jacobian_kernel(imu.Rot(), imu.Rot_fej(), imu.vel(), imu.bias_g(),
-                                      imu.bias_a(), G, data.t, data.wm, data.am,
-                                      NOISES.sigma_w, NOISES.sigma_a, False, False)
-    H = np.zeros((len(res) + 3, n))
-    H[:len(res), 0:3], H[:len(res), 9:15] = H9[:, 0:3], H9[:, 3:9]
-    H[len(res):, 6:9] = np.eye(3)
-    res = np.concatenate([res, -imu.vel()])
-    R = np.diag(np.r_[2.0 * np.ones(len(res) - 3), 1e-6 * np.ones(3)])
+    H, res, R = _dense_rows(ref, data, n)
     P = ref.Cov
     K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
     cons = list(range(3, 6)) + (list(range(15, n)) if consider == "poses" else [])
@@ -303,6 +310,48 @@ def test_schmidt_update_matches_joseph_reference(consider):
     else:
         assert not np.array_equal(clone.value, clone_before)
     StateHelper.check_covariance(st, "Schmidt ZUPT", full=True)
+
+
+def test_deferred_position_matches_dense_ekf_once_moving():
+    """``zupt_mode ekf_deferred``: over several windows at rest every state variable but the
+    IMU position follows a dense NumPy EKF (all rows, full gain) and the covariance is that
+    EKF's; the position stays where it was; at the first window in motion ``try_update``
+    refuses the ZUPT and adds the summed correction, so the position is the EKF's too."""
+    sc = Scene(14, v_est=(0.004, 0.002, -0.003))
+    st = sc.state
+    StateHelper.augment_clone(st, np.zeros(3))
+    n = st.Cov.shape[0]
+    rng = np.random.default_rng(4)
+    A = rng.normal(0, 1, (n, n)) * 0.02
+    st.Cov[:] = st.Cov + A @ A.T * 1e-2  # position correlated with tilt, velocity, biases
+    upd = UpdaterZeroVelocity(_options(zupt_mode="ekf_deferred", zupt_noise_multiplier=2.0),
+                              NOISES, 9.81)
+    assert upd.defer_position and upd.consider is None
+    ref = copy.deepcopy(st)
+    p_rest = st.imu.pos().copy()
+    for _ in range(3):
+        sc.feed(upd, FRAME_DT)
+        data = _window(sc, upd)
+        imu = ref.imu
+        H, res, R = _dense_rows(ref, data, n)
+        P = ref.Cov
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        dx = K @ res
+        ref.Cov[:] = P - K @ H @ P
+        imu.update(dx[:15])
+        next(iter(ref.clones_IMU.values())).update(dx[15:21])
+        upd._update_at_rest(st, data)
+        st.timestamp = ref.timestamp = sc.t
+        np.testing.assert_allclose(st.Cov, ref.Cov, rtol=1e-6, atol=1e-13)
+        np.testing.assert_array_equal(st.imu.pos(), p_rest)  # held while at rest
+        np.testing.assert_allclose(st.imu.value[np.r_[0:4, 7:16]],
+                                   ref.imu.value[np.r_[0:4, 7:16]], rtol=0, atol=1e-10)
+    assert np.linalg.norm(ref.imu.pos() - p_rest) > 1e-4  # the EKF did move the position
+    t1 = sc.feed(upd, FRAME_DT, accel_G=(2.0, 0.0, 0.0))
+    assert not upd.try_update(st, t1)
+    np.testing.assert_allclose(st.imu.pos(), ref.imu.pos(), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(st.Cov, ref.Cov, rtol=1e-6, atol=1e-13)
+    assert not np.any(upd.pending_position)
 
 
 # ---------------------------------------------------------------------------- what the ZUPT must do
@@ -596,17 +645,38 @@ def _run_crop(tmp_path, try_zupt, t_from=20.0, t_to=45.0):
             if msg[0] == "imu":
                 vio.feed_measurement_imu(*msg[1:])
             elif vio.feed_measurement_simulation(*msg[1:]):
-                out.append((msg[1] + sim.true_calib_dt, *vio.state.imu.value[4:7], vio.last_zupt))
+                imu, P = vio.state.imu, vio.state.Cov
+                ig, iv = imu.bg().id, imu.v().id
+                out.append((msg[1] + sim.true_calib_dt, *imu.value[4:7], vio.last_zupt,
+                            *imu.vel(), *imu.bias_g(), *P[ig:ig + 3, ig:ig + 3].ravel(),
+                            *np.diag(P)[iv:iv + 3]))
     out = np.array(out)
     t_imu = sim.imu_times
     still = np.linalg.norm(sim.get_states(t_imu)[:, 8:11], axis=1) < 1e-3
-    return out, t_imu, still, vio
+    return out, t_imu, still, vio, sim
 
 
-@pytest.mark.skipif(not (DATA / "trajectories" / "udel_gore_zupt.txt").exists(),
-                    reason="workspace data (udel_gore_zupt.txt) not available")
-def test_simulated_stationary_stretch(tmp_path):
-    on, t_imu, still, vio = _run_crop(tmp_path, True)
+# columns of _run_crop's rows: t, p(3), zupt, v(3), b_g(3), P_bg (3x3 row-major), P_vv diagonal
+CROP_V, CROP_BG, CROP_PBG, CROP_PVV = slice(5, 8), slice(8, 11), slice(11, 20), slice(20, 23)
+
+
+@pytest.fixture(scope="module")
+def crop_runs(tmp_path_factory):
+    """The crop of udel_gore_zupt.txt with the default ZUPT and without it (run once)."""
+    if not (DATA / "trajectories" / "udel_gore_zupt.txt").exists():
+        pytest.skip("workspace data (udel_gore_zupt.txt) not available")
+    d = tmp_path_factory.mktemp("zupt_crop")
+    return _run_crop(d, True), _run_crop(d, False)
+
+
+def _stretch(still, t_imu):
+    edges = np.flatnonzero(np.diff(still.astype(int)))
+    assert len(edges) == 2  # the crop holds one stationary stretch
+    return t_imu[edges[0] + 1], t_imu[edges[1]]
+
+
+def test_simulated_stationary_stretch(crop_runs):
+    (on, t_imu, still, vio, _), (off, *_) = crop_runs
     # the crop holds one stationary stretch of about 10 s
     edges = np.flatnonzero(np.diff(still.astype(int)))
     assert len(edges) == 2
@@ -624,7 +694,48 @@ def test_simulated_stationary_stretch(tmp_path):
     # over the whole stretch (with the one-off correction when the stop is first seen)
     whole = np.linalg.norm(on[k, 1:4] - on[k[0], 1:4], axis=1).max()
     StateHelper.check_covariance(vio.state, "after the run", full=True)
-    off, *_ = _run_crop(tmp_path, False)
     k_off = np.flatnonzero((off[:, 0] >= t0) & (off[:, 0] <= t1))
     drift_off = np.linalg.norm(off[k_off[-1], 1:4] - off[k_off[0], 1:4])
     assert whole < 0.03 and drift_off > 0.05 > 2 * whole
+
+
+def test_simulated_stretch_informs_the_state(crop_runs):
+    """What a stationary stretch must teach the filter (issue 17 item 4), on the same crop:
+
+    - gyro bias: at the end of the stretch its covariance is at most what the gyro readings
+      alone give (reference: a 3x3 Kalman filter on b_g only, plain NumPy, from the filter's
+      covariance after the first ZUPT image: per image the bias random walk over the window,
+      then the readings' information ``T_w / sigma_w^2 I``; the other rows can only add), and
+      the true error is consistent with it (NEES below the 99.9 % chi2(3) bound);
+    - velocity: std at most ``velocity_sigma`` (1 mm/s), error within 4 std;
+    - the whole crop: position RMSE against the truth below the run without ZUPT (both start
+      from the true state), and the estimate does not walk away from the truth at rest (error
+      at the last rest image at most the one at the first + 1 cm).
+    """
+    from scipy.stats import chi2 as chi2_dist
+    from openvins_py.update.updater_zupt import DEFAULT_VELOCITY_SIGMA
+    (on, t_imu, still, vio, sim), (off, *_) = crop_runs
+    t0, t1 = _stretch(still, t_imu)
+    zupt = on[:, 4].astype(bool)
+    k = np.flatnonzero(zupt & (on[:, 0] >= t0) & (on[:, 0] <= t1))
+    assert k.size > 80 and np.all(np.diff(k) == 1)
+    noises = vio.options.imu_noises
+    P = on[k[0], CROP_PBG].reshape(3, 3)
+    for j in k[1:]:
+        T_w = on[j, 0] - on[j - 1, 0]
+        P = P + noises.sigma_wb ** 2 * T_w * np.eye(3)
+        P = np.linalg.inv(np.linalg.inv(P) + T_w / noises.sigma_w ** 2 * np.eye(3))
+    P_end = on[k[-1], CROP_PBG].reshape(3, 3)
+    assert np.all(np.diag(P_end) <= 1.05 * np.diag(P)), (np.diag(P_end), np.diag(P))
+    truth = sim.get_states(on[k[-1]:k[-1] + 1, 0])[0]
+    e_bg = on[k[-1], CROP_BG] - truth[11:14]
+    assert float(e_bg @ np.linalg.solve(P_end, e_bg)) < chi2_dist.ppf(0.999, 3)
+    v_std = np.sqrt(on[k[-1], CROP_PVV])
+    assert np.all(v_std <= DEFAULT_VELOCITY_SIGMA)
+    assert np.all(np.abs(on[k[-1], CROP_V] - truth[8:11]) < 4 * v_std)
+    p_true_on = sim.get_states(on[:, 0])[:, 5:8]
+    p_true_off = sim.get_states(off[:, 0])[:, 5:8]
+    rmse = lambda rows, p_true: np.sqrt(np.mean(np.sum((rows[:, 1:4] - p_true) ** 2, axis=1)))
+    assert rmse(on, p_true_on) < rmse(off, p_true_off)
+    err = np.linalg.norm(on[k, 1:4] - p_true_on[k], axis=1)
+    assert err[-1] <= err[0] + 0.01

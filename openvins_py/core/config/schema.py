@@ -174,7 +174,8 @@ KEYS = (
        "only ZUPT before the platform first moves"),
     _k("zupt_mode", "zupt.zupt_mode", ZUPT_MODES, None, "zupt",
        "ekf (the rest informs the whole state), hold_position (the same, IMU position held while "
-       "at rest) or hold (IMU position and clone poses held)"),
+       "at rest), hold (IMU position and clone poses held) or ekf_deferred (ekf, the IMU "
+       "position's correction applied when motion resumes)"),
     # initialization
     _k("init_window_time", "init.init_window_time", "float", _POS, "init", "window of IMU/camera data [s]"),
     _k("init_imu_thresh", "init.init_imu_thresh", "float", _NONNEG, "init",
