@@ -60,6 +60,31 @@ def run(config, traj, seed, init, out_dir, duration, settings):
     return run_estimator_on_simulation(est, sim, str(out_dir), init=init), sim
 
 
+def handover_errors(vio, sim):
+    """The initializer's hand-over against the truth: ``scale`` (estimated over true
+    displacement from the anchor clone to the hand-over state), velocity error [m/s], tilt
+    error [deg] and the 15-dof NEES of the hand-over state under the MLE's own (raw) covariance,
+    the truth in the anchor gauge."""
+    from openvins_py.runs.run_loop import gauge_transform
+    from openvins_py.utils.quat_ops import log_so3, quat_2_rot
+    res = vio.init_result
+    shift = sim.true_calib_dt - float(vio.state.calib_dt_CAMtoIMU.value[0])
+    t_a, q_a, p_a = res.gauge_anchor()
+    g_a, g = sim.get_state(t_a + shift), sim.get_state(res.timestamp + shift)
+    Rz, tg = gauge_transform((q_a, p_a), (g_a[1:5], g_a[5:8]))
+    x = res.imu_state
+    R_t = quat_2_rot(g[1:5]) @ Rz  # true R_GtoI in the estimator's frame
+    dth = -log_so3(np.ascontiguousarray(R_t @ quat_2_rot(x[0:4]).T))
+    e = np.concatenate([dth, Rz.T @ (g[5:8] - tg) - x[4:7], Rz.T @ g[8:11] - x[7:10],
+                        g[11:14] - x[10:13], g[14:17] - x[13:16]])
+    tilt = np.degrees(np.arccos(np.clip(quat_2_rot(x[0:4])[:, 2] @ R_t[:, 2], -1.0, 1.0)))
+    true_disp = np.linalg.norm(g[5:8] - g_a[5:8])
+    return {"init_scale": float(np.linalg.norm(x[4:7] - p_a) / max(true_disp, 1e-9)),
+            "init_dv": float(np.linalg.norm(e[6:9])), "init_tilt_deg": float(tilt),
+            "init_nees15": float(e @ np.linalg.solve(res.covariance_raw, e)),
+            "init_mle": res.linear_result["mle"]["status"]}
+
+
 def row_ok(r):
     lo, hi = NEES_RANGE
     return (r["ratio"] <= RATIO_MAX and lo <= r["dyn_nees_pos"] <= hi
@@ -98,7 +123,8 @@ def main(argv=None):
           f"{args.seed if args.seed is not None else 'config'}; duration "
           f"{args.duration if args.duration else 'full'}; outputs in {root}", flush=True)
     head = (f"{'trajectory':<22} | {'gt ATE m':>8} {'NEESp':>6} {'NEESo':>6} | {'dyn ATE m':>9} "
-            f"{'deg':>6} {'NEESp':>6} {'NEESo':>6} {'t_init':>6} | {'ratio':>5} pass")
+            f"{'deg':>6} {'NEESp':>6} {'NEESo':>6} {'t_init':>6} | {'scale':>5} {'dv':>5} {'NEES15':>6} | "
+            f"{'ratio':>5} pass")
     # ground-truth-started runs do not depend on the initializer: kept in OUT/gt_cache.jsonl and
     # reused when the same trajectory, config, seed, duration and overrides come again
     cache_path = root / "gt_cache.jsonl"
@@ -136,13 +162,16 @@ def main(argv=None):
                  "t_init": dyn.extra.get("init_time", float("nan")) - float(sim.imu_times[0]),
                  "ratio": dyn.ate_pos / gtr["gt_ate"], "error": dyn.error or gtr["gt_error"],
                  "settings": args.set, "dyn_settings": args.dyn_set, "duration": args.duration}
+            if dyn.extra.get("vio") is not None and dyn.extra["vio"].init_result is not None:
+                r.update(handover_errors(dyn.extra["vio"], sim))
             r["pass"] = bool(row_ok(r)) and not r["error"]
             rows.append(r)
             with open(root / "rows.jsonl", "a") as fh:
                 fh.write(json.dumps(r) + "\n")
             print(f"{name:<22} | {r['gt_ate']:8.3f} {r['gt_nees_pos']:6.2f} {r['gt_nees_ori']:6.2f} | "
                   f"{r['dyn_ate']:9.3f} {r['dyn_ate_ori']:6.3f} {r['dyn_nees_pos']:6.2f} "
-                  f"{r['dyn_nees_ori']:6.2f} {r['t_init']:6.2f} | {r['ratio']:5.2f} "
+                  f"{r['dyn_nees_ori']:6.2f} {r['t_init']:6.2f} | {r.get('init_scale', np.nan):5.2f} "
+                  f"{r.get('init_dv', np.nan):5.2f} {r.get('init_nees15', np.nan):6.1f} | {r['ratio']:5.2f} "
                   f"{'yes' if r['pass'] else 'NO'} {r['error']}", flush=True)
         ratios = np.array([r["ratio"] for r in rows])
         npos = np.array([r["dyn_nees_pos"] for r in rows])
@@ -151,11 +180,15 @@ def main(argv=None):
         need = int(np.ceil(NEEDED / 10 * len(rows)))
         ok = n_ok >= need
         all_ok &= ok
-        q = lambda a: "min {:.2f} median {:.2f} max {:.2f}".format(np.min(a), np.median(a), np.max(a))
+        q = lambda a: "min {:.2f} q25 {:.2f} median {:.2f} q75 {:.2f} max {:.2f}".format(
+            *np.percentile(a, [0, 25, 50, 75, 100]))
         print(f"# {profile}: ATE ratio {q(ratios)} (<= {RATIO_MAX}: {int(np.sum(ratios <= RATIO_MAX))}"
               f"/{len(rows)}); NEES pos {q(npos)}, ori {q(nori)} (both in {list(NEES_RANGE)}: "
               f"{sum(nees_ok(r) for r in rows)}/{len(rows)}); "
               f"pass {n_ok}/{len(rows)} (need {need}): {'PASS' if ok else 'FAIL'}", flush=True)
+        print(f"# {profile}: sorted ratios {' '.join(f'{v:.2f}' for v in np.sort(ratios))}; "
+              f"NEES pos {' '.join(f'{v:.2f}' for v in np.sort(npos))}; "
+              f"NEES ori {' '.join(f'{v:.2f}' for v in np.sort(nori))}", flush=True)
     print(f"# all pass: {all_ok}")
     return 0 if all_ok else 1
 

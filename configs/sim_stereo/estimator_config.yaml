@@ -60,7 +60,7 @@ zupt_mode: hold_position  # ekf: the rest informs the whole state (velocity, bia
 # ----------------------------------------------------------------------
 # Initialization (static; dynamic with init_dyn_use)
 # ----------------------------------------------------------------------
-init_window_time: 2.0  # window of IMU/camera data [s]
+init_window_time: 3.0  # window of IMU/camera data [s] (OpenVINS sim 2.0; 3.0: the scale of a 2 s handheld window is off by up to 36 %, docs/zupt_and_init.md)
 init_imu_thresh: 1.0  # accelerometer std that marks excitation (a jerk)
 init_max_disparity: 1.5  # max disparity to call the platform stationary [px]
 init_max_features: 50  # features tracked for init
@@ -69,13 +69,14 @@ init_dyn_mle_opt_calib: false  # optimize calibration in the MLE
 init_dyn_mle_max_iter: 50  # MLE iterations (0: skip the MLE)
 init_dyn_mle_max_time: 0.5  # MLE time budget [s]
 init_dyn_mle_max_threads: 6  # MLE threads
-init_dyn_num_pose: 6  # poses in the window (evenly spaced)
+init_dyn_num_pose: 8  # poses in the window (evenly spaced; 8 keeps ~0.4 s spacing over 3 s)
 init_dyn_min_deg: 15.0  # orientation change needed to try [deg]
-init_dyn_inflation_ori: 10.0  # inflation of the recovered orientation covariance
-init_dyn_inflation_vel: 100.0  # inflation of the recovered velocity covariance
-init_dyn_inflation_bg: 10.0  # inflation of the recovered gyro-bias covariance
-init_dyn_inflation_ba: 100.0  # inflation of the recovered accel-bias covariance
+init_dyn_inflation_ori: 10.0  # inflation of the recovered orientation covariance (as OpenVINS)
+init_dyn_inflation_vel: 1.0  # inflation of the recovered velocity covariance (OpenVINS 100: made the first MSCKF updates destructive, docs/zupt_and_init.md)
+init_dyn_inflation_bg: 1.0  # inflation of the recovered gyro-bias covariance (OpenVINS 10)
+init_dyn_inflation_ba: 1.0  # inflation of the recovered accel-bias covariance (OpenVINS 100)
 init_dyn_min_rec_cond: 1.0e-15  # min reciprocal condition number of the information
+init_dyn_max_scale_std: 0.06  # refuse a window whose relative scale std is above this, retry at the next frame (0: off, OpenVINS)
 init_dyn_bias_g: [0.0, 0.0, 0.0]  # initial gyro bias guess [rad/s]
 init_dyn_bias_a: [0.0, 0.0, 0.0]  # initial accel bias guess [m/s^2]
 init_dyn_prior_sigma_bg: 0.05  # MLE prior std of the gyro bias around init_dyn_bias_g [rad/s]

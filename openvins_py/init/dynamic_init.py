@@ -48,6 +48,22 @@ def capped_inflation(B_raw, factor, cap):
     return (V * lam) @ V.T
 
 
+def relative_scale_std(p_first, p_last, cov, last):
+    """Relative std of the scale: std of the displacement ``d = p_last - p_first`` along
+    itself over ``|d|``, ``sqrt(u^T C u) / |d|`` with ``u = d / |d|`` and ``C`` the covariance of
+    ``d`` from the clones' joint covariance ``cov`` (positions at columns ``3:6`` and
+    ``last + 3:last + 6``). A scale error ``s`` moves the last pose by ``s d`` from the first (the
+    gauge anchor), so this is the std of ``s``."""
+    d = np.asarray(p_last, dtype=np.float64) - np.asarray(p_first, dtype=np.float64)
+    n = float(np.linalg.norm(d))
+    if n <= 0.0:
+        return float("inf")
+    u = d / n
+    a, b = slice(3, 6), slice(last + 3, last + 6)
+    C = cov[b, b] + cov[a, a] - cov[b, a] - cov[a, b]
+    return float(np.sqrt(max(u @ C @ u, 0.0)) / n)
+
+
 def chi2_upper_bound(dof, z=MLE_COST_PERCENTILE_Z):
     """Upper chi2 percentile by the Wilson-Hilferty approximation (relative error < 1e-3 for
     ``dof >= 30``, the MLE has hundreds): ``dof (1 - 2/(9 dof) + z sqrt(2/(9 dof)))^3``."""
@@ -344,6 +360,11 @@ class DynamicInitializer:
             return self._fail(f"bad condition: information reciprocal condition {rcond:.3e} "
                               f"< init_dyn_min_rec_cond {opt.init_dyn_min_rec_cond:.1e}")
         last = 15 * (P - 1)
+        scale_std = relative_scale_std(x["p"][0], x["p"][-1], cov[0:15 * P, 0:15 * P], last)
+        mle_info["scale_std"] = scale_std
+        if 0.0 < opt.init_dyn_max_scale_std < scale_std:
+            return self._fail(f"scale not determined: relative std {scale_std:.3f} > "
+                              f"init_dyn_max_scale_std {opt.init_dyn_max_scale_std:.3f}")
         P_imu_raw = cov[last:last + 15, last:last + 15].copy()
         infl = np.ones(15)
         infl[0:3] = opt.init_dyn_inflation_ori

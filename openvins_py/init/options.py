@@ -28,6 +28,8 @@ class InitializerOptions:
     init_dyn_inflation_bg: float = 10.0   # init_dyn_inflation_bg
     init_dyn_inflation_ba: float = 100.0  # init_dyn_inflation_ba
     init_dyn_min_rec_cond: float = 1e-15  # init_dyn_min_rec_cond
+    # Not an OpenVINS key: refuse a window whose relative scale std exceeds this (0: off).
+    init_dyn_max_scale_std: float = 0.0  # init_dyn_max_scale_std
     init_dyn_bias_g: np.ndarray = field(default_factory=lambda: np.zeros(3))  # init_dyn_bias_g
     init_dyn_bias_a: np.ndarray = field(default_factory=lambda: np.zeros(3))  # init_dyn_bias_a
     # Not OpenVINS keys (it hard-codes these two): how well the bias guesses are known.

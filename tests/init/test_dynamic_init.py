@@ -4,7 +4,8 @@ import pytest
 
 from openvins_py.init.dynamic_init import DynamicInitializer
 from openvins_py.init.options import InitializerOptions
-from openvins_py.init.synthetic import default_camera, make_scenario, truncate_features
+from openvins_py.init.synthetic import (AnalyticTrajectory, default_camera, make_scenario,
+                                        truncate_features)
 from openvins_py.utils.quat_ops import log_so3, quat_2_rot
 from openvins_py.utils.sensor_calib import ImuNoises
 
@@ -266,3 +267,84 @@ def test_bias_inflation_is_capped_at_the_prior():
     assert np.linalg.eigvalsh(C - B).min() > -1e-15
     np.testing.assert_allclose(capped_inflation(B * 1e-4, 100.0, 1e-2), 100.0 * B * 1e-4,
                                rtol=1e-9, atol=1e-20)
+
+
+def _walk():
+    """Low-excitation motion like a handheld walk: ~1 m/s forward, small sways and bob."""
+    return AnalyticTrajectory(p_amp=np.array([0.3, 0.2, 0.05]), p_freq=np.array([0.9, 1.3, 3.5]),
+                              p_lin=np.array([0.9, 0.3, 0.0]), r_amp=np.array([0.1, 0.1, 0.4]),
+                              r_freq=np.array([1.5, 1.2, 0.5]))
+
+
+def test_window_length_sets_a_consistent_scale_uncertainty_on_a_walk():
+    """Why the shipped simulation configs use a 3 s window and no inflation (issue 17 item 5):
+    on low-excitation motion the scale of a short window is weakly observable, and the MLE's
+    own covariance says so correctly. Scale = estimated / true displacement from the first
+    clone (the gauge anchor) to the hand-over state; its std from the position covariance along
+    the displacement. Over 6 seeds (sim_default IMU noises, 1 px) at each window length, the
+    normalized squared scale errors have a mean inside the two-sided 99 % interval of
+    chi2(6) / 6 (consistent: nothing to inflate), and the 3 s window's median scale std is
+    below 0.6x the 2 s window's (measured 0.070 -> 0.023 on 4 seeds)."""
+    from scipy.stats import chi2
+    noises = ImuNoises(sigma_w=1.6968e-4, sigma_a=2.0e-3, sigma_wb=1.9393e-5, sigma_ab=3.0e-3)
+    seeds = range(6)
+    lo, hi = chi2.ppf([0.005, 0.995], len(seeds)) / len(seeds)
+    median_std = {}
+    for window, num_pose in ((2.0, 6), (3.0, 8)):
+        z2, std = [], []
+        for seed in seeds:
+            sc = make_scenario(t_end=window + 0.05, imu_rate=200.0, n_landmarks=100, seed=seed,
+                               imu_noises=noises, sigma_pix=1.0, trajectory=_walk())
+            opt = _options(sc, init_window_time=window, init_dyn_num_pose=num_pose,
+                           init_max_features=50, init_dyn_min_deg=5.0, init_dyn_mle_max_iter=50,
+                           imu_noises=noises)
+            init = DynamicInitializer(opt)
+            res = init.initialize(sc.imu, sc.features)
+            assert res is not None, init.reason
+            t0, t1 = min(res.clone_states), max(res.clone_states)
+            d = res.clone_states[t1][4:7] - res.clone_states[t0][4:7]
+            scale = np.linalg.norm(d) / np.linalg.norm(sc.truth(t1)[1] - sc.truth(t0)[1])
+            sigma = np.sqrt(d @ res.covariance_raw[3:6, 3:6] @ d) / (d @ d)
+            z2.append(((scale - 1.0) / sigma) ** 2)
+            std.append(sigma)
+        assert lo < np.mean(z2) < hi, (window, z2, std, (lo, hi))
+        median_std[window] = np.median(std)
+    assert median_std[3.0] < 0.6 * median_std[2.0], median_std
+
+
+def test_relative_scale_std_against_a_dense_projection():
+    """``relative_scale_std``: the std of the displacement first -> last pose along itself over
+    its length, against the dense linear map ``d = A x`` applied to a random joint covariance."""
+    from openvins_py.init.dynamic_init import relative_scale_std
+    rng = np.random.default_rng(11)
+    n, last = 15 * 5, 15 * 4
+    L = rng.normal(size=(n, n))
+    cov = L @ L.T * 1e-3
+    p0, p1 = rng.normal(size=3), rng.normal(size=3) + 3.0
+    A = np.zeros((3, n))
+    A[:, 3:6] = -np.eye(3)
+    A[:, last + 3:last + 6] = np.eye(3)
+    d = p1 - p0
+    u = d / np.linalg.norm(d)
+    ref = np.sqrt(u @ A @ cov @ A.T @ u) / np.linalg.norm(d)
+    assert relative_scale_std(p0, p1, cov, last) == pytest.approx(ref, rel=1e-12)
+
+
+def test_scale_gate_refuses_an_undetermined_window_and_accepts_a_determined_one():
+    """``init_dyn_max_scale_std``: a 2 s window of the walk whose MLE scale std is s is refused
+    with a gate at 0.9 s (the initializer waits for a better window) and accepted at 1.1 s;
+    0 (the default, OpenVINS) never refuses."""
+    noises = ImuNoises(sigma_w=1.6968e-4, sigma_a=2.0e-3, sigma_wb=1.9393e-5, sigma_ab=3.0e-3)
+    sc = make_scenario(t_end=2.05, imu_rate=200.0, n_landmarks=100, seed=0, imu_noises=noises,
+                       sigma_pix=1.0, trajectory=_walk())
+    kw = dict(init_max_features=50, init_dyn_min_deg=5.0, init_dyn_mle_max_iter=50,
+              imu_noises=noises)
+    res = DynamicInitializer(_options(sc, **kw)).initialize(sc.imu, sc.features)
+    assert res is not None
+    s = res.linear_result["mle"]["scale_std"]
+    assert 0.0 < s < 1.0
+    init = DynamicInitializer(_options(sc, init_dyn_max_scale_std=0.9 * s, **kw))
+    assert init.initialize(sc.imu, sc.features) is None
+    assert "scale not determined" in init.reason
+    init = DynamicInitializer(_options(sc, init_dyn_max_scale_std=1.1 * s, **kw))
+    assert init.initialize(sc.imu, sc.features) is not None, init.reason

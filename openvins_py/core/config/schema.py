@@ -216,6 +216,11 @@ KEYS = (
        "inflation of the recovered accel-bias covariance"),
     _k("init_dyn_min_rec_cond", "init.init_dyn_min_rec_cond", "float", ge(0, 1.0), "init",
        "min reciprocal condition number of the information"),
+    _k("init_dyn_max_scale_std", "init.init_dyn_max_scale_std", "float", ge(0, 1.0), "init",
+       "refuse a window whose MLE leaves the scale uncertain by more than this relative std (std of the "
+       "displacement from the first to the last pose along itself, over its length) and try again at the "
+       "next frame; 0: off (OpenVINS). Not an OpenVINS key: a wrong scale handed over makes the filter's "
+       "first seconds drift (docs/zupt_and_init.md)"),
     _k("init_dyn_bias_g", "init.init_dyn_bias_g", "vec3", Range(-1.0, 1.0), "init",
        "initial gyro bias guess [rad/s] (each axis)"),
     _k("init_dyn_bias_a", "init.init_dyn_bias_a", "vec3", Range(-10.0, 10.0), "init",
