@@ -62,9 +62,11 @@ def test_dynamic_init_starts_the_filter_mid_motion(dynamic_runs):
     gt, dyn = runs["groundtruth"], runs["dynamic"]
     assert dyn.error == "" and dyn.extra["init_method"] == "dynamic"
     t0 = float(sim.imu_times[0])
-    # a full 2 s window of frames is needed, a little more at most
-    assert dyn.extra["init_time"] - t0 < 3.0
     vio = dyn.extra["vio"]
+    # a full window of frames is needed, and the scale gate (init_dyn_max_scale_std) may refuse
+    # a few windows before one determines the scale
+    window = vio.options.init.init_window_time
+    assert window <= dyn.extra["init_time"] - t0 < window + 3.0
     res = vio.init_result
     truth = sim.get_state(res.timestamp)[1:]
     err = state_errors(res.imu_state, truth)
@@ -110,8 +112,12 @@ def test_oracle_start_hands_over_the_true_state_with_the_initializers_covariance
     est_rows = np.loadtxt(tmp_path / "state_estimate.txt")
     gt_rows = np.loadtxt(tmp_path / "state_groundtruth.txt")
     np.testing.assert_allclose(est_rows[0, 5:11], gt_rows[0, 5:11], atol=1e-9)
-    # the initializer's (inflated) covariance, not the ground-truth start's small one
-    assert res.covariance[6, 6] > 100 * GT_INIT_STD["vel"] ** 2
+    # the initializer's covariance (its raw MLE block times the configured inflation, both
+    # moved into the true frame alike), not the ground-truth start's
+    k_vel = est.init.init_dyn_inflation_vel
+    np.testing.assert_allclose(res.covariance[6:9, 6:9], k_vel * res.covariance_raw[6:9, 6:9],
+                               rtol=1e-12, atol=0)
+    assert not np.allclose(np.diag(res.covariance)[6:9], GT_INIT_STD["vel"] ** 2, rtol=0.5)
     # a short run from a cold-start covariance: loose bounds
     assert summary.frames > 20 and summary.ate_pos < 0.2 and summary.ate_ori < 1.0, summary.line()
 
