@@ -183,9 +183,11 @@ def test_sigint_during_a_run_flushes_and_exits_130(tmp_path):
 
 # ------------------------------------------------------------------------- determinism
 def _dynamic_run(out):
-    # a tiny MLE time budget: ignored unless init_dyn_mle_time_budget, so it cannot matter
+    # a tiny MLE time budget: ignored unless init_dyn_mle_time_budget, so it cannot matter;
+    # no scale gate, so that the first full window initializes in this short run
     est, sim = build_simulation(str(CONFIG), str(TRAJ), seed=4, duration=8.0,
-                                overrides={"init_dyn_mle_max_time": 1e-4})
+                                overrides={"init_dyn_mle_max_time": 1e-4,
+                                           "init_dyn_max_scale_std": 0.0})
     summary = run_estimator_on_simulation(est, sim, str(out), init="dynamic")
     assert summary.error == "" and summary.frames > 20 and summary.extra.get("init_method") == "dynamic"
     mle = summary.extra["vio"].init_result.linear_result["mle"]
