@@ -76,7 +76,7 @@ init_dyn_inflation_vel: 1.0  # inflation of the recovered velocity covariance (O
 init_dyn_inflation_bg: 1.0  # inflation of the recovered gyro-bias covariance (OpenVINS 10)
 init_dyn_inflation_ba: 1.0  # inflation of the recovered accel-bias covariance (OpenVINS 100)
 init_dyn_min_rec_cond: 1.0e-15  # min reciprocal condition number of the information
-init_dyn_max_scale_std: 0.06  # refuse a window whose relative scale std is above this, retry at the next frame (0: off, OpenVINS)
+init_dyn_max_scale_std: 0.08  # refuse a window whose relative scale std is above this, retry at the next frame (0: off, OpenVINS)
 init_dyn_bias_g: [0.0, 0.0, 0.0]  # initial gyro bias guess [rad/s]
 init_dyn_bias_a: [0.0, 0.0, 0.0]  # initial accel bias guess [m/s^2]
 init_dyn_prior_sigma_bg: 0.05  # MLE prior std of the gyro bias around init_dyn_bias_g [rad/s]
