@@ -37,6 +37,8 @@ from collections import deque
 
 import numpy as np
 
+from ..utils.sliding import SlidingOrder
+
 log = logging.getLogger("openvins_py")
 
 # Standard-deviation floors [unit of the state] added on recovery, per group.
@@ -73,8 +75,8 @@ class InnovationMonitor:
     def __init__(self, options):
         self.options = options
         self._nis = deque()      # per update: array of chi2_f / dof_f
-        self._medians = deque(maxlen=BASELINE_UPDATES)  # per update: median chi2_f / dof_f
-        self._window_medians = deque(maxlen=BASELINE_UPDATES)  # per update: the window's median
+        self._medians = SlidingOrder(BASELINE_UPDATES)  # per update: median chi2_f / dof_f
+        self._window_medians = SlidingOrder(BASELINE_UPDATES)  # per update: the window's median
         self._counts = deque()   # per update: (used, rejected)
         self.updates = 0
         self.alarms = []         # dicts: t, median, reject, cause, z
@@ -82,8 +84,8 @@ class InnovationMonitor:
         self._since_implausible = 10 ** 9
         self.implausible = 0     # frames judged a camera fault (no inflation)
         self._drift = deque()    # per update: (dx of [v, bg, ba] (9,), its covariance (9,9))
-        self._drift_T = {"gyro bias": deque(maxlen=BASELINE_UPDATES),   # per update: T
-                         "accel bias": deque(maxlen=BASELINE_UPDATES)}
+        self._drift_T = {"gyro bias": SlidingOrder(BASELINE_UPDATES),   # per update: T
+                         "accel bias": SlidingOrder(BASELINE_UPDATES)}
         self.last_drift = {}
         self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
         self._state_t = np.nan
@@ -190,10 +192,10 @@ class InnovationMonitor:
         whose ground truth wanders about the IMU's attitude for a second or two (semi-real
         EuRoC recordings: windows of 20-40 features, medians up to 1.3 in bursts that pass),
         the bursts set the bar and an abrupt fault still stands out of it."""
-        base = float(np.median(self._medians)) if len(self._medians) >= 20 else 1.0
+        base = self._medians.median() if len(self._medians) >= 20 else 1.0
         thr = float(self.options.monitor_nis_threshold) * max(1.0, base)
         if len(self._window_medians) >= 20:
-            thr = max(thr, SPREAD_FACTOR * float(np.quantile(self._window_medians, SPREAD_QUANTILE)))
+            thr = max(thr, SPREAD_FACTOR * self._window_medians.quantile(SPREAD_QUANTILE))
         return thr
 
     # ------------------------------------------------------------------ diagnosis, recovery
@@ -381,7 +383,7 @@ class InnovationMonitor:
         hist = self._drift_T[name]
         if len(hist) < DRIFT_BASELINE_MIN:
             return float("inf")
-        return max(1.0, float(np.quantile(hist, DRIFT_LEVEL_QUANTILE)) / CHI2_3_QUANTILE)
+        return max(1.0, hist.quantile(DRIFT_LEVEL_QUANTILE) / CHI2_3_QUANTILE)
 
     def _drift_alarm(self, state, cause, Z, T):
         i0 = state.imu.id
