@@ -198,6 +198,19 @@ def step_noise(A, dt, noise):
 
 
 @njit(cache=True)
+def _imu_state_and_linearization(x, x_fej, do_fej):
+    """Copies of ``q, p, v, b_g, b_a`` of the IMU state ``x`` (16,) and the linearization
+    point ``q, p, v`` of the first step: ``x_fej``'s with ``do_fej``, else the state's."""
+    q = x[0:4].copy()
+    p = x[4:7].copy()
+    v = x[7:10].copy()
+    bg = x[10:13].copy()
+    ba = x[13:16].copy()
+    src = x_fej if do_fej else x
+    return q, p, v, bg, ba, src[0:4].copy(), src[4:7].copy(), src[7:10].copy()
+
+
+@njit(cache=True)
 def propagate_imu_interval(x, x_fej, ts, wms, ams, gravity_mag, method, do_fej, noise):
     """Integrate all IMU steps ``ts[k] -> ts[k+1]`` and accumulate the interval's transition.
 
@@ -207,19 +220,7 @@ def propagate_imu_interval(x, x_fej, ts, wms, ams, gravity_mag, method, do_fej, 
     previous propagated estimate (which becomes the first estimate of the next state).
     """
     g = np.array([0.0, 0.0, gravity_mag])
-    q = x[0:4].copy()
-    p = x[4:7].copy()
-    v = x[7:10].copy()
-    bg = x[10:13].copy()
-    ba = x[13:16].copy()
-    if do_fej:
-        qL = x_fej[0:4].copy()
-        pL = x_fej[4:7].copy()
-        vL = x_fej[7:10].copy()
-    else:
-        qL = q.copy()
-        pL = p.copy()
-        vL = v.copy()
+    q, p, v, bg, ba, qL, pL, vL = _imu_state_and_linearization(x, x_fej, do_fej)
     Phi = np.eye(15)
     Qd = np.zeros((15, 15))
     A = np.zeros((8, 3, 3))
@@ -469,19 +470,7 @@ def propagate_imu_interval_intrinsics(x, x_fej, ts, wms, ams, gravity_mag, metho
     RwDw = Rw @ Dw
     RaDa = Ra @ Da
     n = intrinsic_block_size(calib, g_sens)
-    q = x[0:4].copy()
-    p = x[4:7].copy()
-    v = x[7:10].copy()
-    bg = x[10:13].copy()
-    ba = x[13:16].copy()
-    if do_fej:
-        qL = x_fej[0:4].copy()
-        pL = x_fej[4:7].copy()
-        vL = x_fej[7:10].copy()
-    else:
-        qL = q.copy()
-        pL = p.copy()
-        vL = v.copy()
+    q, p, v, bg, ba, qL, pL, vL = _imu_state_and_linearization(x, x_fej, do_fej)
     Phi = np.zeros((15, 15 + n))
     for i in range(15):
         Phi[i, i] = 1.0
