@@ -76,3 +76,40 @@ def window_feature_jacobian(window, feat, rep):
         obs_cam, uv, window.R_ItoC, window.p_IinC, window.calib8, window.model_codes,
         window.calib_ext, window.calib_intr, False)
     return (r, H_f, H_x) if ok else None
+
+
+def fd_discrete_noise(prop, x, ts, wms, ams, noise, boxminus):
+    """Reference ``Qd`` of one propagation interval by finite differences of the mean:
+    ``sum_k (dx_N/dn_k) Qc/dt (dx_N/dn_k)^T`` for white noise on reading ``k`` (gyro, accel),
+    plus the bias random walks injected over step ``k`` and carried by the remaining steps.
+    ``prop(x, ts, wms, ams)`` returns ``(x_new, Phi)`` with ``Phi``'s first 15 columns the IMU
+    block; ``noise = [sigma_w, sigma_a, sigma_wb, sigma_ab]``; ``boxminus(a, b)`` the 15-dof
+    error between two IMU states."""
+    x_new = prop(x, ts, wms, ams)[0]
+    eps = 1e-6
+    Q_ref = np.zeros((15, 15))
+    for k in range(ts.size - 1):
+        dt = ts[k + 1] - ts[k]
+        J = np.empty((15, 6))
+        for j in range(6):
+            wp, wmn, ap, amn = wms.copy(), wms.copy(), ams.copy(), ams.copy()
+            if j < 3:
+                wp[k, j] += eps
+                wmn[k, j] -= eps
+            else:
+                ap[k, j - 3] += eps
+                amn[k, j - 3] -= eps
+            J[:, j] = (boxminus(prop(x, ts, wp, ap)[0], x_new)
+                       - boxminus(prop(x, ts, wmn, amn)[0], x_new)) / (2 * eps)
+        Qc = np.diag(np.r_[[noise[0] ** 2] * 3, [noise[1] ** 2] * 3]) / dt
+        Q_ref += J @ Qc @ J.T
+        if k + 1 < ts.size - 1:
+            x_k = prop(x, ts[:k + 2], wms[:k + 2], ams[:k + 2])[0]
+            Phi_rest = prop(x_k, ts[k + 1:], wms[k + 1:], ams[k + 1:])[1][:, :15]
+        else:
+            Phi_rest = np.eye(15)
+        B = np.zeros((15, 15))
+        B[9:12, 9:12] = noise[2] ** 2 * dt * np.eye(3)
+        B[12:15, 12:15] = noise[3] ** 2 * dt * np.eye(3)
+        Q_ref += Phi_rest @ B @ Phi_rest.T
+    return Q_ref

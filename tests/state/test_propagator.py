@@ -12,6 +12,7 @@ from openvins_py.state.propagator import select_imu_readings
 from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, quat_multiply, rot_2_quat, \
     rotvec_2_quat, skew_x
 from openvins_py.utils.sensor_calib import ImuNoises
+from _state_test_helpers import fd_discrete_noise
 
 G = 9.81
 NOISE = np.array([1.6968e-04, 2.0e-3, 1.9393e-05, 3.0e-3])  # [w, a, wb, ab] (rpng_sim)
@@ -136,37 +137,10 @@ def test_qd_matches_noise_jacobians(method):
     code = K.METHOD_CODES[method]
     x, ts, wms, ams = _random_imu_problem(2, n=9, T=0.02)
     x_new, Phi, Qd = _prop(x, ts, wms, ams, code)
-    eps = 1e-6
-    Q_ref = np.zeros((15, 15))
-    for k in range(ts.size - 1):
-        dt = ts[k + 1] - ts[k]
-        J = np.empty((15, 6))
-        for j in range(6):
-            wp, wmn, ap, amn = wms.copy(), wms.copy(), ams.copy(), ams.copy()
-            if j < 3:
-                wp[k, j] += eps
-                wmn[k, j] -= eps
-            else:
-                ap[k, j - 3] += eps
-                amn[k, j - 3] -= eps
-            xp = _prop(x, ts, wp, ap, code)[0]
-            xm = _prop(x, ts, wmn, amn, code)[0]
-            J[:, j] = (boxminus(xp, x_new) - boxminus(xm, x_new)) / (2 * eps)
-        Qc = np.diag(np.r_[[NOISE[0] ** 2] * 3, [NOISE[1] ** 2] * 3]) / dt
-        Q_ref += J @ Qc @ J.T
-        # Bias random walk injected at step k, then carried by the remaining steps.
-        Phi_rest = _prop(x_after(x, ts, wms, ams, code, k + 1), ts[k + 1:], wms[k + 1:],
-                         ams[k + 1:], code)[1] if k + 1 < ts.size - 1 else np.eye(15)
-        B = np.zeros((15, 15))
-        B[9:12, 9:12] = NOISE[2] ** 2 * dt * np.eye(3)
-        B[12:15, 12:15] = NOISE[3] ** 2 * dt * np.eye(3)
-        Q_ref += Phi_rest @ B @ Phi_rest.T
+    Q_ref = fd_discrete_noise(lambda x_, t_, w_, a_: _prop(x_, t_, w_, a_, code)[:2],
+                              x, ts, wms, ams, NOISE, boxminus)
     np.testing.assert_allclose(Qd, Q_ref, rtol=0, atol=1e-6 * np.abs(Q_ref).max())
     np.testing.assert_array_equal(Qd, Qd.T)
-
-
-def x_after(x, ts, wms, ams, code, k):
-    return _prop(x, ts[:k + 1], wms[:k + 1], ams[:k + 1], code)[0]
 
 
 # ---------------------------------------------------------------- integration accuracy

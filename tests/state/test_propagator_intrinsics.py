@@ -10,6 +10,7 @@ from openvins_py.state import kernels as K
 from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, quat_multiply, rot_2_quat, \
     rotvec_2_quat
 from openvins_py.utils.sensor_calib import ImuIntrinsics, triangular_from_vec
+from _state_test_helpers import fd_discrete_noise
 from test_propagator import boxminus, boxplus  # the IMU error (+)/(-) of the plain propagation's tests
 
 G = 9.81
@@ -114,33 +115,8 @@ def test_qd_with_intrinsics_matches_noise_jacobians(method, model):
     intr = _intrinsics(model, 4)
     x, ts, wms, ams = _problem(2, n=9, T=0.02)
     x_new, Phi, Qd = _prop(x, intr, ts, wms, ams, code)
-    eps = 1e-6
-    Q_ref = np.zeros((15, 15))
-    for k in range(ts.size - 1):
-        dt = ts[k + 1] - ts[k]
-        J = np.empty((15, 6))
-        for j in range(6):
-            wp, wmn, ap, amn = wms.copy(), wms.copy(), ams.copy(), ams.copy()
-            if j < 3:
-                wp[k, j] += eps
-                wmn[k, j] -= eps
-            else:
-                ap[k, j - 3] += eps
-                amn[k, j - 3] -= eps
-            xp = _prop(x, intr, ts, wp, ap, code)[0]
-            xm = _prop(x, intr, ts, wmn, amn, code)[0]
-            J[:, j] = (boxminus(xp, x_new) - boxminus(xm, x_new)) / (2 * eps)
-        Qc = np.diag(np.r_[[NOISE[0] ** 2] * 3, [NOISE[1] ** 2] * 3]) / dt
-        Q_ref += J @ Qc @ J.T
-        if k + 1 < ts.size - 1:
-            x_k = _prop(x, intr, ts[:k + 2], wms[:k + 2], ams[:k + 2], code)[0]
-            Phi_rest = _prop(x_k, intr, ts[k + 1:], wms[k + 1:], ams[k + 1:], code)[1][:, :15]
-        else:
-            Phi_rest = np.eye(15)
-        B = np.zeros((15, 15))
-        B[9:12, 9:12] = NOISE[2] ** 2 * dt * np.eye(3)
-        B[12:15, 12:15] = NOISE[3] ** 2 * dt * np.eye(3)
-        Q_ref += Phi_rest @ B @ Phi_rest.T
+    Q_ref = fd_discrete_noise(lambda x_, t_, w_, a_: _prop(x_, intr, t_, w_, a_, code)[:2],
+                              x, ts, wms, ams, NOISE, boxminus)
     # central differences: relative error ~1e-9 of the largest entry; 1e-6 leaves margin
     np.testing.assert_allclose(Qd, Q_ref, rtol=0, atol=1e-6 * np.abs(Q_ref).max())
     np.testing.assert_array_equal(Qd, Qd.T)
