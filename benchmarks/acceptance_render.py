@@ -3,6 +3,7 @@ sequences with truth, against the feature-level simulation of the same trajector
 
     nice -n 10 python benchmarks/acceptance_render.py [--out DIR] [--duration 60] [--seed 0]
                                                        [--cases NAME ...] [--renders DIR] [--list]
+                                                       [--set KEY=VALUE ...] [--decompose]
 
 Cases (``--list``): ``{handheld_walk, drone_figure8} x {mono, stereo} x {klt, orb}`` with the
 EuRoC cameras (``configs/euroc_mav``, 752x480 radtan) and ``tumvi_handheld_walk_mono_klt``
@@ -101,9 +102,12 @@ def ensure_render(out, case, duration, seed):
     return json.loads(info.read_text())
 
 
+EXTRA = {}      # --set KEY=VALUE: config overrides of every run (image and simulation)
+
+
 def overrides(case):
     return {"max_cameras": 2 if case["stereo"] else 1, "use_stereo": bool(case["stereo"]),
-            "use_klt": bool(case["klt"])}
+            "use_klt": bool(case["klt"]), **EXTRA}
 
 
 class Recorder:
@@ -349,10 +353,16 @@ def main(argv=None):
     ap.add_argument("--decompose", action="store_true",
                     help="also run the image pipeline's tracks with true pixels + white noise "
                          "(TruePixels): separates pixel error from track structure")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="config overrides of every run (values parsed as YAML), e.g. desc_pool_factor=3")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
     global RENDERS
     RENDERS = Path(args.renders) if args.renders else None
+    import yaml
+    for kv in args.set:
+        k, _, v = kv.partition("=")
+        EXTRA[k.strip()] = yaml.safe_load(v)
     limit_blas_threads()
     cases = all_cases()
     if args.list:

@@ -103,13 +103,14 @@ def _fast_corners(img, fast_threshold, mask):
 
 def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_px_dist,
                          existing_uv=None, mask=None, subpixel=True, dedupe_px=None, border=0,
-                         min_missing=0):
+                         min_missing=0, with_response=False):
     """Top up ``existing_uv`` to ``num_features`` spread-out FAST corners on ``img`` (uint8).
 
     Returns ``(new_uv (M,2) float64, keep_existing (N,) bool)``: existing features off the
     image, on the mask or converged onto an older one are flagged False; FAST runs only when
     new features are needed: at least ``min(min_missing, num_features // 2)`` of them, or one.
-    Corners closer than ``border`` px to the image edge are ignored.
+    Corners closer than ``border`` px to the image edge are ignored. ``with_response``: also
+    return the FAST responses (int16) of the new corners, ``(new_uv, keep_existing, response)``.
     """
     if img.ndim != 2 or img.dtype != np.uint8:
         raise ValueError(f"detect_grid_features: need a 2-D uint8 image, got {img.dtype} {img.shape}")
@@ -125,7 +126,7 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
                             grid_y, min_px_dist, dedupe_px)
     missing = int(num_features) - int(keep.sum())
     if missing < max(min(int(min_missing), int(num_features) // 2), 1):
-        return np.zeros((0, 2)), keep
+        return (np.zeros((0, 2)), keep) + ((np.zeros(0, np.int16),) if with_response else ())
     cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
     if border > 0 and cand_uv.shape[0]:
         inside = ((cand_uv[:, 0] >= border) & (cand_uv[:, 1] >= border)
@@ -134,8 +135,10 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
     keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
                                  min_px_dist, dedupe_px)
     new_uv = cand_uv[accept]
+    new_resp = cand_resp[accept]
     if subpixel:
         new_uv = refine_subpixel(img, new_uv)
         if mask is not None:   # refinement can slide a corner onto the mask
-            new_uv = new_uv[~mask_lookup(mask, new_uv)]
-    return new_uv, keep
+            off = ~mask_lookup(mask, new_uv)
+            new_uv, new_resp = new_uv[off], new_resp[off]
+    return (new_uv, keep, new_resp) if with_response else (new_uv, keep)

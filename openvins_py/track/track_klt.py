@@ -43,24 +43,36 @@ class TrackKLT(TrackBase):
         # levels internally; a native pyramid would save ~1 ms per LK call.
         return img
 
-    def _klt(self, pyr0, pyr1, uv0, guess):
-        """Track ``uv0`` from pyramid 0 into pyramid 1 starting at ``guess``: ``(uv1, ok)``."""
+    def _klt(self, pyr0, pyr1, uv0, guess, max_err=0.0):
+        """Track ``uv0`` from pyramid 0 into pyramid 1 starting at ``guess``: ``(uv1, ok)``.
+        ``max_err`` > 0: also fail the points whose LK residual (mean absolute difference of
+        the window, grey levels) is above it."""
         if uv0.shape[0] == 0:
             return np.zeros((0, 2)), np.zeros(0, dtype=bool)
         p0 = np.ascontiguousarray(uv0.astype(np.float32).reshape(-1, 1, 2))
         p1 = np.ascontiguousarray(guess.astype(np.float32).reshape(-1, 1, 2))
-        p1, status, _err = cv2.calcOpticalFlowPyrLK(
+        p1, status, err = cv2.calcOpticalFlowPyrLK(
             pyr0, pyr1, p0, p1, winSize=self.win_size, maxLevel=self.pyr_levels,
             criteria=self._criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        return p1.reshape(-1, 2).astype(np.float64), status.reshape(-1).astype(bool)
+        ok = status.reshape(-1).astype(bool)
+        if max_err > 0.0:
+            ok &= err.reshape(-1) <= max_err
+        return p1.reshape(-1, 2).astype(np.float64), ok
 
     def _track_temporal(self, cam_id, pyr):
         """Track the last points of ``cam_id`` into ``pyr``: ``(ids, uv, uv_norm)`` survivors."""
         st = self._state.get(cam_id)
         if st is None or st.uv.shape[0] == 0:
             return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
-        uv1, ok = self._klt(st.pyramid, pyr, st.uv, st.uv)
+        uv1, ok = self._klt(st.pyramid, pyr, st.uv, st.uv, float(self.options.klt_max_err))
         ok &= self._in_image(cam_id, uv1)
+        fb = float(self.options.klt_fb_px)
+        if fb > 0.0 and ok.any():
+            # Forward-backward check: track the survivors back into the last frame; a track
+            # that does not return to within ``klt_fb_px`` of where it started is dropped.
+            idx = np.flatnonzero(ok)
+            back, ok_b = self._klt(pyr, st.pyramid, uv1[idx], st.uv[idx])
+            ok[idx[~(ok_b & (np.linalg.norm(back - st.uv[idx], axis=1) < fb))]] = False
         uvn1, valid = self._undistort(cam_id, uv1)
         ok &= valid
         idx = np.flatnonzero(ok)

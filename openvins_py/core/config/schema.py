@@ -273,7 +273,17 @@ KEYS = (
     _k("detect_min_missing", "tracker.detect_min_missing", "int", _NONNEG, "tracker",
        "KLT: new FAST corners only when at least min(this, num_pts/2) features are missing (0: whenever "
        "one is; OpenVINS: 20)"),
+    _k("klt_fb_px", "tracker.klt_fb_px", "float", _NONNEG, "tracker",
+       "KLT: forward-backward gate of the frame-to-frame tracks [px]: each track is tracked back into "
+       "the last frame and dropped unless it returns within this distance (0: off, OpenVINS)"),
+    _k("klt_max_err", "tracker.klt_max_err", "float", _NONNEG, "tracker",
+       "KLT: drop a frame-to-frame track whose LK residual (mean absolute grey-level difference of the "
+       "window, after equalization) is above this (0: off, OpenVINS)"),
     _k("knn_ratio", "tracker.knn_ratio", "float", gt(0, 1.0), "tracker", "descriptor ratio test threshold"),
+    _k("desc_pool_factor", "tracker.desc_pool_factor", "int", ge(1), "tracker",
+       "ORB: match the last frame's features into the best num_pts x this FAST corners of the new frame, "
+       "keep the matched ones and fill up to num_pts with new corners (1: OpenVINS, a fresh num_pts "
+       "detection matched as it is; FAST's frame-to-frame repeatability limits its track lengths)"),
     _k("track_frequency", "tracker.track_frequency", "float", _POS, "tracker", "max tracking rate [Hz]"),
     _k("downsample_cameras", "tracker.downsample_cameras", "bool", None, "tracker", "halve the images"),
     _k("num_opencv_threads", "tracker.num_opencv_threads", "int", ge(-1), "tracker",
