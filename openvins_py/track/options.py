@@ -16,7 +16,7 @@ class TrackerOptions:
     klt_max_err: float = 0.0        # klt_max_err (KLT temporal LK residual gate [grey levels]; 0: off, OpenVINS)
     detect_min_missing: int = 0     # detect_min_missing (KLT top-up; OpenVINS hard-codes 20)
     knn_ratio: float = 0.70         # knn_ratio
-    desc_pool_factor: int = 1       # desc_pool_factor (ORB: match into num_pts x this corners)
+    desc_pool_factor: int = 3       # desc_pool_factor (ORB: match into num_pts x this corners; 1: OpenVINS)
     track_frequency: float = 20.0   # track_frequency [Hz]
     downsample_cameras: bool = False  # downsample_cameras
     num_opencv_threads: int = 4     # num_opencv_threads

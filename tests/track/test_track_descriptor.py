@@ -135,3 +135,68 @@ def test_descriptor_real_stereo_epipolar(euroc_run):
         errs.append(np.abs((x1 * lines).sum(1)) / np.linalg.norm(lines[:, :2], axis=1) * cams[1].fx)
     errs = np.concatenate(errs)
     assert np.mean(errs < 2.0) > 0.95 and np.median(errs) < 0.6
+
+
+# ------------------------------------------------------------------------------ rendered motion
+def _rendered_sequence(duration):
+    """``duration`` s of the rendered handheld walk, cam0 of the EuRoC config (752x480, 10 Hz,
+    seed 0): ``(camera model, renderer, camera times, IMU times, images)``."""
+    from openvins_py.runs.simulation_run import build_simulation
+    from openvins_py.sim.render import Renderer
+    repo = Path(__file__).resolve().parents[2]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, sim = build_simulation(repo / "configs" / "euroc_mav" / "estimator_config.yaml",
+                                  repo / "data" / "trajectories" / "handheld_walk.txt", 0, duration,
+                                  {"max_cameras": 1})
+    rend = Renderer(sim)
+    t_imu = sim.cam_times + sim.true_calib_dt
+    c = sim.true_cameras[0]
+    cam = make_camera(c.model, c.intrinsics, c.distortion, c.resolution)
+    return cam, rend, sim.cam_times, t_imu, [rend.image(0, t) for t in t_imu]
+
+
+def _track_stats(frames, rend, t_imu, after):
+    """Median track length over observations (the length of the track an observation belongs
+    to) and the errors of tracks ``after`` frames after their first observation against the
+    true projection of the surface point seen there (the renderer's depth)."""
+    count, first = {}, {}
+    for k, (ids, uv) in enumerate(frames):
+        for i, u in zip(ids.tolist(), uv):
+            count[i] = count.get(i, 0) + 1
+            first.setdefault(i, (k, u))
+    L = np.array(list(count.values()))
+    errs = []
+    for k in range(len(frames) - after):
+        later = dict(zip(frames[k + after][0].tolist(), frames[k + after][1]))
+        born = [(i, u) for i, (k0, u) in first.items() if k0 == k and i in later]
+        if born:
+            p = rend.surface_points(0, t_imu[k], np.array([u for _, u in born]))
+            e = np.linalg.norm(rend.project(0, t_imu[k + after], p) - [later[i] for i, _ in born], axis=1)
+            errs.extend(e[np.isfinite(e)].tolist())
+    return float(np.median(np.repeat(L, L))), len(L), np.array(errs)
+
+
+def test_descriptor_tracks_persist_and_follow_a_rendered_motion():
+    """2 s of a rendered walk (features move ~5-20 px per frame): with the default pool
+    (``desc_pool_factor`` 3) a typical observation belongs to a track of >= 5 frames, twice
+    the OpenVINS scheme's (a fresh num_pts detection per frame keeps only ~60 % of the corners:
+    FAST's own frame-to-frame repeatability), with fewer tracks, and the tracks follow the true
+    motion to a fraction of a pixel 5 frames on."""
+    cam, rend, t_cam, t_imu, images = _rendered_sequence(2.0)
+    stats = {}
+    for factor in (1, 3):
+        tr = TrackDescriptor({0: cam}, TrackerOptions(num_pts=200, use_klt=False, desc_pool_factor=factor))
+        frames = []
+        for t, img in zip(t_cam, images):
+            tr.feed_monocular(t, img, 0)
+            ids, uv = tr.get_last_obs()[0]
+            assert np.unique(ids).size == ids.size and ids.size >= 150
+            frames.append((ids, uv))
+        stats[factor] = _track_stats(frames, rend, t_imu, 5)
+    (len1, n1, _), (len3, n3, err3) = stats[1], stats[3]
+    assert len3 >= 5 and len3 >= 1.5 * len1
+    assert n3 < 0.85 * n1                       # fewer, longer tracks
+    assert err3.size >= 100
+    # ORB corners are re-detected at integer FAST maxima + sub-pixel refinement: ~0.3 px
+    assert np.median(err3) < 0.5 and np.mean(err3 < 2.0) > 0.9
