@@ -120,6 +120,42 @@ def test_klt_default_pyramid_follows_60px_frame_motion():
     assert followed >= 0.93 * trackable
 
 
+def test_klt_residual_and_forward_backward_gates_drop_occluded_tracks():
+    """Frame 2 is frame 1 shifted by (1.5, -1) px with its right half covered by another
+    texture (an occluder): LK still reports many of the covered tracks as found; the residual
+    gate ``klt_max_err`` and the forward-backward gate ``klt_fb_px`` drop them and keep the
+    visible ones. The epipolar RANSAC is switched off to see the gates alone (it catches
+    random jumps like these, but not the ones along epipolar lines: docs/renderer.md)."""
+    base = _texture(seed=3)
+    img0 = base.clip(0, 255).astype(np.uint8)
+    img1 = _shift(base, 1.5, -1.0)
+    other = _shift(_texture(seed=4), 0.0, 0.0)
+    img1[:, 180:] = other[:, 180:]
+    out = {}
+    for name, kw in (("off", {}), ("err", {"klt_max_err": 15.0}), ("fb", {"klt_fb_px": 0.5})):
+        opts = TrackerOptions(num_pts=120, grid_x=4, grid_y=3, fast_threshold=10, min_px_dist=10,
+                              histogram_method="NONE", **kw)
+        tr = TrackKLT({0: _pinhole()}, opts)
+        tr._ransac_inliers = lambda p0, p1, *a, **k: np.ones(p0.shape[0], dtype=bool)
+        tr.feed_monocular(0.0, img0, 0)
+        ids0, uv0 = tr.get_last_obs()[0]
+        # the same tracker state, the occluded frame: which of the first frame's ids survive
+        tracked_ids, tracked_uv, _ = tr._track_temporal(0, tr._pyramid(img1))
+        start = dict(zip(ids0.tolist(), uv0))
+        u_start = np.array([start[i][0] for i in tracked_ids.tolist()])
+        err = tracked_uv - np.array([start[i] for i in tracked_ids.tolist()]) - [1.5, -1.0]
+        visible0 = uv0[:, 0] < 165          # windows (15 px) fully left of the occluder
+        covered0 = uv0[:, 0] > 195
+        out[name] = dict(
+            visible=np.count_nonzero(u_start < 165) / np.count_nonzero(visible0),
+            covered=np.count_nonzero(u_start > 195) / np.count_nonzero(covered0),
+            visible_err=np.abs(err[u_start < 165]).max() if np.any(u_start < 165) else np.inf)
+    assert out["off"]["covered"] > 0.3          # the failure the gates are for
+    for name in ("err", "fb"):
+        assert out[name]["covered"] < 0.1, (name, out[name])
+        assert out[name]["visible"] > 0.9 and out[name]["visible_err"] < 0.2, (name, out[name])
+
+
 def test_klt_mono_rejects_bad_input():
     tr = TrackKLT({0: _pinhole()}, TrackerOptions(num_pts=50))
     img = _shift(_texture(), 0, 0)
