@@ -10,8 +10,9 @@ EuRoC cameras (``configs/euroc_mav``, 752x480 radtan) and ``tumvi_handheld_walk_
 (``configs/tum_vi``, 512x512 equidistant, cam0 only). Every case:
 
 1. renders the sequence once per (config, trajectory) with ``scripts/render_sequence.py``'s code
-   into ``DIR/render_<config>_<traj>`` (kept; a folder whose ``render_info.json`` matches the
-   duration and seed is reused; mono cases use cam0 of the stereo rendering);
+   into ``DIR/render_<config>_<traj>`` (kept; a folder whose ``render_info.json`` has the seed
+   and at least the duration is reused, the image run then stops at ``--duration``; mono cases
+   use cam0 of the stereo rendering);
 2. runs ``run_euroc`` (``--init groundtruth``) on it, in process, with the tracker's epipolar
    RANSAC calls and published tracks recorded (no tracker code changed);
 3. runs ``run_simulation`` (``--init groundtruth``) on the same config, trajectory, seed and
@@ -89,8 +90,10 @@ def ensure_render(out, case, duration, seed):
     if info.is_file():
         meta = json.loads(info.read_text())
         cmd = meta.get("command", [])
+        # A longer rendering of the same seed is reused (the run stops at ``duration``): a
+        # shorter --duration never overwrites the shared 60 s folders.
         if (meta.get("sim_seed_measurements") == seed and "--duration" in cmd
-                and float(cmd[cmd.index("--duration") + 1]) == duration):
+                and float(cmd[cmd.index("--duration") + 1]) >= duration):
             return meta
     argv = [str(config_path(case["config"])), "--traj", str(REPO / "data" / "trajectories" / f"{case['traj']}.txt"),
             "--seed", str(seed), "--duration", str(duration), "--out", str(d)]
@@ -159,8 +162,35 @@ class TruePixels:
         self.sigma = float(sigma)
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x54525545]))
         self.points = {}
+        self.cut = set()
 
     def rewrite(self, vio, t, obs):
+        if DROP_PX is not None:
+            return self.drop_far(vio, t, obs)
+        return self.replace(vio, t, obs)
+
+    def drop_far(self, vio, t, obs):
+        """``--drop-px``: the measured pixels, but a track is cut (for good) at its first
+        observation more than ``DROP_PX`` from the truth (an oracle of gross failures)."""
+        t_imu = t + self.calib_dt
+        out = {}
+        for c in sorted(obs):
+            ids, uv, uvn = obs[c]
+            ids = np.asarray(ids, np.int64)
+            uv = np.asarray(uv, np.float64)
+            new = [j for j, i in enumerate(ids.tolist()) if i not in self.points]
+            if new:
+                for j, p in zip(new, self.renderer.surface_points(c, t_imu, uv[new])):
+                    self.points[int(ids[j])] = p
+            P = np.array([self.points[i] for i in ids.tolist()]).reshape(-1, 3)
+            e = np.linalg.norm(self.renderer.project(c, t_imu, P) - uv, axis=1)
+            bad = ~(e <= DROP_PX)
+            self.cut.update(ids[bad].tolist())
+            keep = ~np.isin(ids, list(self.cut)) if self.cut else np.ones(ids.size, bool)
+            out[c] = (ids[keep], np.ascontiguousarray(uv[keep]), np.ascontiguousarray(np.asarray(uvn)[keep]))
+        return out
+
+    def replace(self, vio, t, obs):
         t_imu = t + self.calib_dt
         out = {}
         for c in sorted(obs):
@@ -237,12 +267,18 @@ def frontend_stats(rec, frame_times_imu, renderer, stereo):
     }
 
 
-def run_true_pixels(cfg, ov, folder, renderer, seed, out_dir):
-    """The image run again with :class:`TruePixels` (sigma = ``up_msckf_sigma_px``)."""
+DROP_PX = None        # --drop-px: the decomposition run cuts tracks once this far from the truth
+TRUEPX_SIGMA = None   # --truepx-sigma: white noise of the TruePixels run (default up_msckf_sigma_px)
+
+
+def run_true_pixels(cfg, ov, folder, renderer, seed, out_dir, duration=None):
+    """The image run again with :class:`TruePixels` (sigma = ``--truepx-sigma``, default
+    ``up_msckf_sigma_px``)."""
     opts = load_config(cfg, overrides=ov)
     ds = dataset_run.open_euroc(folder, opts)
     opts = dataset_run.prepare_options(opts)
-    tp = TruePixels(renderer, opts.calib_camimu_dt, opts.msckf.sigma_pix, seed)
+    sigma = opts.msckf.sigma_pix if TRUEPX_SIGMA is None else TRUEPX_SIGMA
+    tp = TruePixels(renderer, opts.calib_camimu_dt, sigma, seed)
 
     class TruePixelVio(vio_manager.VioManager):
         def _feed_observations(self, t, obs, t0):
@@ -252,7 +288,7 @@ def run_true_pixels(cfg, ov, folder, renderer, seed, out_dir):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return dataset_run.run_euroc(opts, ds, out_dir, init="groundtruth")
+            return dataset_run.run_euroc(opts, ds, out_dir, end=duration, init="groundtruth")
     finally:
         dataset_run.VioManager = orig
 
@@ -273,7 +309,7 @@ def run_case(case, out, duration, seed, decompose=False):
         vio_manager.make_tracker = rec.make_tracker
         try:
             t0 = time.perf_counter()
-            img = dataset_run.run_euroc(opts, ds, out / f"run_{case['name']}", init="groundtruth")
+            img = dataset_run.run_euroc(opts, ds, out / f"run_{case['name']}", end=duration, init="groundtruth")
             wall_img = time.perf_counter() - t0
         finally:
             vio_manager.make_tracker = orig
@@ -287,11 +323,18 @@ def run_case(case, out, duration, seed, decompose=False):
     # frames the tracker saw, in the IMU clock
     tracked_t = np.array(rec.times) + opts.calib_camimu_dt
     save_tracks(out / f"tracks_{case['name']}.npz", rec, tracked_t)
-    renderer = Renderer(sim)   # same scene (deterministic from sim_render_seed and the trajectory)
+    # The scene is deterministic from sim_render_seed and the trajectory span of the rendering:
+    # a longer rendering reused for a shorter run needs the simulator of its own span.
+    cmd = meta.get("command", [])
+    rendered = float(cmd[cmd.index("--duration") + 1]) if "--duration" in cmd else duration
+    if rendered > duration:
+        _, sim = build_simulation(cfg, REPO / "data" / "trajectories" / f"{case['traj']}.txt",
+                                  seed, rendered, sim_ov)
+    renderer = Renderer(sim)
     fe = frontend_stats(rec, tracked_t, renderer, case["stereo"])
     true_px = None
     if decompose:
-        true_px = run_true_pixels(cfg, ov, folder, renderer, seed, out / f"truepx_{case['name']}")
+        true_px = run_true_pixels(cfg, ov, folder, renderer, seed, out / f"truepx_{case['name']}", duration)
     comps = img.extra.get("ms_components", {})
     track_ms = comps.get("tracking", float("nan"))
     ncam = 2 if case["stereo"] else 1
@@ -353,12 +396,19 @@ def main(argv=None):
     ap.add_argument("--decompose", action="store_true",
                     help="also run the image pipeline's tracks with true pixels + white noise "
                          "(TruePixels): separates pixel error from track structure")
+    ap.add_argument("--drop-px", type=float, default=None,
+                    help="--decompose variant: keep the measured pixels but cut each track at its "
+                         "first observation this far from the truth [px] (oracle of gross failures)")
+    ap.add_argument("--truepx-sigma", type=float, default=None,
+                    help="white pixel noise of the --decompose run [px] (default: up_msckf_sigma_px)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="config overrides of every run (values parsed as YAML), e.g. desc_pool_factor=3")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
-    global RENDERS
+    global RENDERS, TRUEPX_SIGMA, DROP_PX
     RENDERS = Path(args.renders) if args.renders else None
+    TRUEPX_SIGMA = args.truepx_sigma
+    DROP_PX = args.drop_px
     import yaml
     for kv in args.set:
         k, _, v = kv.partition("=")

@@ -132,7 +132,8 @@ def test_klt_residual_and_forward_backward_gates_drop_occluded_tracks():
     other = _shift(_texture(seed=4), 0.0, 0.0)
     img1[:, 180:] = other[:, 180:]
     out = {}
-    for name, kw in (("off", {}), ("err", {"klt_max_err": 15.0}), ("fb", {"klt_fb_px": 0.5})):
+    for name, kw in (("off", {"klt_max_err": 0.0}), ("err", {"klt_max_err": 15.0}),
+                     ("fb", {"klt_max_err": 0.0, "klt_fb_px": 0.5})):
         opts = TrackerOptions(num_pts=120, grid_x=4, grid_y=3, fast_threshold=10, min_px_dist=10,
                               histogram_method="NONE", **kw)
         tr = TrackKLT({0: _pinhole()}, opts)
