@@ -28,7 +28,11 @@ EuRoC cameras (``configs/euroc_mav``, 752x480 radtan) and ``tumvi_handheld_walk_
 5. with ``--decompose``: the image run once more on the front-end's own tracks with their pixels
    replaced by the true projections plus ``up_msckf_sigma_px`` white noise (``TruePixels``):
    its ATE against the image run's is the share of the front-end's pixel error, against the
-   simulation's the share of the track structure (counts, lengths, depths).
+   simulation's the share of the track structure (counts, lengths, depths). ``--truepx-sigma S``
+   sets that white noise (0: the true pixels alone); ``--drop-px D`` instead keeps the measured
+   pixels and cuts each track at its first observation more than D px from the truth (an oracle
+   of the gross failures). ``--set KEY=VALUE``: config overrides of every run (e.g.
+   ``klt_max_err=0`` for OpenVINS's KLT, ``desc_pool_factor=1`` for its ORB matching).
 
 Results: ``DIR/results.json`` and a markdown table ``DIR/results.md`` (printed).
 """
