@@ -13,7 +13,7 @@ class TrackerOptions:
     grid_y: int = 5                 # grid_y
     min_px_dist: int = 10           # min_px_dist
     klt_fb_px: float = 0.0          # klt_fb_px (KLT temporal forward-backward gate; 0: off, OpenVINS)
-    klt_max_err: float = 15.0       # klt_max_err (KLT temporal LK residual gate [grey levels]; 0: off, OpenVINS)
+    klt_max_err: float = 10.0       # klt_max_err (KLT temporal LK residual gate [grey levels]; 0: off, OpenVINS)
     detect_min_missing: int = 0     # detect_min_missing (KLT top-up; OpenVINS hard-codes 20)
     knn_ratio: float = 0.70         # knn_ratio
     desc_pool_factor: int = 3       # desc_pool_factor (ORB: match into num_pts x this corners; 1: OpenVINS)
