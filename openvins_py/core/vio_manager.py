@@ -190,6 +190,8 @@ class VioManager:
         st = self.state
         if st.clones_IMU or st.features_SLAM:
             raise ValueError("initialize_from_result: the state already has clones or landmarks")
+        if res.calibration is not None:
+            self._set_calibration(res.calibration)
         dt = float(st.calib_dt_CAMtoIMU.value[0])
         st.imu.set_value(res.imu_state)
         st.imu.set_fej(res.imu_state)
@@ -199,12 +201,18 @@ class VioManager:
         st.Cov[:, i0:i0 + 15] = 0.0
         st.Cov[i0:i0 + 15, i0:i0 + 15] = res.covariance
         clones = [k for k in res.clone_covariance_order if k[0] == "clone"]
+        # (filter rows, result rows) of the joint blocks beyond the IMU: the clones put into the
+        # state, the calibration variables the filter estimates
+        f_idx, r_idx = [np.arange(i0, i0 + 15)], [np.arange(15)]
         if self.init_with_clones and res.clone_covariance is not None and clones:
             n = st.Cov.shape[0]
             P = np.zeros((n + 6 * len(clones), n + 6 * len(clones)))
             P[:n, :n] = st.Cov
-            idx = np.concatenate([np.arange(i0, i0 + 15), np.arange(n, n + 6 * len(clones))])
-            P[np.ix_(idx, idx)] = self._inflated_joint_covariance(res, len(clones))
+            f_idx.append(np.arange(n, n + 6 * len(clones)))
+            r_idx.append(np.arange(15, 15 + 6 * len(clones)))
+            idx = np.concatenate(f_idx)
+            P[np.ix_(idx, idx)] = self._inflated_joint_covariance(res, len(clones))[
+                np.ix_(np.concatenate(r_idx), np.concatenate(r_idx))]
             st.Cov = 0.5 * (P + P.T)
             times = []
             for k, (_, t_imu) in enumerate(clones):
@@ -226,9 +234,62 @@ class VioManager:
             self.featdb.cleanup_measurements(-np.inf)  # drops the emptied features
         else:
             self.featdb.cleanup_measurements(st.timestamp)
+        if res.calibration is not None and res.clone_covariance is not None:
+            self._set_calibration_covariance(res, f_idx, r_idx)
         StateHelper.check_covariance(st, f"initialization ({res.method})")
         self.init_result = res
         self.is_initialized = True
+
+    def _set_calibration(self, cal):
+        """Take the initializer's refined calibration (``InitResult.calibration``) as the value
+        and first estimate of the camera extrinsics, intrinsics (and the camera models the
+        front-end undistorts with) and the time offset."""
+        st = self.state
+        for cid, c in cal.get("cameras", {}).items():
+            ext = np.concatenate([np.asarray(c["q_ItoC"], float), np.asarray(c["p_IinC"], float)])
+            st.calib_IMUtoCAM[cid].set_value(ext)
+            st.calib_IMUtoCAM[cid].set_fej(ext)
+            calib8 = np.asarray(c["calib8"], dtype=np.float64)
+            st.cam_intrinsics[cid].set_value(calib8)
+            st.cam_intrinsics[cid].set_fej(calib8)
+            st.cam_intrinsics_cameras[cid].set_value(calib8)
+        if cal.get("timeoffset") is not None:
+            dt = [float(cal["timeoffset"])]
+            st.calib_dt_CAMtoIMU.set_value(dt)
+            st.calib_dt_CAMtoIMU.set_fej(dt)
+            self.propagator.last_prop_time_offset = dt[0]
+
+    def _set_calibration_covariance(self, res, f_idx, r_idx):
+        """The refined calibration's covariance, jointly with the IMU (and the clones put into
+        the state), for the calibration variables the filter estimates (``calib_cam_*``); the
+        others keep the refined value as a fixed calibration."""
+        st = self.state
+        sl = res.covariance_slices()
+        var_of = {"timeoffset": lambda c: st.calib_dt_CAMtoIMU,
+                  "extrinsics": lambda c: st.calib_IMUtoCAM[c],
+                  "intrinsics": lambda c: st.cam_intrinsics[c]}
+        f_idx, r_idx = list(f_idx), list(r_idx)
+        n_cal = 0
+        for key, s in sl.items():
+            if key[0] not in var_of:
+                continue
+            var = var_of[key[0]](key[1])
+            if var.id < 0:
+                continue
+            ids = np.arange(var.id, var.id + var.size)
+            st.Cov[ids, :] = 0.0
+            st.Cov[:, ids] = 0.0
+            f_idx.append(ids)
+            r_idx.append(np.arange(s.start, s.stop))
+            n_cal += 1
+        if n_cal == 0:
+            return  # no calibration variable in the filter
+        P = (self._inflated_joint_covariance(res, len(res.clones)) if self.init_with_clones
+             else np.array(res.clone_covariance, dtype=np.float64))
+        f = np.concatenate(f_idx)
+        r = np.concatenate(r_idx)
+        st.Cov[np.ix_(f, f)] = P[np.ix_(r, r)]
+        st.Cov = 0.5 * (st.Cov + st.Cov.T)
 
     def _inflated_joint_covariance(self, res, n_clones):
         """The initializer's joint [IMU, clones] covariance with the IMU blocks inflated (as

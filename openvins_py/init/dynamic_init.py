@@ -13,13 +13,15 @@ Steps of :meth:`DynamicInitializer.initialize`:
    Section 4.3), check the reciprocal condition number and inflate the IMU covariance.
 """
 import time
+from contextlib import contextmanager
 
+import numba
 import numpy as np
 
 from ..cam.kernels import MODEL_EQUI, MODEL_RADTAN
-from ..utils.quat_ops import log_so3, quat_2_rot, rot_2_quat
+from ..utils.quat_ops import exp_so3, log_so3, quat_2_rot, rot_2_quat, skew_x
 from . import kernels as K
-from .mle import MleProblem, information_covariance, levenberg_marquardt
+from .mle import MleCalibration, MleProblem, information_covariance, levenberg_marquardt
 from .qcls import gravity_aligned_rotation, solve_qcls
 from .result import InitResult
 from .static_init import _check_imu
@@ -36,6 +38,21 @@ _TIME_TOL = 1e-6
 # speed 0.99x): the initializer then
 # tries again at the next frame instead of handing a wrong scale to the filter.
 MLE_COST_PERCENTILE_Z = 2.326  # standard normal quantile of the 99 % bound
+
+
+@contextmanager
+def mle_threads(max_threads):
+    """Numba threads of the MLE's parallel kernels (the camera factors): ``init_dyn_mle_max_threads``
+    bounded by ``numba.config.NUMBA_NUM_THREADS`` (the CPUs, or the environment variable), the
+    caller's count restored afterwards. The kernels split the observations among the threads
+    without reductions of floats, so the result is the same for any count."""
+    n = max(1, min(int(max_threads), int(numba.config.NUMBA_NUM_THREADS)))
+    prev = numba.get_num_threads()
+    numba.set_num_threads(n)
+    try:
+        yield n
+    finally:
+        numba.set_num_threads(prev)
 
 
 def capped_inflation(B_raw, factor, cap):
@@ -72,6 +89,48 @@ def chi2_upper_bound(dof, z=MLE_COST_PERCENTILE_Z):
     return k * (1.0 - c + z * c ** 0.5) ** 3
 
 
+def _shift_to_refined_offset(problem, x, cols, dtd, imu, frame_t, gravity_mag):
+    """States moved from the clone times ``t_k`` to ``t_k + dtd`` (``dtd``: the MLE's change of
+    the time offset), and the Jacobian ``G`` of the hand-over errors (rows: the IMU at the
+    newest clone, then every clone's pose, then the calibration; as ``cols``) w.r.t. the MLE
+    error state.
+
+    The poses follow the MLE's camera model (:func:`kernels.camera_factors_calib`):
+    ``R' = exp(-w dtd) R``, ``p' = p + dtd v``, with ``w`` the clone's angular rate
+    (``problem.w_I``); the newest state's velocity ``v' = v + dtd a`` with
+    ``a = R^T (a_m - b_a) - g``. Errors: ``dtheta' = exp(-w dtd) dtheta + w d(t_d)``,
+    ``dp' = dp + dtd dv + v d(t_d)``, ``dv' = dv + a d(t_d) - dtd R^T ([a_m - b_a]x dtheta +
+    db_a)``; the biases and the calibration are unchanged."""
+    C = problem.C
+    td = problem.td_col
+    G = np.zeros((cols.size, problem.n_x))
+    G[np.arange(cols.size), cols] = 1.0
+    out = {key: val.copy() for key, val in x.items()}
+    g_vec = np.array([0.0, 0.0, float(gravity_mag)])
+    last = C - 1
+    for k in range(C):
+        w = problem.w_I[k]
+        E = exp_so3(np.ascontiguousarray(-dtd * w))
+        R, v = x["R"][k], x["v"][k]
+        out["R"][k] = E @ R
+        out["p"][k] = x["p"][k] + dtd * v
+        u = K.interpolate_imu(imu, float(frame_t[k]))[4:7] - x["ba"][k]
+        a = R.T @ u - g_vec
+        out["v"][k] = v + dtd * a
+        c = 15 * k
+        rows = [15 + 6 * k] + ([0] if k == last else [])
+        for r in rows:
+            G[r:r + 3, c:c + 3] = E
+            G[r:r + 3, td] = w
+            G[r + 3:r + 6, c + 6:c + 9] = dtd * np.eye(3)
+            G[r + 3:r + 6, td] = v
+        if k == last:
+            G[6:9, td] = a
+            G[6:9, c:c + 3] = -dtd * R.T @ skew_x(u)
+            G[6:9, c + 12:c + 15] = -dtd * R.T
+    return out, G
+
+
 def _state16(R_GtoI, p, v, bg, ba):
     out = np.empty(16)
     out[0:4] = rot_2_quat(np.ascontiguousarray(R_GtoI))
@@ -92,7 +151,15 @@ class DynamicInitializer:
     ``prior_sigma_gauge`` (yaw and position of the first clone, Section 4.3),
     ``prior_sigma_bg``, ``prior_sigma_ba`` (biases around ``init_dyn_bias_g/a``; default the
     options' ``init_dyn_prior_sigma_bg/ba``).
-    ``init_dyn_mle_opt_calib`` is not supported (the calibration stays fixed).
+
+    ``init_dyn_mle_opt_calib``: the MLE also optimizes every camera's extrinsics and
+    intrinsics and the time offset (:class:`~.mle.MleCalibration`), with priors at the given
+    calibration (``options.cameras``, ``time_offset``) and the options' ``prior_std_*``. The
+    result then carries the refined calibration (``InitResult.calibration``) and its joint
+    covariance with the IMU and clones (blocks appended to ``clone_covariance``); its states
+    are moved from the clone times ``t_cam + time_offset`` to ``t_cam + t_d`` with the refined
+    offset ``t_d`` (first order, the MLE's own camera-time model), so that their camera-clock
+    times stay the image times.
     """
 
     def __init__(self, options, min_features=8, min_frames_per_feature=None,
@@ -111,6 +178,7 @@ class DynamicInitializer:
                                     else prior_sigma_ba)
         self.reason = ""
         self._cams = None
+        self.last_problem = self.last_solution = None
 
     # ------------------------------------------------------------------ calibration
     def _camera_arrays(self):
@@ -330,16 +398,30 @@ class DynamicInitializer:
                             "dB_bg": out[4], "dB_ba": out[5], "dA_bg": out[6],
                             "dA_ba": out[7], "cov": out[8],
                             "dT": float(frame_t[k + 1] - frame_t[k])})
+        calib = None
+        if opt.init_dyn_mle_opt_calib:
+            w_I = np.array([K.interpolate_imu(imu, float(t))[1:4] - bg0 for t in frame_t])
+            calib = MleCalibration(
+                sigma_ext_ori=float(opt.prior_std_ext_ori), sigma_ext_pos=float(opt.prior_std_ext_pos),
+                sigma_focal_center=float(opt.prior_std_focal_center),
+                sigma_distortion=float(opt.prior_std_distortion),
+                sigma_timeoffset=float(opt.prior_std_timeoffset), td_prior=float(time_offset),
+                w_I=w_I)
         problem = MleProblem(g, preints, frame_t, m_frame, m_feat, m_cam, m_uvr, R_ItoC, p_IinC,
                              codes, calibs, opt.sigma_pix, R_lin[0], p_lin[0], bg0, ba0, bg0,
                              ba0, self.prior_sigma_gauge, self.prior_sigma_bg,
-                             self.prior_sigma_ba)
+                             self.prior_sigma_ba, calib=calib)
         x0 = {"R": R_lin.copy(), "p": p_lin.copy(), "v": v_lin.copy(),
               "bg": np.tile(bg0, (P, 1)), "ba": np.tile(ba0, (P, 1)),
               "pf": pf_lin[keep_feat].copy()}
+        if calib is not None:
+            x0.update(problem.calibration_state())
         # deterministic by default: a wall-clock budget only when asked for (load-dependent)
         budget = float(opt.init_dyn_mle_max_time) if opt.init_dyn_mle_time_budget else float("inf")
-        x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter), budget)
+        with mle_threads(opt.init_dyn_mle_max_threads):
+            x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter),
+                                                    budget)
+        self.last_problem, self.last_solution = problem, x  # diagnostics and tests
         timing["mle"] = time.perf_counter() - t_mle
         if not np.all(np.isfinite(r)):
             return self._fail("MLE diverged (non-finite residuals)")
@@ -365,7 +447,25 @@ class DynamicInitializer:
         if 0.0 < opt.init_dyn_max_scale_std < scale_std:
             return self._fail(f"scale not determined: relative std {scale_std:.3f} > "
                               f"init_dyn_max_scale_std {opt.init_dyn_max_scale_std:.3f}")
-        P_imu_raw = cov[last:last + 15, last:last + 15].copy()
+        # the hand-over blocks: the newest clone as the IMU state, every clone's pose, and the
+        # calibration (with init_dyn_mle_opt_calib)
+        cols = list(range(last, last + 15))
+        for k in range(P):
+            cols += list(range(15 * k, 15 * k + 6))
+        if calib is not None:
+            cols += list(range(problem.calib_col0, problem.n_x))
+        cols = np.array(cols)
+        times = frame_t
+        dtd = 0.0
+        if calib is not None and problem.td_col >= 0:
+            dtd = float(x["td"][0] - calib.td_prior)
+            x, G = _shift_to_refined_offset(problem, x, cols, dtd, imu, frame_t, g)
+            P_sel = G @ cov @ G.T
+            P_sel = 0.5 * (P_sel + P_sel.T)
+            times = frame_t + dtd
+        else:
+            P_sel = cov[np.ix_(cols, cols)]
+        P_imu_raw = P_sel[0:15, 0:15].copy()
         infl = np.ones(15)
         infl[0:3] = opt.init_dyn_inflation_ori
         infl[6:9] = opt.init_dyn_inflation_vel
@@ -381,28 +481,33 @@ class DynamicInitializer:
         for blk, sigma in ((9, self.prior_sigma_bg), (12, self.prior_sigma_ba)):
             P_imu[blk:blk + 3, blk:blk + 3] = capped_inflation(
                 P_imu_raw[blk:blk + 3, blk:blk + 3], infl[blk], sigma ** 2)
-        # joint covariance [imu (15), clone poses (6 each)]
-        cols = list(range(last, last + 15))
-        for k in range(P):
-            cols += list(range(15 * k, 15 * k + 6))
-        cols = np.array(cols)
-        P_joint = cov[np.ix_(cols, cols)].copy()
+        # joint covariance [imu (15), clone poses (6 each), calibration blocks]
+        P_joint = P_sel.copy()
         P_joint[0:15, 0:15] = P_imu
-        order_list = [("imu", float(frame_t[-1]))] + [("clone", float(t)) for t in frame_t]
+        order_list = [("imu", float(times[-1]))] + [("clone", float(t)) for t in times]
+        calibration = None
+        if calib is not None:
+            order_list += [(kind, c) for _, _, kind, c in problem.calib_blocks]
+            calibration = {"cameras": {}, "timeoffset": float(x["td"][0])}
+            for c in range(R_ItoC.shape[0]):
+                calibration["cameras"][c] = {
+                    "q_ItoC": rot_2_quat(np.ascontiguousarray(x["R_ItoC"][c])),
+                    "p_IinC": x["p_IinC"][c].copy(), "calib8": x["calibs"][c].copy()}
+            mle_info["timeoffset_change"] = dtd
         clones = {}
         clone_states = {}
         for k in range(P):
             st = _state16(x["R"][k], x["p"][k], x["v"][k], x["bg"][k], x["ba"][k])
-            clone_states[float(frame_t[k])] = st
-            clones[float(frame_t[k])] = (st[0:4].copy(), st[4:7].copy())
+            clone_states[float(times[k])] = st
+            clones[float(times[k])] = (st[0:4].copy(), st[4:7].copy())
         feats_out = {fid_list[order[keep_feat[j]]]: x["pf"][j].copy()
                      for j in range(keep_feat.size)}
         timing["total"] = time.perf_counter() - t_begin
         mle_info["num_behind"] = int(problem.n_behind)
         linear["mle"] = mle_info
         self.reason = ""
-        return InitResult(timestamp=float(frame_t[-1]), imu_state=clone_states[float(frame_t[-1])],
+        return InitResult(timestamp=float(times[-1]), imu_state=clone_states[float(times[-1])],
                           covariance=P_imu, clones=clones, clone_covariance=P_joint,
                           clone_covariance_order=order_list, features=feats_out,
                           linear_result=linear, timing=timing, covariance_raw=P_imu_raw,
-                          clone_states=clone_states, method="dynamic")
+                          clone_states=clone_states, method="dynamic", calibration=calibration)

@@ -19,7 +19,7 @@ dB_ba dba`` (same for alpha).
 All kernels compile lazily on first call (no signatures) and are cached on disk.
 """
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..cam.kernels import distort_point, jacobians_point
 from ..utils.quat_ops import Jr_so3, exp_so3, log_so3, skew_x
@@ -252,7 +252,7 @@ def inertial_factor(R0, p0, v0, bg0, ba0, R1, p1, v1, bg1, ba1, gravity, dT,
     return r, J0, J1
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def camera_factors(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
                    R_ItoC, p_IinC, model_codes, calibs, inv_sigma,
                    clone_col, feat_col, row0, Jac, res):
@@ -262,41 +262,148 @@ def camera_factors(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
     ``clone_col[k]`` is the first column of clone ``k``'s ``[dtheta, p, ...]`` block and
     ``feat_col[j]`` that of feature ``j``. Returns the number of observations whose point is
     not in front of the camera (their rows are left zero).
+
+    The observations are shared among Numba's threads (``numba.set_num_threads``; the MLE sets
+    ``init_dyn_mle_max_threads``): each writes only its own two rows, so the result is the
+    same for any thread count.
     """
     n_bad = 0
-    for o in range(obs_clone.shape[0]):
-        k = obs_clone[o]
-        j = obs_feat[o]
-        c = obs_cam[o]
-        R = R_GtoI[k]
-        p_I = R @ (p_FinG[j] - p_IinG[k])
-        p_C = R_ItoC[c] @ p_I + p_IinC[c]
-        r = row0 + 2 * o
-        if p_C[2] < 1e-6:
+    for o in prange(obs_clone.shape[0]):
+        if _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
+                              R_ItoC, p_IinC, model_codes, calibs, inv_sigma, clone_col,
+                              feat_col, row0, Jac, res):
             n_bad += 1
-            continue
-        iz = 1.0 / p_C[2]
-        uvn = np.empty(2)
-        uvn[0] = p_C[0] * iz
-        uvn[1] = p_C[1] * iz
-        z = distort_point(model_codes[c], uvn, calibs[c])
-        H_dzn, H_dzeta = jacobians_point(model_codes[c], uvn, calibs[c])
-        H_proj = np.zeros((2, 3))
-        H_proj[0, 0] = iz
-        H_proj[0, 2] = -p_C[0] * iz * iz
-        H_proj[1, 1] = iz
-        H_proj[1, 2] = -p_C[1] * iz * iz
-        H_pc = inv_sigma * (H_dzn @ H_proj)
-        H_pc_RC = H_pc @ R_ItoC[c]
-        res[r] = inv_sigma * (z[0] - uv_raw[o, 0])
-        res[r + 1] = inv_sigma * (z[1] - uv_raw[o, 1])
-        cc = clone_col[k]
-        Jac[r:r + 2, cc:cc + 3] = H_pc_RC @ skew_x(p_I)
-        H_pf = H_pc_RC @ R
-        Jac[r:r + 2, cc + 3:cc + 6] = -H_pf
-        fc = feat_col[j]
-        Jac[r:r + 2, fc:fc + 3] = H_pf
     return n_bad
+
+
+@njit(cache=True)
+def _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
+                       R_ItoC, p_IinC, model_codes, calibs, inv_sigma, clone_col, feat_col,
+                       row0, Jac, res):
+    """Rows of observation ``o`` of :func:`camera_factors`; True if it is behind the camera."""
+    k = obs_clone[o]
+    j = obs_feat[o]
+    c = obs_cam[o]
+    R = R_GtoI[k]
+    p_I = R @ (p_FinG[j] - p_IinG[k])
+    p_C = R_ItoC[c] @ p_I + p_IinC[c]
+    r = row0 + 2 * o
+    if p_C[2] < 1e-6:
+        return True
+    iz = 1.0 / p_C[2]
+    uvn = np.empty(2)
+    uvn[0] = p_C[0] * iz
+    uvn[1] = p_C[1] * iz
+    z = distort_point(model_codes[c], uvn, calibs[c])
+    H_dzn, H_dzeta = jacobians_point(model_codes[c], uvn, calibs[c])
+    H_proj = np.zeros((2, 3))
+    H_proj[0, 0] = iz
+    H_proj[0, 2] = -p_C[0] * iz * iz
+    H_proj[1, 1] = iz
+    H_proj[1, 2] = -p_C[1] * iz * iz
+    H_pc = inv_sigma * (H_dzn @ H_proj)
+    H_pc_RC = H_pc @ R_ItoC[c]
+    res[r] = inv_sigma * (z[0] - uv_raw[o, 0])
+    res[r + 1] = inv_sigma * (z[1] - uv_raw[o, 1])
+    cc = clone_col[k]
+    Jac[r:r + 2, cc:cc + 3] = H_pc_RC @ skew_x(p_I)
+    H_pf = H_pc_RC @ R
+    Jac[r:r + 2, cc + 3:cc + 6] = -H_pf
+    fc = feat_col[j]
+    Jac[r:r + 2, fc:fc + 3] = H_pf
+    return False
+
+
+@njit(cache=True, parallel=True)
+def camera_factors_calib(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, v_IinG, w_I,
+                         p_FinG, R_ItoC, p_IinC, model_codes, calibs, dtd, inv_sigma,
+                         clone_col, feat_col, ext_col, intr_col, td_col, row0, Jac, res):
+    """:func:`camera_factors` with the camera calibration as variables (MLE with
+    ``init_dyn_mle_opt_calib``).
+
+    Measurement model of observation ``o`` (clone ``k``, feature ``j``, camera ``c``): the image
+    was taken ``dtd = t_d - t_d,prior`` after the clone's IMU time (the clones sit at
+    ``t_cam + t_d,prior``), at the pose moved to first order with the clone's angular rate
+    ``w_I[k]`` (measured, minus the prior gyro bias: a constant) and its velocity:
+    ``R' = exp(-w dtd) R_GtoI``, ``q = p_FinG - p_IinG - v dtd``, ``p_I = R' q``,
+    ``p_C = R_ItoC p_I + p_IinC``, ``z = h_d(p_C[:2] / p_C[2], zeta_c)``. With ``td_col < 0``
+    the time offset is fixed and the shift left out (``R' = R_GtoI``, ``q = p_FinG - p_IinG``).
+
+    Error states (as the filter's): clone ``[dtheta, p, v]`` at ``clone_col[k]``
+    (``R = exp(-dtheta) R_hat``), feature at ``feat_col[j]``, extrinsics ``[dtheta_ItoC,
+    p_IinC]`` at ``ext_col[c]`` (``R_ItoC = exp(-dtheta) R_hat``), intrinsics ``[fx fy cx cy
+    d0..d3]`` at ``intr_col[c]``, time offset at ``td_col``; a negative column: held fixed.
+    Jacobians (``H = dz/dp_C``):
+    ``dp_I/ddtheta = exp(-w dtd) [R_GtoI q]x``, ``dp_I/dp = -R'``, ``dp_I/dv = -dtd R'``,
+    ``dp_I/dp_F = R'``, ``dp_I/dt_d = -w x p_I - R' v``, ``dp_C/ddtheta_ItoC = [R_ItoC p_I]x``,
+    ``dp_C/dp_IinC = I``, ``dz/dzeta`` from the camera model. Returns the number of
+    observations behind a camera (rows left zero).
+    """
+    n_bad = 0
+    for o in prange(obs_clone.shape[0]):
+        if _camera_factor_calib_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG,
+                                    v_IinG, w_I, p_FinG, R_ItoC, p_IinC, model_codes, calibs,
+                                    dtd, inv_sigma, clone_col, feat_col, ext_col, intr_col,
+                                    td_col, row0, Jac, res):
+            n_bad += 1
+    return n_bad
+
+
+@njit(cache=True)
+def _camera_factor_calib_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, v_IinG,
+                             w_I, p_FinG, R_ItoC, p_IinC, model_codes, calibs, dtd, inv_sigma,
+                             clone_col, feat_col, ext_col, intr_col, td_col, row0, Jac, res):
+    """Rows of observation ``o`` of :func:`camera_factors_calib`; True if behind the camera."""
+    use_td = td_col >= 0
+    k = obs_clone[o]
+    j = obs_feat[o]
+    c = obs_cam[o]
+    q = p_FinG[j] - p_IinG[k]
+    if use_td:
+        E = exp_so3(-dtd * w_I[k])
+        q = q - dtd * v_IinG[k]
+    else:
+        E = np.eye(3)
+    Rq = R_GtoI[k] @ q
+    R = E @ R_GtoI[k]
+    p_I = E @ Rq
+    p_C = R_ItoC[c] @ p_I + p_IinC[c]
+    r = row0 + 2 * o
+    if p_C[2] < 1e-6:
+        return True
+    iz = 1.0 / p_C[2]
+    uvn = np.empty(2)
+    uvn[0] = p_C[0] * iz
+    uvn[1] = p_C[1] * iz
+    z = distort_point(model_codes[c], uvn, calibs[c])
+    H_dzn, H_dzeta = jacobians_point(model_codes[c], uvn, calibs[c])
+    H_proj = np.zeros((2, 3))
+    H_proj[0, 0] = iz
+    H_proj[0, 2] = -p_C[0] * iz * iz
+    H_proj[1, 1] = iz
+    H_proj[1, 2] = -p_C[1] * iz * iz
+    H_pc = inv_sigma * (H_dzn @ H_proj)
+    H_pc_RC = H_pc @ R_ItoC[c]
+    res[r] = inv_sigma * (z[0] - uv_raw[o, 0])
+    res[r + 1] = inv_sigma * (z[1] - uv_raw[o, 1])
+    cc = clone_col[k]
+    Jac[r:r + 2, cc:cc + 3] = H_pc_RC @ (E @ skew_x(Rq))
+    H_pf = H_pc_RC @ R
+    Jac[r:r + 2, cc + 3:cc + 6] = -H_pf
+    fc = feat_col[j]
+    Jac[r:r + 2, fc:fc + 3] = H_pf
+    if use_td:
+        Jac[r:r + 2, cc + 6:cc + 9] = -dtd * H_pf
+        d_td = skew_x(p_I) @ w_I[k] - R @ v_IinG[k]  # -w x p_I - R' v
+        Jac[r:r + 2, td_col] = H_pc_RC @ d_td
+    ec = ext_col[c]
+    if ec >= 0:
+        Jac[r:r + 2, ec:ec + 3] = H_pc @ skew_x(R_ItoC[c] @ p_I)
+        Jac[r:r + 2, ec + 3:ec + 6] = H_pc
+    ic = intr_col[c]
+    if ic >= 0:
+        Jac[r:r + 2, ic:ic + 8] = inv_sigma * H_dzeta
+    return False
 
 
 @njit(cache=True)

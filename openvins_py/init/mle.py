@@ -12,10 +12,19 @@ Factors (all whitened):
 - prior (Section 4.3): on the first clone, global yaw and position at the linear estimate
   (the 4 unobservable dofs, ``sigma_gauge``), and the biases at their prior guess.
 
+With a :class:`MleCalibration` (``init_dyn_mle_opt_calib``) the camera calibration is a
+variable too, after the features: per camera (in camera order) the extrinsics
+``[dtheta_ItoC, p_IinC]`` (6) and the intrinsics ``[fx fy cx cy d0..d3]`` (8), then the time
+offset ``t_d`` (1); the camera rows are :func:`kernels.camera_factors_calib` and each
+calibration variable has a prior at its configured value with the filter's prior stds
+(``prior_std_*``), as its rows after the 10 of Section 4.3. The state then also holds
+``R_ItoC (M,3,3), p_IinC (M,3), calibs (M,8), td (1,)``.
+
 Solved by Levenberg-Marquardt on the manifold with analytic Jacobians (dense normal
 equations with Jacobi scaling), bounded by an iteration count and a wall-time budget.
 """
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -24,13 +33,33 @@ from ..utils.quat_ops import Jl_so3, exp_so3, log_so3
 from . import kernels as K
 
 
+@dataclass
+class MleCalibration:
+    """Which calibration the MLE optimizes, its prior stds and the time-offset model.
+
+    The priors are at the problem's ``R_ItoC``, ``p_IinC``, ``calibs`` and at ``td_prior`` (the
+    time offset the clone times were computed with). ``w_I`` (C,3): each clone's angular rate
+    (gyro reading at the clone time minus the prior gyro bias), for the time-offset model of
+    :func:`kernels.camera_factors_calib`."""
+    sigma_ext_ori: float = 0.005
+    sigma_ext_pos: float = 0.015
+    sigma_focal_center: float = 1.0
+    sigma_distortion: float = 0.005
+    sigma_timeoffset: float = 0.01
+    td_prior: float = 0.0
+    w_I: np.ndarray = None
+    opt_extrinsics: bool = True
+    opt_intrinsics: bool = True
+    opt_timeoffset: bool = True
+
+
 class MleProblem:
     """The initialization MLE problem (see module doc)."""
 
     def __init__(self, gravity_mag, preints, clone_times, obs_clone, obs_feat, obs_cam,
                  uv_raw, R_ItoC, p_IinC, model_codes, calibs, sigma_pix,
                  R_lin0, p_lin0, bg_prior, ba_prior, bg_lin, ba_lin,
-                 sigma_gauge=1e-5, sigma_bg=0.05, sigma_ba=0.10):
+                 sigma_gauge=1e-5, sigma_bg=0.05, sigma_ba=0.10, calib=None):
         self.gravity = np.array([0.0, 0.0, float(gravity_mag)])
         self.C = len(clone_times)
         self.clone_times = np.asarray(clone_times, dtype=np.float64)
@@ -67,6 +96,57 @@ class MleProblem:
             L = np.linalg.cholesky(pre["cov"])
             self.sqrt_info.append(scipy.linalg.solve_triangular(L, np.eye(15), lower=True))
         self.n_behind = 0
+        self.calib = calib
+        self.n_calib = 0
+        if calib is not None:
+            self._setup_calibration(calib)
+
+    def _setup_calibration(self, cal):
+        M = self.R_ItoC.shape[0]
+        col = self.n_x
+        self.ext_col = -np.ones(M, dtype=np.int64)
+        self.intr_col = -np.ones(M, dtype=np.int64)
+        # (first column, size, kind, camera) of every calibration variable, in column order
+        self.calib_blocks = []
+        for c in range(M):
+            if cal.opt_extrinsics:
+                self.ext_col[c] = col
+                self.calib_blocks.append((col, 6, "extrinsics", c))
+                col += 6
+            if cal.opt_intrinsics:
+                self.intr_col[c] = col
+                self.calib_blocks.append((col, 8, "intrinsics", c))
+                col += 8
+        self.td_col = -1
+        if cal.opt_timeoffset:
+            if cal.w_I is None or np.shape(cal.w_I) != (self.C, 3):
+                raise ValueError("MleProblem: the time offset needs w_I (C,3), the clones' "
+                                 "angular rates")
+            self.td_col = col
+            self.calib_blocks.append((col, 1, "timeoffset", 0))
+            col += 1
+        self.w_I = (np.zeros((self.C, 3)) if cal.w_I is None
+                    else np.ascontiguousarray(cal.w_I, dtype=np.float64))
+        self.calib_col0 = self.n_x
+        self.n_calib = col - self.n_x
+        self.n_x = col
+        self.n_prior += self.n_calib
+        self.n_r += self.n_calib
+        # prior stds of each calibration column
+        s = []
+        for _, size, kind, _ in self.calib_blocks:
+            if kind == "extrinsics":
+                s += [cal.sigma_ext_ori] * 3 + [cal.sigma_ext_pos] * 3
+            elif kind == "intrinsics":
+                s += [cal.sigma_focal_center] * 4 + [cal.sigma_distortion] * 4
+            else:
+                s += [cal.sigma_timeoffset]
+        self.calib_inv_sigma = 1.0 / np.asarray(s, dtype=np.float64)
+
+    def calibration_state(self):
+        """The calibration part of an initial state: the prior values."""
+        return {"R_ItoC": self.R_ItoC.copy(), "p_IinC": self.p_IinC.copy(),
+                "calibs": self.calibs.copy(), "td": np.array([self.calib.td_prior])}
 
     def evaluate(self, x):
         """Whitened residual ``(n_r,)`` and dense Jacobian ``(n_r, n_x)`` at state ``x``
@@ -86,10 +166,18 @@ class MleProblem:
             res[rows] = W @ r
             Jac[rows, 15 * k:15 * k + 15] = W @ J0
             Jac[rows, 15 * (k + 1):15 * (k + 1) + 15] = W @ J1
-        self.n_behind = K.camera_factors(
-            self.obs_clone, self.obs_feat, self.obs_cam, self.uv_raw, R, p, x["pf"],
-            self.R_ItoC, self.p_IinC, self.model_codes, self.calibs, self.inv_sigma_pix,
-            self.clone_col, self.feat_col, self.n_inertial, Jac, res)
+        if self.calib is None:
+            self.n_behind = K.camera_factors(
+                self.obs_clone, self.obs_feat, self.obs_cam, self.uv_raw, R, p, x["pf"],
+                self.R_ItoC, self.p_IinC, self.model_codes, self.calibs, self.inv_sigma_pix,
+                self.clone_col, self.feat_col, self.n_inertial, Jac, res)
+        else:
+            dtd = float(x["td"][0] - self.calib.td_prior)
+            self.n_behind = K.camera_factors_calib(
+                self.obs_clone, self.obs_feat, self.obs_cam, self.uv_raw, R, p, v, self.w_I,
+                x["pf"], x["R_ItoC"], x["p_IinC"], self.model_codes, x["calibs"], dtd,
+                self.inv_sigma_pix, self.clone_col, self.feat_col, self.ext_col, self.intr_col,
+                self.td_col, self.n_inertial, Jac, res)
         # prior on the first clone: yaw (global z), position, biases
         r0 = self.n_inertial + self.n_cam
         phi = log_so3(np.ascontiguousarray(R[0].T @ self.R_lin0))
@@ -103,7 +191,33 @@ class MleProblem:
         Jac[r0 + 4:r0 + 7, 9:12] = np.eye(3) / self.sigma_bg
         res[r0 + 7:r0 + 10] = (ba[0] - self.ba_prior) / self.sigma_ba
         Jac[r0 + 7:r0 + 10, 12:15] = np.eye(3) / self.sigma_ba
+        if self.calib is not None:
+            self._calibration_priors(x, r0 + 10, res, Jac)
         return res, Jac
+
+    def _calibration_priors(self, x, row, res, Jac):
+        """Prior rows ``(x - x_prior) / sigma``; for a rotation ``-log(R R_prior^T) / sigma``
+        (the error ``dtheta`` of ``R = exp(-dtheta) R_prior``), Jacobian
+        ``Jl^-1(log(R R_prior^T)) / sigma`` w.r.t. the step ``R <- exp(-d) R``."""
+        inv_s = self.calib_inv_sigma
+        i = 0
+        for col, size, kind, c in self.calib_blocks:
+            w = inv_s[i:i + size]
+            rr = slice(row + i, row + i + size)
+            if kind == "extrinsics":
+                phi = log_so3(np.ascontiguousarray(x["R_ItoC"][c] @ self.R_ItoC[c].T))
+                val = np.concatenate([-phi, x["p_IinC"][c] - self.p_IinC[c]])
+                J = np.eye(6)
+                J[0:3, 0:3] = np.linalg.inv(Jl_so3(phi))
+            elif kind == "intrinsics":
+                val = x["calibs"][c] - self.calibs[c]
+                J = np.eye(8)
+            else:
+                val = np.array([x["td"][0] - self.calib.td_prior])
+                J = np.eye(1)
+            res[rr] = w * val
+            Jac[rr, col:col + size] = w[:, None] * J
+            i += size
 
     def retract(self, x, dx):
         """State ``x`` moved by the error-state step ``dx`` (``R <- exp(-dtheta) R``)."""
@@ -115,7 +229,17 @@ class MleProblem:
             out["v"][k] += dx[c + 6:c + 9]
             out["bg"][k] += dx[c + 9:c + 12]
             out["ba"][k] += dx[c + 12:c + 15]
-        out["pf"] += dx[15 * self.C:].reshape(-1, 3)
+        out["pf"] += dx[15 * self.C:15 * self.C + 3 * self.N].reshape(-1, 3)
+        if self.calib is not None:
+            for col, size, kind, c in self.calib_blocks:
+                d = dx[col:col + size]
+                if kind == "extrinsics":
+                    out["R_ItoC"][c] = exp_so3(np.ascontiguousarray(-d[0:3])) @ x["R_ItoC"][c]
+                    out["p_IinC"][c] += d[3:6]
+                elif kind == "intrinsics":
+                    out["calibs"][c] += d
+                else:
+                    out["td"] += d
         return out
 
 

@@ -40,3 +40,10 @@ class InitializerOptions:
     sigma_pix: float = 1.0
     imu_noises: ImuNoises = field(default_factory=ImuNoises)
     cameras: list = field(default_factory=list)  # list[CameraCalib]
+    # The filter's calibration prior stds (state options), the MLE's calibration priors with
+    # init_dyn_mle_opt_calib.
+    prior_std_ext_ori: float = 0.005       # [rad]
+    prior_std_ext_pos: float = 0.015       # [m]
+    prior_std_focal_center: float = 1.0    # [px]
+    prior_std_distortion: float = 0.005
+    prior_std_timeoffset: float = 0.01     # [s]

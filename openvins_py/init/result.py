@@ -4,6 +4,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+# Error-state size of each kind of entry of ``InitResult.clone_covariance_order``.
+BLOCK_SIZES = {"imu": 15, "clone": 6, "extrinsics": 6, "intrinsics": 8, "timeoffset": 1}
+
+
 @dataclass
 class InitResult:
     """Initial state for the filter.
@@ -22,6 +26,11 @@ class InitResult:
     - ``linear_result``: the pre-MLE estimates (dict) or None.
     - ``timing``: step name -> seconds.
     - ``clone_states``: time -> full 16-vector state of every frame (for diagnostics).
+    - ``calibration``: with ``init_dyn_mle_opt_calib``, the refined calibration:
+      ``{"cameras": {cam_id: {"q_ItoC" (4,), "p_IinC" (3,), "calib8" (8,)}}, "timeoffset": t_d}``
+      (``t_imu = t_cam + t_d``), else None. Its covariance is in ``clone_covariance``, after the
+      clones: entries ``("extrinsics", cam_id)`` (6: ``[dtheta_ItoC, p_IinC]``, JPL left error as
+      the filter's), ``("intrinsics", cam_id)`` (8) and ``("timeoffset", 0)`` (1).
     """
     timestamp: float
     imu_state: np.ndarray
@@ -35,6 +44,18 @@ class InitResult:
     covariance_raw: np.ndarray = None
     clone_states: dict = field(default_factory=dict)
     method: str = ""
+    calibration: dict = None
+
+    def covariance_slices(self):
+        """``{entry: slice}`` of every entry of ``clone_covariance_order`` in
+        ``clone_covariance`` (sizes :data:`BLOCK_SIZES`)."""
+        out = {}
+        i = 0
+        for key in self.clone_covariance_order:
+            n = BLOCK_SIZES[key[0]]
+            out[key] = slice(i, i + n)
+            i += n
+        return out
 
     def gauge_anchor(self):
         """``(t_imu, q_GtoI, p_IinG)`` of the state whose yaw and position the initializer

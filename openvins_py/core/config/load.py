@@ -29,6 +29,9 @@ def sync_shared_options(opts):
     init.sigma_pix = opts.msckf.sigma_pix
     init.imu_noises = dataclasses.replace(opts.imu_noises)
     init.cameras = [c.copy() for c in opts.cameras]
+    for key in ("prior_std_ext_ori", "prior_std_ext_pos", "prior_std_focal_center",
+                "prior_std_distortion", "prior_std_timeoffset"):
+        setattr(init, key, getattr(opts.state, key))
     opts.state.num_cameras = opts.max_cameras
     return opts
 

@@ -197,9 +197,12 @@ KEYS = (
     _k("init_max_features", "init.init_max_features", "int", _POS, "init", "features tracked for init"),
     _k("init_dyn_use", "init.init_dyn_use", "bool", None, "init", "use the dynamic initializer"),
     _k("init_dyn_mle_opt_calib", "init.init_dyn_mle_opt_calib", "bool", None, "init",
-       "optimize the calibration in the dynamic initializer's MLE: not supported, true is refused (the MLE "
-       "keeps the calibration fixed; OpenVINS's configs set false, its comment: not recommended)",
-       consumer="core/config/load.py (true refused)"),
+       "the dynamic initializer's MLE also optimizes the camera calibration: every camera's extrinsics "
+       "and intrinsics (focal, center, radtan or equidistant distortion) and the time offset, with priors "
+       "at the config's values and the prior_std_* stds (the filter's calibration priors); the filter "
+       "starts from the refined calibration, with its MLE covariance where calib_cam_* is on "
+       "(OpenVINS's configs set false, its comment: not recommended)",
+       consumer="init/dynamic_init.py, init/mle.py, core/vio_manager.py (hand-over)"),
     _k("init_dyn_mle_max_iter", "init.init_dyn_mle_max_iter", "int", _NONNEG, "init",
        "MLE iterations (0: skip the MLE)"),
     _k("init_dyn_mle_max_time", "init.init_dyn_mle_max_time", "float", _NONNEG, "init",
@@ -386,11 +389,7 @@ KNOWN_KEYS = tuple(k.name for k in KEYS) + FILE_KEYS + ("mask0", "mask1")
 # Paths that save_config may make absolute, so a saved copy names the same files.
 INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath", "filepath_est", "filepath_std", "filepath_gt")
 # Values the project cannot honour: (key, refused value, reason). load_config refuses them.
-REFUSED_VALUES = (
-    ("init_dyn_mle_opt_calib", True,
-     "optimizing the calibration in the dynamic initializer's MLE is not supported (the MLE keeps the "
-     "camera calibration fixed); set it to false"),
-)
+REFUSED_VALUES = ()
 # Keys accepted and validated but deliberately without effect, with the reason (in their doc).
 NO_OP_KEYS = ("init_dyn_mle_max_threads",)
 # Output path keys that must name different files when their switch is on.
