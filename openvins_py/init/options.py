@@ -20,7 +20,7 @@ class InitializerOptions:
     # depends only on its settings and seed; True also stops it after init_dyn_mle_max_time of
     # wall-clock time (OpenVINS's behaviour), which makes the result depend on the machine load.
     init_dyn_mle_time_budget: bool = False  # init_dyn_mle_time_budget
-    init_dyn_mle_max_threads: int = 20   # init_dyn_mle_max_threads
+    init_dyn_mle_max_threads: int = 20   # init_dyn_mle_max_threads (Numba threads of the MLE's camera factors)
     init_dyn_num_pose: int = 6           # init_dyn_num_pose
     init_dyn_min_deg: float = 10.0       # init_dyn_min_deg
     init_dyn_inflation_ori: float = 10.0  # init_dyn_inflation_ori

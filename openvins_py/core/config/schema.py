@@ -212,12 +212,11 @@ KEYS = (
        "Off by default: the MLE is bounded by init_dyn_mle_max_iter alone, so a run depends only on its "
        "settings and seed; on, the result depends on the machine load (not an OpenVINS key)"),
     _k("init_dyn_mle_max_threads", "init.init_dyn_mle_max_threads", "int", ge(1), "init",
-       "checked, then a documented no-op: the MLE runs on one thread. Threads do not help it: at "
-       "OpenVINS's sizes (6 poses, 50 features: a 685 x 240 Jacobian) its dense algebra takes 1-2 ms per "
-       "iteration; measured on 2 cores under load, the MLE took 94-136 ms with 1 BLAS thread and 137-138 ms "
-       "with 2 (the whole initializer up to 30x slower); and the BLAS thread count changes the last bits "
-       "of J^T J, so runs would no longer be byte-identical",
-       consumer="(no-op, see doc)"),
+       "Numba threads of the dynamic initializer's MLE, bounded by NUMBA_NUM_THREADS (the CPUs) and "
+       "restored afterwards: its camera factors (residuals and Jacobians, one observation per task) run "
+       "in parallel; results are byte-identical for any count. The dense algebra (J^T J, Cholesky) "
+       "stays on one BLAS thread: BLAS thread counts change the last bits (docs/zupt_and_init.md)",
+       consumer="init/dynamic_init.py (mle_threads), init/kernels.py"),
     _k("init_dyn_num_pose", "init.init_dyn_num_pose", "int", ge(3), "init",
        "poses in the window (evenly spaced)"),
     _k("init_dyn_min_deg", "init.init_dyn_min_deg", "float", ge(0, 180.0), "init",
@@ -391,7 +390,7 @@ INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath", "filepath_est", "f
 # Values the project cannot honour: (key, refused value, reason). load_config refuses them.
 REFUSED_VALUES = ()
 # Keys accepted and validated but deliberately without effect, with the reason (in their doc).
-NO_OP_KEYS = ("init_dyn_mle_max_threads",)
+NO_OP_KEYS = ()
 # Output path keys that must name different files when their switch is on.
 OUTPUT_PATH_GROUPS = (("save_total_state", ("filepath_est", "filepath_std", "filepath_gt")),
                       ("record_timing_information", ("record_timing_filepath",)))
