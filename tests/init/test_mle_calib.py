@@ -284,3 +284,54 @@ def test_mle_threads_bounded_by_numba():
     with mle_threads(1) as n:
         assert n == 1 == numba.get_num_threads()
     assert numba.get_num_threads() == before
+
+
+def test_time_shift_jacobian_matches_finite_differences():
+    """``_shift_to_refined_offset``'s hand-over Jacobian ``G`` (IMU at the newest clone, clone
+    poses, calibration w.r.t. the MLE error state) against central differences of the shifted
+    states in the filter's error coordinates (``R = exp(-dtheta) R_hat``). Smooth in a state of
+    unit scale: h = 1e-6, tolerance 1e-6 relative to each column's largest entry (at least 1)."""
+    from openvins_py.init.dynamic_init import _shift_to_refined_offset
+    sc = _scenario(2)
+    init = DynamicInitializer(_calib_options(sc, sc.cameras))
+    res = init.initialize(sc.imu, truncate_features(sc.features, 2.5), time_offset=0.015)
+    assert res is not None, init.reason
+    prob, x = init.last_problem, init.last_solution
+    C = prob.C
+    last = 15 * (C - 1)
+    cols = list(range(last, last + 15))
+    for k in range(C):
+        cols += list(range(15 * k, 15 * k + 6))
+    cols = np.array(cols + list(range(prob.calib_col0, prob.n_x)))
+
+    def shifted(xx):
+        dtd = float(xx["td"][0] - prob.calib.td_prior)
+        return _shift_to_refined_offset(prob, xx, cols, dtd, sc.imu, prob.clone_times, 9.81)
+
+    def rot_err(Ra, Rb):
+        return -log_so3(np.ascontiguousarray(Ra @ Rb.T))
+
+    def errors(xa, xb):
+        """Error of the hand-over blocks of ``xa`` from ``xb`` (the order of ``cols``)."""
+        e = [rot_err(xa["R"][-1], xb["R"][-1])]
+        e += [xa[key][-1] - xb[key][-1] for key in ("p", "v", "bg", "ba")]
+        for k in range(C):
+            e += [rot_err(xa["R"][k], xb["R"][k]), xa["p"][k] - xb["p"][k]]
+        for c in range(xa["R_ItoC"].shape[0]):
+            e += [rot_err(xa["R_ItoC"][c], xb["R_ItoC"][c]), xa["p_IinC"][c] - xb["p_IinC"][c],
+                  xa["calibs"][c] - xb["calibs"][c]]
+        e.append(xa["td"] - xb["td"])
+        return np.concatenate(e)
+
+    x_nom, G = shifted(x)
+    assert abs(x["td"][0] - 0.015) > 1e-3   # the shift is not zero
+    h = 1e-6
+    Gn = np.zeros_like(G)
+    for i in range(prob.n_x):
+        e = np.zeros(prob.n_x)
+        e[i] = h
+        Gn[:, i] = (errors(shifted(prob.retract(x, e))[0], x_nom)
+                    - errors(shifted(prob.retract(x, -e))[0], x_nom)) / (2 * h)
+    scale = np.maximum(np.abs(Gn).max(axis=0), 1.0)
+    err = np.abs(G - Gn).max(axis=0) / scale
+    assert err.max() < 1e-6, (int(np.argmax(err)), err.max())
