@@ -40,13 +40,27 @@ _TIME_TOL = 1e-6
 MLE_COST_PERCENTILE_Z = 2.326  # standard normal quantile of the 99 % bound
 
 
+# Observations per Numba thread below which the MLE's camera factors run on one thread. Each
+# costs ~4 us; on this 2-core machine under load a parallel call waits 15-25 ms for its second
+# thread, so 2 threads were 5-15x slower at OpenVINS's sizes (300-1000 observations), about
+# even at 3000 and 1.2x faster at 10000 (benchmarks/bench_init_mle.py, docs/zupt_and_init.md).
+MLE_OBS_PER_THREAD = 4000
+
+
+def mle_thread_count(max_threads, n_obs):
+    """Numba threads for the MLE's camera factors: ``init_dyn_mle_max_threads``, bounded by
+    ``numba.config.NUMBA_NUM_THREADS`` (the CPUs, or the environment variable) and by one
+    thread per ``MLE_OBS_PER_THREAD`` observations (at least 1)."""
+    return max(1, min(int(max_threads), int(numba.config.NUMBA_NUM_THREADS),
+                      int(n_obs) // MLE_OBS_PER_THREAD))
+
+
 @contextmanager
-def mle_threads(max_threads):
-    """Numba threads of the MLE's parallel kernels (the camera factors): ``init_dyn_mle_max_threads``
-    bounded by ``numba.config.NUMBA_NUM_THREADS`` (the CPUs, or the environment variable), the
-    caller's count restored afterwards. The kernels split the observations among the threads
-    without reductions of floats, so the result is the same for any count."""
-    n = max(1, min(int(max_threads), int(numba.config.NUMBA_NUM_THREADS)))
+def mle_threads(n):
+    """Run with ``n`` Numba threads (at most ``NUMBA_NUM_THREADS``), the caller's count restored
+    afterwards. The parallel kernels split the observations among the threads without float
+    reductions, so the result is the same for any count."""
+    n = max(1, min(int(n), int(numba.config.NUMBA_NUM_THREADS)))
     prev = numba.get_num_threads()
     numba.set_num_threads(n)
     try:
@@ -418,7 +432,8 @@ class DynamicInitializer:
             x0.update(problem.calibration_state())
         # deterministic by default: a wall-clock budget only when asked for (load-dependent)
         budget = float(opt.init_dyn_mle_max_time) if opt.init_dyn_mle_time_budget else float("inf")
-        with mle_threads(opt.init_dyn_mle_max_threads):
+        n_threads = mle_thread_count(opt.init_dyn_mle_max_threads, m_frame.size)
+        with mle_threads(n_threads) as problem.n_threads:
             x, r, J, mle_info = levenberg_marquardt(problem, x0, int(opt.init_dyn_mle_max_iter),
                                                     budget)
         self.last_problem, self.last_solution = problem, x  # diagnostics and tests

@@ -252,7 +252,7 @@ def inertial_factor(R0, p0, v0, bg0, ba0, R1, p1, v1, bg1, ba1, gravity, dT,
     return r, J0, J1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def camera_factors(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
                    R_ItoC, p_IinC, model_codes, calibs, inv_sigma,
                    clone_col, feat_col, row0, Jac, res):
@@ -262,11 +262,24 @@ def camera_factors(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
     ``clone_col[k]`` is the first column of clone ``k``'s ``[dtheta, p, ...]`` block and
     ``feat_col[j]`` that of feature ``j``. Returns the number of observations whose point is
     not in front of the camera (their rows are left zero).
-
-    The observations are shared among Numba's threads (``numba.set_num_threads``; the MLE sets
-    ``init_dyn_mle_max_threads``): each writes only its own two rows, so the result is the
-    same for any thread count.
     """
+    n_bad = 0
+    for o in range(obs_clone.shape[0]):
+        if _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
+                              R_ItoC, p_IinC, model_codes, calibs, inv_sigma, clone_col,
+                              feat_col, row0, Jac, res):
+            n_bad += 1
+    return n_bad
+
+
+@njit(cache=True, parallel=True)
+def camera_factors_parallel(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
+                            R_ItoC, p_IinC, model_codes, calibs, inv_sigma,
+                            clone_col, feat_col, row0, Jac, res):
+    """:func:`camera_factors` with the observations shared among Numba's threads
+    (``numba.set_num_threads``): each writes only its own two rows (the count of points behind
+    a camera is an integer reduction), so the result is the same as the serial kernel's for
+    any thread count."""
     n_bad = 0
     for o in prange(obs_clone.shape[0]):
         if _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
@@ -314,7 +327,7 @@ def _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, 
     return False
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def camera_factors_calib(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, v_IinG, w_I,
                          p_FinG, R_ItoC, p_IinC, model_codes, calibs, dtd, inv_sigma,
                          clone_col, feat_col, ext_col, intr_col, td_col, row0, Jac, res):
@@ -339,6 +352,23 @@ def camera_factors_calib(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, v
     ``dp_C/dp_IinC = I``, ``dz/dzeta`` from the camera model. Returns the number of
     observations behind a camera (rows left zero).
     """
+    n_bad = 0
+    for o in range(obs_clone.shape[0]):
+        if _camera_factor_calib_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG,
+                                    v_IinG, w_I, p_FinG, R_ItoC, p_IinC, model_codes, calibs,
+                                    dtd, inv_sigma, clone_col, feat_col, ext_col, intr_col,
+                                    td_col, row0, Jac, res):
+            n_bad += 1
+    return n_bad
+
+
+@njit(cache=True, parallel=True)
+def camera_factors_calib_parallel(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, v_IinG,
+                                  w_I, p_FinG, R_ItoC, p_IinC, model_codes, calibs, dtd,
+                                  inv_sigma, clone_col, feat_col, ext_col, intr_col, td_col,
+                                  row0, Jac, res):
+    """:func:`camera_factors_calib` over Numba's threads (as :func:`camera_factors_parallel`:
+    the same result for any thread count)."""
     n_bad = 0
     for o in prange(obs_clone.shape[0]):
         if _camera_factor_calib_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG,

@@ -96,6 +96,8 @@ class MleProblem:
             L = np.linalg.cholesky(pre["cov"])
             self.sqrt_info.append(scipy.linalg.solve_triangular(L, np.eye(15), lower=True))
         self.n_behind = 0
+        # > 1: the camera factors run on Numba's threads (the caller sets their number)
+        self.n_threads = 1
         self.calib = calib
         self.n_calib = 0
         if calib is not None:
@@ -167,13 +169,16 @@ class MleProblem:
             Jac[rows, 15 * k:15 * k + 15] = W @ J0
             Jac[rows, 15 * (k + 1):15 * (k + 1) + 15] = W @ J1
         if self.calib is None:
-            self.n_behind = K.camera_factors(
+            kernel = K.camera_factors_parallel if self.n_threads > 1 else K.camera_factors
+            self.n_behind = kernel(
                 self.obs_clone, self.obs_feat, self.obs_cam, self.uv_raw, R, p, x["pf"],
                 self.R_ItoC, self.p_IinC, self.model_codes, self.calibs, self.inv_sigma_pix,
                 self.clone_col, self.feat_col, self.n_inertial, Jac, res)
         else:
             dtd = float(x["td"][0] - self.calib.td_prior)
-            self.n_behind = K.camera_factors_calib(
+            kernel = (K.camera_factors_calib_parallel if self.n_threads > 1
+                      else K.camera_factors_calib)
+            self.n_behind = kernel(
                 self.obs_clone, self.obs_feat, self.obs_cam, self.uv_raw, R, p, v, self.w_I,
                 x["pf"], x["R_ItoC"], x["p_IinC"], self.model_codes, x["calibs"], dtd,
                 self.inv_sigma_pix, self.clone_col, self.feat_col, self.ext_col, self.intr_col,

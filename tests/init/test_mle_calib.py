@@ -256,18 +256,22 @@ def test_opt_calib_false_keeps_the_calibration_free_problem():
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one CPU: one Numba thread")
 @pytest.mark.parametrize("opt_calib", [False, True])
-def test_mle_threads_give_identical_results(opt_calib):
-    """``init_dyn_mle_max_threads`` 1 and 2 (the camera factors split over Numba threads):
-    byte-identical results, and the caller's Numba thread count is restored."""
+def test_mle_threads_give_identical_results(opt_calib, monkeypatch):
+    """``init_dyn_mle_max_threads`` 1, 2 and 64 (bounded by the CPUs) with the per-thread work
+    threshold lowered so that the parallel camera factors run: byte-identical results, and the
+    caller's Numba thread count is restored."""
+    import openvins_py.init.dynamic_init as D
+    monkeypatch.setattr(D, "MLE_OBS_PER_THREAD", 1)
     sc = _scenario(1)
     out = []
     before = numba.get_num_threads()
     for n in (1, 2, 64):
         opt = (_calib_options(sc, sc.cameras, init_dyn_mle_max_threads=n) if opt_calib
                else _options(sc, init_dyn_mle_max_threads=n))
-        res = DynamicInitializer(opt).initialize(sc.imu, truncate_features(sc.features, 2.5),
-                                                 time_offset=0.003)
+        init = DynamicInitializer(opt)
+        res = init.initialize(sc.imu, truncate_features(sc.features, 2.5), time_offset=0.003)
         assert res is not None
+        assert init.last_problem.n_threads == min(n, numba.config.NUMBA_NUM_THREADS)
         assert numba.get_num_threads() == before
         out.append(res)
     for res in out[1:]:
@@ -276,11 +280,16 @@ def test_mle_threads_give_identical_results(opt_calib):
         assert res.linear_result["mle"]["cost"] == out[0].linear_result["mle"]["cost"]
 
 
-def test_mle_threads_bounded_by_numba():
-    from openvins_py.init.dynamic_init import mle_threads
+def test_mle_thread_count_is_bounded():
+    from openvins_py.init.dynamic_init import MLE_OBS_PER_THREAD, mle_thread_count, mle_threads
+    cpus = numba.config.NUMBA_NUM_THREADS
+    assert mle_thread_count(6, 300) == 1                      # OpenVINS's sizes: one thread
+    assert mle_thread_count(1, 100 * MLE_OBS_PER_THREAD) == 1
+    assert mle_thread_count(1000, 100 * MLE_OBS_PER_THREAD) == cpus
+    assert mle_thread_count(1000, 2 * MLE_OBS_PER_THREAD) == min(2, cpus)
     before = numba.get_num_threads()
     with mle_threads(1000) as n:
-        assert n == numba.config.NUMBA_NUM_THREADS == numba.get_num_threads()
+        assert n == cpus == numba.get_num_threads()
     with mle_threads(1) as n:
         assert n == 1 == numba.get_num_threads()
     assert numba.get_num_threads() == before
