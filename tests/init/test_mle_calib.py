@@ -184,9 +184,9 @@ def test_refined_calibration_moves_toward_the_truth_and_is_consistent(stereo):
       15 dof per camera + 1) has its mean inside the two-sided 99 % interval of
       chi2(n N) / N: the refined calibration is as close to the truth as its covariance says;
     - the refined calibration is closer to the truth than the prior in the prior's metric
-      (sum over seeds of the squared prior-normalized error; mono measured 120 -> 70 over 8
-      seeds, mostly the distortion, whose std drops from 0.005 to 0.002-0.003; the time offset
-      only from 10 to 6 ms in these 2 s windows);
+      (sum over seeds of the squared prior-normalized error; measured over the 8 seeds: mono
+      129 -> 94, mostly the distortion, whose std halves; stereo 262 -> 120, the extrinsics
+      too; the time offset std only drops from 10 to 5-6 ms in these 2 s windows);
     - its covariance is below the prior's (the data can only add information)."""
     from scipy.stats import chi2
     cams_true = [default_camera(0)]
