@@ -59,8 +59,12 @@ def mle_thread_count(max_threads, n_obs):
 def mle_threads(n):
     """Run with ``n`` Numba threads (at most ``NUMBA_NUM_THREADS``), the caller's count restored
     afterwards. The parallel kernels split the observations among the threads without float
-    reductions, so the result is the same for any count."""
+    reductions, so the result is the same for any count. With one thread the serial kernels
+    run and Numba's threading layer is not touched (not even launched)."""
     n = max(1, min(int(n), int(numba.config.NUMBA_NUM_THREADS)))
+    if n == 1:
+        yield 1
+        return
     prev = numba.get_num_threads()
     numba.set_num_threads(n)
     try:

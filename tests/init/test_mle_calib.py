@@ -290,8 +290,8 @@ def test_mle_thread_count_is_bounded():
     before = numba.get_num_threads()
     with mle_threads(1000) as n:
         assert n == cpus == numba.get_num_threads()
-    with mle_threads(1) as n:
-        assert n == 1 == numba.get_num_threads()
+    with mle_threads(1) as n:   # serial kernels: Numba's thread count left alone
+        assert n == 1 and numba.get_num_threads() == before
     assert numba.get_num_threads() == before
 
 
