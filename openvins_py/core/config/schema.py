@@ -65,6 +65,7 @@ def _k(name, targets, kind, rng, group, doc, consumer=None):
 
 _POS, _NONNEG = gt(0), ge(0)
 _OUTPUT = "runs/ (output writers)"
+_CALIB_PRIOR = "state/state.py, init/dynamic_init.py (init_dyn_mle_opt_calib)"
 _LOADERS = "datasets/ loaders (recording, EuRoC/TUM-VI, ROS bag)"
 
 KEYS = (
@@ -155,15 +156,20 @@ KEYS = (
        "the update (0: off)"),
     # priors of the calibration states
     _k("prior_std_ext_ori", "state.prior_std_ext_ori", "float", gt(0, 3.2), "priors",
-       "initial std of the camera-IMU rotation [rad]"),
+       "initial std of the camera-IMU rotation [rad] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_ext_pos", "state.prior_std_ext_pos", "float", _POS, "priors",
-       "initial std of the camera-IMU position [m]"),
+       "initial std of the camera-IMU position [m] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_focal_center", "state.prior_std_focal_center", "float", _POS, "priors",
-       "initial std of focal lengths and center [px]"),
+       "initial std of focal lengths and center [px] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_distortion", "state.prior_std_distortion", "float", _POS, "priors",
-       "initial std of the distortion coefficients"),
+       "initial std of the distortion coefficients (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_timeoffset", "state.prior_std_timeoffset", "float", _POS, "priors",
-       "initial std of the camera-IMU time offset [s]"),
+       "initial std of the camera-IMU time offset [s] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_imu_dw", "state.prior_std_imu_dw", "float", _POS, "priors",
        "initial std of each D_w entry (not an OpenVINS key: OpenVINS hard-codes 0.005)"),
     _k("prior_std_imu_da", "state.prior_std_imu_da", "float", _POS, "priors",
