@@ -12,7 +12,8 @@ BLOCK_SIZES = {"imu": 15, "clone": 6, "extrinsics": 6, "intrinsics": 8, "timeoff
 class InitResult:
     """Initial state for the filter.
 
-    - ``timestamp``: IMU-clock time of the state (for the dynamic initializer: the newest frame).
+    - ``timestamp``: IMU-clock time of the state (for the dynamic initializer: the newest frame;
+      with a refined time offset, its camera time plus that offset).
     - ``imu_state`` (16,): ``[q_GtoI (JPL xyzw), p_IinG, v_IinG, b_g, b_a]`` at ``timestamp``.
     - ``covariance`` (15,15): that IMU state's covariance, error order
       ``[dtheta, p, v, b_g, b_a]`` with ``R_GtoI = (I - [dtheta]x) R_GtoI_hat``, after the
