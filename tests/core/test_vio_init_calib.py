@@ -87,3 +87,40 @@ def test_without_calibration_states_the_refined_values_are_fixed():
     np.testing.assert_array_equal(st.cam_intrinsics[0].value, res.calibration["cameras"][0]["calib8"])
     assert st.calib_dt_CAMtoIMU.value[0] == res.calibration["timeoffset"]
     np.testing.assert_array_equal(st.Cov[0:15, 0:15], res.covariance)
+
+
+def test_dynamic_init_hands_its_refined_calibration_to_the_filter():
+    """Through the filter: a simulation with a perturbed calibration (``sim_do_perturbation``),
+    calibration states on and ``init_dyn_mle_opt_calib``; at the first initialized image the
+    filter's calibration is the initializer's refined one, its covariance the MLE's, and the
+    state time is the image time on the camera clock with the refined offset (the scale gate is
+    off so that the short run initializes at its first window)."""
+    from openvins_py.cli.run_simulation import build_simulation
+    from openvins_py.runs.streams import simulation_stream
+    traj = REPO / "data" / "trajectories" / "handheld_walk.txt"
+    est, sim = build_simulation(str(CONFIG), str(traj), seed=1, duration=6.0,
+                                overrides=dict(CALIB_ON, sim_do_perturbation=True,
+                                               init_dyn_max_scale_std=0.0,
+                                               init_dyn_mle_max_time=1e3))
+    vio = VioManager(est)
+    t_img = None
+    for msg in simulation_stream(sim, est.calib_camimu_dt):
+        if msg[0] == "imu":
+            vio.feed_measurement_imu(*msg[1:4])
+        elif vio.feed_measurement_simulation(*msg[1:4]):
+            t_img = msg[1]
+            break
+    assert vio.is_initialized and vio.init_result.method == "dynamic"
+    res, st = vio.init_result, vio.state
+    cal = res.calibration
+    assert cal is not None and cal["timeoffset"] != est.calib_camimu_dt
+    np.testing.assert_array_equal(st.cam_intrinsics[0].value, cal["cameras"][0]["calib8"])
+    assert st.calib_dt_CAMtoIMU.value[0] == cal["timeoffset"]
+    assert st.timestamp == t_img
+    sl = res.covariance_slices()
+    s = sl[("timeoffset", 0)]
+    i = st.calib_dt_CAMtoIMU.id
+    assert st.Cov[i, i] == pytest.approx(res.clone_covariance[s, s][0, 0], rel=1e-12)
+    assert st.Cov[i, i] < est.state.prior_std_timeoffset ** 2
+    # closer to the truth than the perturbed value, in this well-excited window
+    assert abs(cal["timeoffset"] - sim.true_calib_dt) < abs(est.calib_camimu_dt - sim.true_calib_dt)
