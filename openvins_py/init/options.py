@@ -20,7 +20,7 @@ class InitializerOptions:
     # depends only on its settings and seed; True also stops it after init_dyn_mle_max_time of
     # wall-clock time (OpenVINS's behaviour), which makes the result depend on the machine load.
     init_dyn_mle_time_budget: bool = False  # init_dyn_mle_time_budget
-    init_dyn_mle_max_threads: int = 20   # init_dyn_mle_max_threads
+    init_dyn_mle_max_threads: int = 20   # init_dyn_mle_max_threads (Numba threads of the MLE's camera factors)
     init_dyn_num_pose: int = 6           # init_dyn_num_pose
     init_dyn_min_deg: float = 10.0       # init_dyn_min_deg
     init_dyn_inflation_ori: float = 10.0  # init_dyn_inflation_ori
@@ -40,3 +40,10 @@ class InitializerOptions:
     sigma_pix: float = 1.0
     imu_noises: ImuNoises = field(default_factory=ImuNoises)
     cameras: list = field(default_factory=list)  # list[CameraCalib]
+    # The filter's calibration prior stds (state options), the MLE's calibration priors with
+    # init_dyn_mle_opt_calib.
+    prior_std_ext_ori: float = 0.005       # [rad]
+    prior_std_ext_pos: float = 0.015       # [m]
+    prior_std_focal_center: float = 1.0    # [px]
+    prior_std_distortion: float = 0.005
+    prior_std_timeoffset: float = 0.01     # [s]

@@ -65,6 +65,7 @@ def _k(name, targets, kind, rng, group, doc, consumer=None):
 
 _POS, _NONNEG = gt(0), ge(0)
 _OUTPUT = "runs/ (output writers)"
+_CALIB_PRIOR = "state/state.py, init/dynamic_init.py (init_dyn_mle_opt_calib)"
 _LOADERS = "datasets/ loaders (recording, EuRoC/TUM-VI, ROS bag)"
 
 KEYS = (
@@ -155,15 +156,20 @@ KEYS = (
        "the update (0: off)"),
     # priors of the calibration states
     _k("prior_std_ext_ori", "state.prior_std_ext_ori", "float", gt(0, 3.2), "priors",
-       "initial std of the camera-IMU rotation [rad]"),
+       "initial std of the camera-IMU rotation [rad] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_ext_pos", "state.prior_std_ext_pos", "float", _POS, "priors",
-       "initial std of the camera-IMU position [m]"),
+       "initial std of the camera-IMU position [m] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_focal_center", "state.prior_std_focal_center", "float", _POS, "priors",
-       "initial std of focal lengths and center [px]"),
+       "initial std of focal lengths and center [px] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_distortion", "state.prior_std_distortion", "float", _POS, "priors",
-       "initial std of the distortion coefficients"),
+       "initial std of the distortion coefficients (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_timeoffset", "state.prior_std_timeoffset", "float", _POS, "priors",
-       "initial std of the camera-IMU time offset [s]"),
+       "initial std of the camera-IMU time offset [s] (also the MLE's prior with init_dyn_mle_opt_calib)",
+       consumer=_CALIB_PRIOR),
     _k("prior_std_imu_dw", "state.prior_std_imu_dw", "float", _POS, "priors",
        "initial std of each D_w entry (not an OpenVINS key: OpenVINS hard-codes 0.005)"),
     _k("prior_std_imu_da", "state.prior_std_imu_da", "float", _POS, "priors",
@@ -197,9 +203,12 @@ KEYS = (
     _k("init_max_features", "init.init_max_features", "int", _POS, "init", "features tracked for init"),
     _k("init_dyn_use", "init.init_dyn_use", "bool", None, "init", "use the dynamic initializer"),
     _k("init_dyn_mle_opt_calib", "init.init_dyn_mle_opt_calib", "bool", None, "init",
-       "optimize the calibration in the dynamic initializer's MLE: not supported, true is refused (the MLE "
-       "keeps the calibration fixed; OpenVINS's configs set false, its comment: not recommended)",
-       consumer="core/config/load.py (true refused)"),
+       "the dynamic initializer's MLE also optimizes the camera calibration: every camera's extrinsics "
+       "and intrinsics (focal, center, radtan or equidistant distortion) and the time offset, with priors "
+       "at the config's values and the prior_std_* stds (the filter's calibration priors); the filter "
+       "starts from the refined calibration, with its MLE covariance where calib_cam_* is on "
+       "(OpenVINS's configs set false, its comment: not recommended)",
+       consumer="init/dynamic_init.py, init/mle.py, core/vio_manager.py (hand-over)"),
     _k("init_dyn_mle_max_iter", "init.init_dyn_mle_max_iter", "int", _NONNEG, "init",
        "MLE iterations (0: skip the MLE)"),
     _k("init_dyn_mle_max_time", "init.init_dyn_mle_max_time", "float", _NONNEG, "init",
@@ -209,12 +218,11 @@ KEYS = (
        "Off by default: the MLE is bounded by init_dyn_mle_max_iter alone, so a run depends only on its "
        "settings and seed; on, the result depends on the machine load (not an OpenVINS key)"),
     _k("init_dyn_mle_max_threads", "init.init_dyn_mle_max_threads", "int", ge(1), "init",
-       "checked, then a documented no-op: the MLE runs on one thread. Threads do not help it: at "
-       "OpenVINS's sizes (6 poses, 50 features: a 685 x 240 Jacobian) its dense algebra takes 1-2 ms per "
-       "iteration; measured on 2 cores under load, the MLE took 94-136 ms with 1 BLAS thread and 137-138 ms "
-       "with 2 (the whole initializer up to 30x slower); and the BLAS thread count changes the last bits "
-       "of J^T J, so runs would no longer be byte-identical",
-       consumer="(no-op, see doc)"),
+       "Numba threads of the dynamic initializer's MLE, bounded by NUMBA_NUM_THREADS (the CPUs) and "
+       "restored afterwards: its camera factors (residuals and Jacobians, one observation per task) run "
+       "in parallel; results are byte-identical for any count. The dense algebra (J^T J, Cholesky) "
+       "stays on one BLAS thread: BLAS thread counts change the last bits (docs/zupt_and_init.md)",
+       consumer="init/dynamic_init.py (mle_threads), init/kernels.py"),
     _k("init_dyn_num_pose", "init.init_dyn_num_pose", "int", ge(3), "init",
        "poses in the window (evenly spaced)"),
     _k("init_dyn_min_deg", "init.init_dyn_min_deg", "float", ge(0, 180.0), "init",
@@ -396,13 +404,9 @@ KNOWN_KEYS = tuple(k.name for k in KEYS) + FILE_KEYS + ("mask0", "mask1")
 # Paths that save_config may make absolute, so a saved copy names the same files.
 INPUT_PATH_KEYS = ("sim_traj_path", "record_timing_filepath", "filepath_est", "filepath_std", "filepath_gt")
 # Values the project cannot honour: (key, refused value, reason). load_config refuses them.
-REFUSED_VALUES = (
-    ("init_dyn_mle_opt_calib", True,
-     "optimizing the calibration in the dynamic initializer's MLE is not supported (the MLE keeps the "
-     "camera calibration fixed); set it to false"),
-)
+REFUSED_VALUES = ()
 # Keys accepted and validated but deliberately without effect, with the reason (in their doc).
-NO_OP_KEYS = ("init_dyn_mle_max_threads",)
+NO_OP_KEYS = ()
 # Output path keys that must name different files when their switch is on.
 OUTPUT_PATH_GROUPS = (("save_total_state", ("filepath_est", "filepath_std", "filepath_gt")),
                       ("record_timing_information", ("record_timing_filepath",)))
