@@ -65,6 +65,10 @@ DRIFT_LEVEL_QUANTILE = 0.9
 CHI2_3_QUANTILE = 6.251389
 # Drift statistics a bias needs in its history before its own level is judged (drift_level()).
 DRIFT_BASELINE_MIN = 20
+# Updates after an alarm at which the bias moves confirm its cause (_confirm), and the move
+# (in units of the bias's inflation floor) below which no bias is named.
+CONFIRM_UPDATES = 10
+CONFIRM_MIN_Z = 0.5
 
 
 class InnovationMonitor:
@@ -82,9 +86,10 @@ class InnovationMonitor:
         self._since_implausible = 10 ** 9
         self.implausible = 0     # frames judged a camera fault (no inflation)
         self._drift = deque()    # per update: (dx of [v, bg, ba] (9,), its covariance (9,9))
-        self._drift_T = {"gyro bias": deque(maxlen=BASELINE_UPDATES),   # per update: T
-                         "accel bias": deque(maxlen=BASELINE_UPDATES)}
+        self._drift_T_by_window = {}  # window length: {bias: deque of T per update}
         self.last_drift = {}
+        self._last_floors = {}
+        self._pending = None     # the last alarm, until its cause is confirmed (_confirm)
         self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
         self._state_t = np.nan
 
@@ -250,6 +255,7 @@ class InnovationMonitor:
                  "median_nis": med, "reject_fraction": frac, "features": n,
                  "cause": cause or "unclear", "z": z, "rejected_now": int(rejected)}
         self.alarms.append(alarm)
+        self._arm_confirmation(state, alarm)
         self._since_alarm = 0
         self._drift.clear()
         zs = ", ".join(f"{kk} {vv:.1f}" for kk, vv in sorted(z.items(), key=lambda kv: -kv[1]))
@@ -278,12 +284,14 @@ class InnovationMonitor:
         # the named cause gets k dx dx^T + floor^2; orientation, velocity and both biases get
         # their floor (the diagnosis can be wrong in the first updates after a fault)
         inflate = ["orientation", "velocity", "accel bias", "gyro bias"]
+        self._last_floors = {}
         if cause and cause not in inflate:
             inflate.append(cause)
         for name in inflate:
             i, m = groups[name]
             d = dx[i:i + m]
             floor = scale * next(v for key, v in INFLATION_FLOOR.items() if name.startswith(key))
+            self._last_floors[name] = floor
             add = floor ** 2 * np.eye(m)
             if name == cause or name in ("orientation", "velocity"):
                 add += k * np.outer(d, d)
@@ -336,35 +344,63 @@ class InnovationMonitor:
 
     def _observe_drift(self, state, dx, C):
         """Adds one update's correction ``dx`` of ``[v, bg, ba]`` and its covariance ``C`` to
-        the window; tests the window sums (:meth:`observe_correction`)."""
+        the window; tests the window sums (:meth:`observe_correction`) over the last
+        ``monitor_drift_window`` updates and over the last ``monitor_drift_short_window``
+        (each against its own level: a large step stands out of the short window's sums
+        several updates before the long one's). Returns the long window's ``{group: T}`` once it is full."""
+        self._confirm(state)
         self._drift.append((dx, C))
         W = max(2, int(self.options.monitor_drift_window))
         while len(self._drift) > W:
             self._drift.popleft()
-        if len(self._drift) < W:
+        w_short = int(getattr(self.options, "monitor_drift_short_window", 0))
+        windows = [W] + ([w_short] if 2 <= w_short < W else [])
+        n = len(self._drift)
+        if n < min(windows):
             return {}
-        Z = sum(d for d, _ in self._drift)
-        CZ = sum(c for _, c in self._drift)
-        out = {}
-        for name, sl in (("velocity", slice(0, 3)), ("gyro bias", slice(3, 6)),
-                         ("accel bias", slice(6, 9))):
-            z, c = Z[sl], CZ[sl, sl]
-            try:
-                out[name] = float(z @ np.linalg.solve(c + 1e-12 * np.trace(c) * np.eye(3), z))
-            except np.linalg.LinAlgError:
-                out[name] = 0.0
-        self.last_drift = out
-        # each bias judged against its own level (drift_level), then the level learns this T
         thr = float(self.options.monitor_drift_threshold)
-        over = {k: out[k] / (thr * self.drift_level(k)) for k in self._drift_T}
-        for k, hist in self._drift_T.items():
-            hist.append(out[k])
-        cause = max(over, key=over.get)
-        if over[cause] > 1.0 and self._since_alarm >= int(self.options.monitor_cooldown):
-            self._drift_alarm(state, cause, Z, out)
-        return out
+        items = list(self._drift)
+        best, result = None, {}
+        for w in windows:
+            if n < w:
+                continue
+            Z = sum(d for d, _ in items[n - w:])
+            CZ = sum(c for _, c in items[n - w:])
+            out = {}
+            for name, sl in (("velocity", slice(0, 3)), ("gyro bias", slice(3, 6)),
+                             ("accel bias", slice(6, 9))):
+                z, c = Z[sl], CZ[sl, sl]
+                try:
+                    out[name] = float(z @ np.linalg.solve(c + 1e-12 * np.trace(c) * np.eye(3), z))
+                except np.linalg.LinAlgError:
+                    out[name] = 0.0
+            if w == W:
+                self.last_drift = out
+                result = out
+            # each bias judged against its own level (drift_level), then the level learns this T
+            hists = self._drift_hist(w)
+            for k, hist in hists.items():
+                r = out[k] / (thr * self._level(hist))
+                hist.append(out[k])
+                if best is None or r > best[0]:
+                    best = (r, k, Z, out, w)
+        if best is not None and best[0] > 1.0 and self._since_alarm >= int(self.options.monitor_cooldown):
+            self._drift_alarm(state, best[1], best[2], best[3], best[4])
+        return result
 
-    def drift_level(self, name):
+    def _drift_hist(self, w):
+        """``{bias: deque of T}`` of the window of ``w`` updates."""
+        if w not in self._drift_T_by_window:
+            self._drift_T_by_window[w] = {"gyro bias": deque(maxlen=BASELINE_UPDATES),
+                                          "accel bias": deque(maxlen=BASELINE_UPDATES)}
+        return self._drift_T_by_window[w]
+
+    @property
+    def _drift_T(self):
+        """The long window's T histories (``monitor_drift_window``)."""
+        return self._drift_hist(max(2, int(self.options.monitor_drift_window)))
+
+    def drift_level(self, name, window=None):
         """The run's own level of the drift statistic of bias ``name``: the
         ``DRIFT_LEVEL_QUANTILE`` quantile of its last ``BASELINE_UPDATES`` values over
         chi2(3)'s, at least 1 (inf before ``DRIFT_BASELINE_MIN`` values: no drift alarm yet). A
@@ -378,19 +414,24 @@ class InnovationMonitor:
         seconds of such a run). A bias step makes the corrections one-signed, T grows with the
         window and stands out of the level while its values are fewer than 10 % of the
         history."""
-        hist = self._drift_T[name]
+        return self._level(self._drift_T[name] if window is None else self._drift_hist(window)[name])
+
+    @staticmethod
+    def _level(hist):
+        """:meth:`drift_level` of one history of T values."""
         if len(hist) < DRIFT_BASELINE_MIN:
             return float("inf")
         return max(1.0, float(np.quantile(hist, DRIFT_LEVEL_QUANTILE)) / CHI2_3_QUANTILE)
 
-    def _drift_alarm(self, state, cause, Z, T):
+    def _drift_alarm(self, state, cause, Z, T, window):
         i0 = state.imu.id
         dx = np.zeros(state.Cov.shape[0])
         dx[i0 + 6:i0 + 15] = Z   # the summed corrections of [v, bg, ba]
         inflate = self._recover(state, cause, dx)
-        level = self.drift_level(cause)
+        level = self.drift_level(cause, window)
         self.alarms.append({"t": float(state.timestamp), "update": self.updates, "kind": "drift",
-                            "cause": cause, "T": dict(T), "level": level})
+                            "cause": cause, "T": dict(T), "level": level, "window": window})
+        self._arm_confirmation(state, self.alarms[-1])
         self._since_alarm = 0
         self._drift.clear()
         ts = ", ".join(f"{k} {v:.0f}" for k, v in sorted(T.items(), key=lambda kv: -kv[1]))
@@ -398,8 +439,51 @@ class InnovationMonitor:
                     "way (corrections over %d updates against their covariance, chi2 3 dof: %s; "
                     "threshold %g x the run's level %.1f); likely cause: %s step; inflated the "
                     "covariance of %s", state.timestamp, cause,
-                    int(self.options.monitor_drift_window), ts,
+                    window, ts,
                     float(self.options.monitor_drift_threshold), level, cause, ", ".join(inflate))
+
+    def _arm_confirmation(self, state, alarm):
+        """Remember the biases at the alarm; :meth:`_confirm` compares them later."""
+        if self._pending is not None:   # a new alarm before the last was confirmed
+            self._confirm(state, force=True)
+        imu = state.imu
+        self._pending = {"alarm": alarm, "update": self.updates,
+                         "b0": {"gyro bias": np.array(imu.bias_g(), dtype=np.float64),
+                                "accel bias": np.array(imu.bias_a(), dtype=np.float64)},
+                         "floor": {k: self._last_floors.get(k, INFLATION_FLOOR[k])
+                                   for k in ("gyro bias", "accel bias")}}
+
+    def _confirm(self, state, force=False):
+        """``CONFIRM_UPDATES`` updates after an alarm: the recovery gave both biases the same
+        prior (their floors); the bias the filter then moved by more of its floor is the one
+        the measurements say was wrong. A bias step is not told apart at the alarm (a gyro
+        step first looks like an accelerometer one: the tilt it builds projects gravity into
+        the acceleration), the re-estimation tells it. When that bias is not the alarm's
+        cause, one WARNING names it and the alarm's cause is changed."""
+        pend = self._pending
+        if pend is None or (not force and self.updates - pend["update"] < CONFIRM_UPDATES):
+            return
+        self._pending = None
+        if self.updates - pend["update"] < 2:
+            return
+        imu = state.imu
+        now = {"gyro bias": np.asarray(imu.bias_g(), dtype=np.float64),
+               "accel bias": np.asarray(imu.bias_a(), dtype=np.float64)}
+        z = {k: float(np.linalg.norm(now[k] - pend["b0"][k]) / pend["floor"][k]) for k in now}
+        alarm = pend["alarm"]
+        alarm["moved"] = z
+        best = max(z, key=z.get)
+        if z[best] < CONFIRM_MIN_Z or best == alarm["cause"]:
+            return
+        old = alarm["cause"]
+        alarm["cause"] = best
+        alarm["first_guess"] = old
+        units = {"gyro bias": "rad/s", "accel bias": "m/s^2"}
+        moves = ", ".join(f"{k} by {np.linalg.norm(now[k] - pend['b0'][k]):.3g} {units[k]} "
+                          f"({z[k]:.1f} x its floor)" for k in sorted(z, key=lambda kk: -z[kk]))
+        log.warning("innovation monitor at t=%.3f: after the recovery of t=%.3f the filter moved "
+                    "the %s; likely cause: %s step (first guess: %s)", state.timestamp,
+                    alarm["t"], moves, best, old)
 
     def summary(self):
         """Counts for the run summary."""

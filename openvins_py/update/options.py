@@ -43,6 +43,7 @@ class RobustOptions:
     monitor_cooldown: int = 3             # monitor_cooldown [updates]
     monitor_inflation: float = 4.0        # monitor_inflation (k of k dx dx^T)
     monitor_drift_window: int = 30        # monitor_drift_window [updates] of the correction test
+    monitor_drift_short_window: int = 5   # monitor_drift_short_window [updates] (0: off)
     monitor_drift_threshold: float = 45.0  # monitor_drift_threshold (chi2 3 dof, times the run level)
     # A track whose largest reprojection residual through its triangulated point exceeds this
     # many sigma_px is refused before the chi2 gate (inf: off).

@@ -55,12 +55,11 @@ def test_clean_run_no_false_alarm(clean_run):
     assert m["imu_gaps"] == 0
 
 
-# (kind, magnitude, cause the monitor must name, bound on ATE / clean ATE). The bound
-# is 3x; the accelerometer step 7 s into this short run is not held to it (measured 5.6x,
-# 1.7x on the 40 s recording of benchmarks/faults.py, where the filter has converged longer
-# before the step): the bound below documents what holds, against a divergence to 3.3 m
-# (61x) without the monitor.
-BIAS_STEPS = [("accel", 0.3, "accel bias", 8.0), ("gyro", 0.02, "gyro bias", 3.0)]
+# (kind, magnitude, cause the monitor must name, bound on ATE / clean ATE): the 3x.
+# The accelerometer step comes 7 s into this short run; before the drift test had its short
+# window it was detected 1.0 s after the step and ended at 5.6x (the position error built up
+# in that second stays); without the monitor it diverges (19x, 86x for the gyroscope step).
+BIAS_STEPS = [("accel", 0.3, "accel bias", 3.0), ("gyro", 0.02, "gyro bias", 3.0)]
 
 
 @pytest.mark.parametrize("kind,mag,cause,bound", BIAS_STEPS)

@@ -162,3 +162,48 @@ def test_drift_judged_against_the_runs_level_when_errors_are_correlated():
         x_err = x_err + np.r_[np.zeros(12), 0.1, -0.08, 0.1]
         mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
     assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
+
+
+def _alarm_then_move(caplog, move_gyro):
+    """A drift alarm on a constant accelerometer-bias error (as above), then the filter's
+    estimate of one bias moves by twice its inflation floor over the next updates."""
+    from openvins_py.update import innovation_monitor as im
+    caplog.set_level(logging.WARNING, logger="openvins_py")
+    rng = np.random.default_rng(11)
+    st = _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=20))
+    H = np.random.default_rng(1).normal(size=(8, 15))
+    L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
+    step = np.r_[np.zeros(12), 0.05, -0.04, 0.05]
+    for k, x_err in enumerate(_errors(rng, L, 260, 0.0)):
+        if 220 <= k < 260 and not mon.alarms:
+            x_err = x_err + step
+        if mon.alarms and mon.updates - mon.alarms[0]["update"] == 2:
+            v = st.imu.value.copy()
+            if move_gyro:
+                v[10:13] += 2 * im.INFLATION_FLOOR["gyro bias"] * np.array([0.6, 0.0, 0.8])
+            else:
+                v[13:16] += 2 * im.INFLATION_FLOOR["accel bias"] * np.array([0.0, 0.6, 0.8])
+            st.imu.set_value(v)
+        mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+        mon.updates += 1   # observe() (the NIS part) is not fed here: count the updates
+    return mon
+
+
+def test_alarm_cause_confirmed_by_the_bias_the_recovery_moves(caplog):
+    """After the recovery both biases have the same prior (their floors); the one the filter
+    then moves names the cause: a gyro-bias move turns the first guess (accel bias) into
+    'gyro bias' with one WARNING; an accelerometer-bias move keeps the guess, no WARNING."""
+    mon = _alarm_then_move(caplog, move_gyro=True)
+    a = mon.alarms[0]
+    assert a["cause"] == "gyro bias" and a["first_guess"] == "accel bias", a
+    assert a["moved"]["gyro bias"] > 1.9 and a["moved"]["accel bias"] < 0.5, a["moved"]
+    assert mon.summary()["causes"].get("gyro bias", 0) >= 1
+    assert any("likely cause: gyro bias step (first guess: accel bias)" in r.getMessage()
+               for r in caplog.records)
+    caplog.clear()
+    mon = _alarm_then_move(caplog, move_gyro=False)
+    a = mon.alarms[0]
+    assert a["cause"] == "accel bias" and "first_guess" not in a
+    assert a["moved"]["accel bias"] > 1.9, a["moved"]
+    assert not any("first guess" in r.getMessage() for r in caplog.records)

@@ -144,6 +144,9 @@ KEYS = (
        "k of the k dx dx^T covariance inflation on an alarm"),
     _k("monitor_drift_window", "robust.monitor_drift_window", "int", ge(2, 10000), "faults",
        "updates whose bias/velocity corrections the drift test sums"),
+    _k("monitor_drift_short_window", "robust.monitor_drift_short_window", "int", ge(0, 10000),
+       "faults", "updates of the drift test's second, short window (its own level; a large bias "
+       "step stands out there first); below 2 or at least monitor_drift_window: off"),
     _k("monitor_drift_threshold", "robust.monitor_drift_threshold", "float", _POS, "faults",
        "chi2 (3 dof) of the summed corrections, times the run's own level of it (1 for a "
        "consistent filter), that raises the drift alarm"),
