@@ -32,6 +32,7 @@ It logs one WARNING per alarm (time, median distance, rejection fraction, cause,
 and keeps the counts for the run summary (:meth:`summary`). ``cooldown`` updates must pass
 before the next alarm.
 """
+import bisect
 import logging
 from collections import deque
 
@@ -71,6 +72,58 @@ CONFIRM_UPDATES = 10
 CONFIRM_MIN_Z = 0.5
 
 
+def _block_chi2(Z, CZ):
+    """``z_g^T C_gg^-1 z_g`` of the three 3-blocks (velocity, gyro bias, accel bias) of the
+    summed corrections ``Z`` and their summed covariance ``CZ`` (one batched solve)."""
+    zs = Z.reshape(3, 3)
+    Cs = np.stack([CZ[0:3, 0:3], CZ[3:6, 3:6], CZ[6:9, 6:9]])
+    Cs = Cs + (1e-12 * np.trace(Cs, axis1=1, axis2=2))[:, None, None] * np.eye(3)
+    try:
+        sol = np.linalg.solve(Cs, zs[:, :, None])[:, :, 0]
+        return [float(v) for v in np.einsum("ij,ij->i", zs, sol)]
+    except np.linalg.LinAlgError:
+        out = []
+        for z, c in zip(zs, Cs):
+            try:
+                out.append(float(z @ np.linalg.solve(c, z)))
+            except np.linalg.LinAlgError:
+                out.append(0.0)
+        return out
+
+
+class _History:
+    """The last ``maxlen`` values, in arrival order and sorted (a quantile without sorting;
+    non-finite values are not kept)."""
+
+    def __init__(self, maxlen):
+        self.maxlen = int(maxlen)
+        self._q = deque()
+        self._s = []
+
+    def append(self, v):
+        v = float(v)
+        if not np.isfinite(v):
+            return
+        self._q.append(v)
+        bisect.insort(self._s, v)
+        if len(self._q) > self.maxlen:
+            del self._s[bisect.bisect_left(self._s, self._q.popleft())]
+
+    def __len__(self):
+        return len(self._q)
+
+    def __iter__(self):
+        return iter(self._q)
+
+    def quantile(self, q):
+        """NumPy's default (linear) quantile of the values."""
+        s = self._s
+        x = q * (len(s) - 1)
+        i = int(np.floor(x))
+        j = min(i + 1, len(s) - 1)
+        return s[i] + (s[j] - s[i]) * (x - i)
+
+
 class InnovationMonitor:
     """Windowed consistency of the visual updates (see the module docstring)."""
 
@@ -86,7 +139,9 @@ class InnovationMonitor:
         self._since_implausible = 10 ** 9
         self.implausible = 0     # frames judged a camera fault (no inflation)
         self._drift = deque()    # per update: (dx of [v, bg, ba] (9,), its covariance (9,9))
-        self._drift_T_by_window = {}  # window length: {bias: deque of T per update}
+        self._drift_T_by_window = {}  # window length: {bias: _History of T per update}
+        self._drift_sums = {}    # window length: [sum dx, sum C, updates in it]
+        self._drift_count = 0
         self.last_drift = {}
         self._last_floors = {}
         self._pending = None     # the last alarm, until its cause is confirmed (_confirm)
@@ -258,6 +313,7 @@ class InnovationMonitor:
         self._arm_confirmation(state, alarm)
         self._since_alarm = 0
         self._drift.clear()
+        self._drift_sums.clear()
         zs = ", ".join(f"{kk} {vv:.1f}" for kk, vv in sorted(z.items(), key=lambda kv: -kv[1]))
         if cause:
             log.warning("innovation monitor at t=%.3f: the filter drifts from its measurements "
@@ -347,43 +403,53 @@ class InnovationMonitor:
         the window; tests the window sums (:meth:`observe_correction`) over the last
         ``monitor_drift_window`` updates and over the last ``monitor_drift_short_window``
         (each against its own level: a large step stands out of the short window's sums
-        several updates before the long one's). Returns the long window's ``{group: T}`` once it is full."""
+        several updates before the long one's). Returns the long window's ``{group: T}``
+        once it is full."""
         self._confirm(state)
-        self._drift.append((dx, C))
         W = max(2, int(self.options.monitor_drift_window))
-        while len(self._drift) > W:
-            self._drift.popleft()
         w_short = int(getattr(self.options, "monitor_drift_short_window", 0))
         windows = [W] + ([w_short] if 2 <= w_short < W else [])
-        n = len(self._drift)
-        if n < min(windows):
-            return {}
+        dx = np.asarray(dx, dtype=np.float64)
+        C = np.asarray(C, dtype=np.float64)
+        self._drift.append((dx, C))
+        sums = self._drift_sums
+        for w in windows:   # running sums: add the new correction, drop the one leaving
+            if w not in sums:
+                sums[w] = [np.zeros(9), np.zeros((9, 9)), 0]
+            acc = sums[w]
+            acc[0] += dx
+            acc[1] += C
+            acc[2] += 1
+            if acc[2] > w:
+                old_dx, old_C = self._drift[-(w + 1)]
+                acc[0] -= old_dx
+                acc[1] -= old_C
+                acc[2] = w
+        while len(self._drift) > W:
+            self._drift.popleft()
+        self._drift_count += 1
+        if self._drift_count % BASELINE_UPDATES == 0:   # shed the rounding of the running sums
+            items = list(self._drift)
+            for w, acc in sums.items():
+                tail = items[-acc[2]:] if acc[2] else []
+                acc[0] = np.sum([d for d, _ in tail], axis=0) if tail else np.zeros(9)
+                acc[1] = np.sum([c for _, c in tail], axis=0) if tail else np.zeros((9, 9))
         thr = float(self.options.monitor_drift_threshold)
-        items = list(self._drift)
         best, result = None, {}
         for w in windows:
+            Z, CZ, n = sums[w]
             if n < w:
                 continue
-            Z = sum(d for d, _ in items[n - w:])
-            CZ = sum(c for _, c in items[n - w:])
-            out = {}
-            for name, sl in (("velocity", slice(0, 3)), ("gyro bias", slice(3, 6)),
-                             ("accel bias", slice(6, 9))):
-                z, c = Z[sl], CZ[sl, sl]
-                try:
-                    out[name] = float(z @ np.linalg.solve(c + 1e-12 * np.trace(c) * np.eye(3), z))
-                except np.linalg.LinAlgError:
-                    out[name] = 0.0
+            out = dict(zip(("velocity", "gyro bias", "accel bias"), _block_chi2(Z, CZ)))
             if w == W:
                 self.last_drift = out
                 result = out
             # each bias judged against its own level (drift_level), then the level learns this T
-            hists = self._drift_hist(w)
-            for k, hist in hists.items():
+            for k, hist in self._drift_hist(w).items():
                 r = out[k] / (thr * self._level(hist))
                 hist.append(out[k])
                 if best is None or r > best[0]:
-                    best = (r, k, Z, out, w)
+                    best = (r, k, Z.copy(), out, w)
         if best is not None and best[0] > 1.0 and self._since_alarm >= int(self.options.monitor_cooldown):
             self._drift_alarm(state, best[1], best[2], best[3], best[4])
         return result
@@ -391,8 +457,8 @@ class InnovationMonitor:
     def _drift_hist(self, w):
         """``{bias: deque of T}`` of the window of ``w`` updates."""
         if w not in self._drift_T_by_window:
-            self._drift_T_by_window[w] = {"gyro bias": deque(maxlen=BASELINE_UPDATES),
-                                          "accel bias": deque(maxlen=BASELINE_UPDATES)}
+            self._drift_T_by_window[w] = {"gyro bias": _History(BASELINE_UPDATES),
+                                          "accel bias": _History(BASELINE_UPDATES)}
         return self._drift_T_by_window[w]
 
     @property
@@ -421,7 +487,7 @@ class InnovationMonitor:
         """:meth:`drift_level` of one history of T values."""
         if len(hist) < DRIFT_BASELINE_MIN:
             return float("inf")
-        return max(1.0, float(np.quantile(hist, DRIFT_LEVEL_QUANTILE)) / CHI2_3_QUANTILE)
+        return max(1.0, hist.quantile(DRIFT_LEVEL_QUANTILE) / CHI2_3_QUANTILE)
 
     def _drift_alarm(self, state, cause, Z, T, window):
         i0 = state.imu.id
@@ -434,6 +500,7 @@ class InnovationMonitor:
         self._arm_confirmation(state, self.alarms[-1])
         self._since_alarm = 0
         self._drift.clear()
+        self._drift_sums.clear()
         ts = ", ".join(f"{k} {v:.0f}" for k, v in sorted(T.items(), key=lambda kv: -kv[1]))
         log.warning("innovation monitor at t=%.3f: the updates keep correcting the %s the same "
                     "way (corrections over %d updates against their covariance, chi2 3 dof: %s; "
