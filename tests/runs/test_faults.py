@@ -55,33 +55,43 @@ def test_clean_run_no_false_alarm(clean_run):
     assert m["imu_gaps"] == 0
 
 
-# (kind, magnitude, cause the monitor must name, bound on ATE / clean ATE): the issue's 3x.
-# The accelerometer step comes 7 s into this short run; before the drift test had its short
-# window it was detected 1.0 s after the step and ended at 5.6x (the position error built up
-# in that second stays); without the monitor it diverges (19x, 86x for the gyroscope step).
-BIAS_STEPS = [("accel", 0.3, "accel bias", 3.0), ("gyro", 0.02, "gyro bias", 3.0)]
+# (kind, magnitude, cause the monitor must name or None, check that the monitor-off run
+# fails the bound): every bias step of the issue, each held to its 3x. The steps come 7 s
+# into this short run; before the drift test had its short window the 0.3 m/s^2 step was
+# detected 1.0 s after it and ended at 5.6x (the position error built up in that second
+# stays). The monitor-off runs of the two middle steps diverge (19x and 86x of the clean
+# ATE). The 0.005 rad/s step is not detected here (its drift statistics are learned as the
+# run's level before they stand out, docs/faults.md) and ends at 1.9x without an alarm.
+BIAS_BOUND = 3.0
+BIAS_STEPS = [("accel", 0.1, "accel bias", False), ("accel", 0.3, "accel bias", True),
+              ("accel", 1.0, "accel bias", False), ("gyro", 0.005, None, False),
+              ("gyro", 0.02, "gyro bias", True), ("gyro", 0.05, "gyro bias", False)]
 
 
-@pytest.mark.parametrize("kind,mag,cause,bound", BIAS_STEPS)
-def test_bias_step_detected_and_recovered(clean, clean_run, caplog, kind, mag, cause, bound):
+@pytest.mark.parametrize("kind,mag,cause,check_off", BIAS_STEPS)
+def test_bias_step_detected_and_recovered(clean, clean_run, caplog, kind, mag, cause, check_off):
     """A bias step mid-run: the monitor warns naming the bias, inflates, and the run ends
-    within ``bound`` times the clean ATE; with the monitor off the same step ends worse than
-    the bound (the bound can fail)."""
+    within 3x the clean ATE with finite estimates; with the monitor off the same step ends
+    worse than the bound (the bound can fail; checked on the two middle steps)."""
     rec, root = clean
     t = F.default_fault_time(rec)
     step = F.accel_bias_step if kind == "accel" else F.gyro_bias_step
     bad = step(rec, t, mag)
     caplog.set_level(logging.WARNING, logger="openvins_py")
-    s = _run(bad, root / f"run_{kind}")
+    s = _run(bad, root / f"run_{kind}_{mag}")
     m = s.extra["monitor"]
-    assert m["alarms"] >= 1 and m["first_alarm_t"] >= t - rec.calib_true_dt - 0.2, m
-    assert m["causes"].get(cause, 0) >= 1, m
-    assert any("innovation monitor" in r.getMessage() and f"likely cause: {cause}" in r.getMessage()
-               for r in caplog.records)
-    assert s.ate_pos <= bound * clean_run.ate_pos, (s.ate_pos, clean_run.ate_pos)
-    off = _run(bad, root / f"run_{kind}_off", monitor_enabled=False)
-    assert off.extra["monitor"]["alarms"] == 0
-    assert off.ate_pos > bound * clean_run.ate_pos, (off.ate_pos, clean_run.ate_pos)
+    if cause is not None:
+        assert m["alarms"] >= 1 and m["first_alarm_t"] >= t - rec.calib_true_dt - 0.2, m
+        assert m["causes"].get(cause, 0) >= 1, m
+        assert any("innovation monitor" in r.getMessage() and f"likely cause: {cause}" in r.getMessage()
+                   for r in caplog.records)
+    est = np.loadtxt(root / f"run_{kind}_{mag}" / "state_estimate.txt")
+    assert est.shape[0] > 100 and np.all(np.isfinite(est))
+    assert s.ate_pos <= BIAS_BOUND * clean_run.ate_pos, (s.ate_pos, clean_run.ate_pos)
+    if check_off:
+        off = _run(bad, root / f"run_{kind}_{mag}_off", monitor_enabled=False)
+        assert off.extra["monitor"]["alarms"] == 0
+        assert off.ate_pos > BIAS_BOUND * clean_run.ate_pos, (off.ate_pos, clean_run.ate_pos)
 
 
 def test_moving_outliers_follow_their_moving_point(clean):
@@ -146,28 +156,31 @@ def test_moving_outliers_follow_their_moving_point(clean):
     assert checked >= 5, checked
 
 
-def test_outlier_tracks_are_gated(clean, clean_run):
-    """30 % of the tracks outliers (jumps, slides and points on moving objects): the
+@pytest.mark.parametrize("fraction", [0.1, 0.2, 0.3])
+def test_outlier_tracks_are_gated(clean, clean_run, fraction):
+    """10, 20, 30 % of the tracks outliers (jumps, slides and points on moving objects): the
     reprojection check refuses tracks before the chi2 gate, the ATE stays within 3x the clean
-    one, no monitor alarm."""
+    one."""
     rec, root = clean
-    s = _run(F.outlier_tracks(rec, 0.3, seed=1), root / "run_outliers")
+    s = _run(F.outlier_tracks(rec, fraction, seed=1), root / f"run_outliers_{fraction}")
     m = s.extra["monitor"]
     assert m["msckf_reproj_rejected"] > 0
     assert s.ate_pos <= 3.0 * clean_run.ate_pos, (s.ate_pos, clean_run.ate_pos)
 
 
 def test_imu_dropout_propagated_through(clean, clean_run, tmp_path):
-    """A 0.3 s IMU dropout: the loader accepts it (WARNING), the propagator runs through it
-    with inflated noise, the ATE stays within 2x; a 1 s dropout is refused by the loader with
-    the file, line and time."""
+    """IMU dropouts of 0.1 and 0.3 s: the loader accepts them (WARNING), the propagator runs
+    through with inflated noise, the ATE stays within 2x; a 1 s dropout is refused by the
+    loader with the file, line and time."""
     rec, root = clean
     t = F.default_fault_time(rec)
-    d = F.write_faulty_recording(F.imu_dropout(rec, t, 0.3), tmp_path / "d03", source_dir=root / "clean")
-    s = _run(load_recording(d), root / "run_dropout")
-    assert s.extra["monitor"]["imu_gaps"] == 1
-    assert 0.29 <= s.extra["monitor"]["imu_gap_max_s"] <= 0.31
-    assert s.ate_pos <= 2.0 * clean_run.ate_pos, (s.ate_pos, clean_run.ate_pos)
+    for length in (0.1, 0.3):
+        d = F.write_faulty_recording(F.imu_dropout(rec, t, length), tmp_path / f"d{length}",
+                                     source_dir=root / "clean")
+        s = _run(load_recording(d), root / f"run_dropout_{length}")
+        assert s.extra["monitor"]["imu_gaps"] == 1
+        assert length - 0.01 <= s.extra["monitor"]["imu_gap_max_s"] <= length + 0.01
+        assert s.ate_pos <= 2.0 * clean_run.ate_pos, (length, s.ate_pos, clean_run.ate_pos)
     d1 = F.write_faulty_recording(F.imu_dropout(rec, t, 1.0), tmp_path / "d1", source_dir=root / "clean")
     with pytest.raises(RecordingError, match=r"imu\.csv:\d+: IMU gap of 1\.00\d\d s before the "
                                              r"reading at t=\d+\.\d+ \(longer than imu_max_gap 0\.5 s"):
