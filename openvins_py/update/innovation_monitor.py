@@ -69,7 +69,7 @@ DRIFT_BASELINE_MIN = 20
 # Updates after an alarm at which the bias moves confirm its cause (_confirm), and the move
 # (in units of the bias's inflation floor) below which no bias is named.
 CONFIRM_UPDATES = 10
-CONFIRM_MIN_Z = 0.5
+CONFIRM_MIN_Z = 1.0
 
 
 def _block_chi2(Z, CZ):
