@@ -407,7 +407,7 @@ class InnovationMonitor:
         once it is full."""
         self._confirm(state)
         W = max(2, int(self.options.monitor_drift_window))
-        w_short = int(getattr(self.options, "monitor_drift_short_window", 0))
+        w_short = int(self.options.monitor_drift_short_window)
         windows = [W] + ([w_short] if 2 <= w_short < W else [])
         dx = np.asarray(dx, dtype=np.float64)
         C = np.asarray(C, dtype=np.float64)
