@@ -31,6 +31,14 @@ features (the rejected ones too, the reprojection outliers excluded) and the mon
 It logs one WARNING per alarm (time, median distance, rejection fraction, cause, inflation)
 and keeps the counts for the run summary (:meth:`summary`). ``cooldown`` updates must pass
 before the next alarm.
+
+A second test (:meth:`observe_update_gain`) sums the corrections the updates apply to the
+velocity and the biases over ``monitor_drift_window`` updates and over the last
+``monitor_drift_short_window`` (a bias step the NIS does not show makes them one-signed), each
+against the run's own level; its alarm recovers the same way. ``CONFIRM_UPDATES`` updates
+after any alarm the bias the filter moved most (in units of its inflation floor) confirms or
+changes the named cause (:meth:`_confirm`): at the alarm a gyroscope step looks like an
+accelerometer one.
 """
 import bisect
 import logging
