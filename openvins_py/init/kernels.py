@@ -290,6 +290,29 @@ def camera_factors_parallel(obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG
 
 
 @njit(cache=True)
+def _whitened_projection(p_C, model_code, calib, R_ItoC, inv_sigma, uv, r, res):
+    """Pixel residual rows ``r, r+1`` of a point ``p_C`` in front of the camera (written to
+    ``res``, whitened by ``inv_sigma``) and the whitened Jacobians: ``H_pc`` with respect to
+    ``p_C``, ``H_pc R_ItoC`` (with respect to the point in the IMU frame) and, unwhitened,
+    ``H_dzeta`` with respect to the intrinsics."""
+    iz = 1.0 / p_C[2]
+    uvn = np.empty(2)
+    uvn[0] = p_C[0] * iz
+    uvn[1] = p_C[1] * iz
+    z = distort_point(model_code, uvn, calib)
+    H_dzn, H_dzeta = jacobians_point(model_code, uvn, calib)
+    H_proj = np.zeros((2, 3))
+    H_proj[0, 0] = iz
+    H_proj[0, 2] = -p_C[0] * iz * iz
+    H_proj[1, 1] = iz
+    H_proj[1, 2] = -p_C[1] * iz * iz
+    H_pc = inv_sigma * (H_dzn @ H_proj)
+    res[r] = inv_sigma * (z[0] - uv[0])
+    res[r + 1] = inv_sigma * (z[1] - uv[1])
+    return H_pc, H_pc @ R_ItoC, H_dzeta
+
+
+@njit(cache=True)
 def _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, p_FinG,
                        R_ItoC, p_IinC, model_codes, calibs, inv_sigma, clone_col, feat_col,
                        row0, Jac, res):
@@ -303,21 +326,8 @@ def _camera_factor_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_IinG, 
     r = row0 + 2 * o
     if p_C[2] < 1e-6:
         return True
-    iz = 1.0 / p_C[2]
-    uvn = np.empty(2)
-    uvn[0] = p_C[0] * iz
-    uvn[1] = p_C[1] * iz
-    z = distort_point(model_codes[c], uvn, calibs[c])
-    H_dzn, H_dzeta = jacobians_point(model_codes[c], uvn, calibs[c])
-    H_proj = np.zeros((2, 3))
-    H_proj[0, 0] = iz
-    H_proj[0, 2] = -p_C[0] * iz * iz
-    H_proj[1, 1] = iz
-    H_proj[1, 2] = -p_C[1] * iz * iz
-    H_pc = inv_sigma * (H_dzn @ H_proj)
-    H_pc_RC = H_pc @ R_ItoC[c]
-    res[r] = inv_sigma * (z[0] - uv_raw[o, 0])
-    res[r + 1] = inv_sigma * (z[1] - uv_raw[o, 1])
+    H_pc, H_pc_RC, H_dzeta = _whitened_projection(p_C, model_codes[c], calibs[c], R_ItoC[c],
+                                                  inv_sigma, uv_raw[o], r, res)
     cc = clone_col[k]
     Jac[r:r + 2, cc:cc + 3] = H_pc_RC @ skew_x(p_I)
     H_pf = H_pc_RC @ R
@@ -401,21 +411,8 @@ def _camera_factor_calib_one(o, obs_clone, obs_feat, obs_cam, uv_raw, R_GtoI, p_
     r = row0 + 2 * o
     if p_C[2] < 1e-6:
         return True
-    iz = 1.0 / p_C[2]
-    uvn = np.empty(2)
-    uvn[0] = p_C[0] * iz
-    uvn[1] = p_C[1] * iz
-    z = distort_point(model_codes[c], uvn, calibs[c])
-    H_dzn, H_dzeta = jacobians_point(model_codes[c], uvn, calibs[c])
-    H_proj = np.zeros((2, 3))
-    H_proj[0, 0] = iz
-    H_proj[0, 2] = -p_C[0] * iz * iz
-    H_proj[1, 1] = iz
-    H_proj[1, 2] = -p_C[1] * iz * iz
-    H_pc = inv_sigma * (H_dzn @ H_proj)
-    H_pc_RC = H_pc @ R_ItoC[c]
-    res[r] = inv_sigma * (z[0] - uv_raw[o, 0])
-    res[r + 1] = inv_sigma * (z[1] - uv_raw[o, 1])
+    H_pc, H_pc_RC, H_dzeta = _whitened_projection(p_C, model_codes[c], calibs[c], R_ItoC[c],
+                                                  inv_sigma, uv_raw[o], r, res)
     cc = clone_col[k]
     Jac[r:r + 2, cc:cc + 3] = H_pc_RC @ (E @ skew_x(Rq))
     H_pf = H_pc_RC @ R
