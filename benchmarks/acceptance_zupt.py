@@ -18,7 +18,11 @@ still off). Started from the true state. Variants:
   correction kept aside while at rest and added when motion resumes;
 - ``seed``: OpenVINS's ZUPT (synthetic measurement only, no velocity constraint, no velocity
   chi2 test, no onset test, mean not propagated, plain EKF update);
-- ``off``: no ZUPT.
+- ``off``: no ZUPT;
+- ``oracle_rest``: a bound on what any ZUPT can teach the rest of the state, not an
+  estimator: ``ekf``, and after every ZUPT image an EKF update with the true velocity, both
+  biases and roll/pitch as measurements of std 1e-5 (position and yaw, which a stationary
+  stretch cannot observe, move only through the filter's correlations).
 
 Per seed and variant: ATE (SE(3)-aligned position RMSE, as ``run_simulation.py``), NEES, and
 per true stationary stretch (true speed < ``--still-speed`` for over 1 s) how far the estimated
@@ -84,12 +88,40 @@ def configure_variant(opts, vio_factory, variant):
     opts.zupt.try_zupt = variant != "off"
     if variant in ZUPT_VARIANTS:
         opts.zupt.zupt_mode = variant
+    elif variant == "oracle_rest":
+        opts.zupt.zupt_mode = "ekf"
     vio = vio_factory(opts)
     if variant == "seed":
         u = vio.updater_zupt
         u.velocity_sigma, u.onset, u.consider, u.propagation = None, False, None, "static"
         u.velocity_test = False
     return opts, vio
+
+
+ORACLE_SIGMA = 1e-5  # std of the oracle's measurements (rad, m/s, rad/s, m/s^2)
+
+
+def _oracle_rest(state, x_true):
+    """``oracle_rest``: an EKF update of ``state`` with the true velocity, biases and gravity
+    direction in the IMU frame (roll/pitch) as measurements of std :data:`ORACLE_SIGMA`:
+    what a stationary stretch could at best teach the filter; the filter's correlations carry
+    it to the position, the clones and the landmarks. ``x_true``: 17 values as
+    ``Simulator.get_state``."""
+    from openvins_py.state.state_helper import StateHelper
+    from openvins_py.utils.quat_ops import quat_2_rot, skew_x
+    imu = state.imu
+    h = quat_2_rot(imu.value[0:4])[:, 2]  # R_GtoI e_z: gravity direction in the IMU frame
+    h_true = quat_2_rot(x_true[1:5])[:, 2]
+    # R = (I - [dtheta x]) R_hat, so h = h_hat + [h_hat x] dtheta; two rows orthogonal to h_hat
+    B = np.linalg.svd(h.reshape(1, 3))[2][1:3]
+    H = np.zeros((11, 12))
+    res = np.zeros(11)
+    H[0:2, 0:3] = B @ skew_x(h)
+    res[0:2] = B @ (h_true - h)
+    H[2:11, 3:12] = np.eye(9)
+    res[2:11] = x_true[8:17] - np.concatenate([imu.vel(), imu.bias_g(), imu.bias_a()])
+    StateHelper.EKFUpdate(state, [imu.q(), imu.v(), imu.bg(), imu.ba()], H, res,
+                          ORACLE_SIGMA ** 2 * np.eye(11))
 
 
 def run_variant(est_opts, sim, variant, out_dir):
@@ -106,6 +138,8 @@ def run_variant(est_opts, sim, variant, out_dir):
 
     def recording_feed(t_cam, cam_ids, feats):
         ok = feed(t_cam, cam_ids, feats)
+        if ok and variant == "oracle_rest" and vio.last_zupt:
+            _oracle_rest(vio.state, sim.get_state(t_cam + sim.true_calib_dt))
         if ok:
             det = -1
             u = vio.updater_zupt
@@ -192,7 +226,7 @@ def main(argv=None):
         print(f"acceptance_zupt: missing {config} or {traj}", file=sys.stderr)
         return 2
     variants = args.variants.split(",")
-    known = ZUPT_VARIANTS + ("seed", "off")
+    known = ZUPT_VARIANTS + ("seed", "off", "oracle_rest")
     bad = [v for v in variants if v not in known]
     if bad:
         print(f"acceptance_zupt: --variants: unknown {bad} ({', '.join(known)})", file=sys.stderr)
