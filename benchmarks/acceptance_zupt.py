@@ -20,9 +20,12 @@ still off). Started from the true state. Variants:
   chi2 test, no onset test, mean not propagated, plain EKF update);
 - ``off``: no ZUPT;
 - ``oracle_rest``: a bound on what any ZUPT can teach the rest of the state, not an
-  estimator: ``ekf``, and after every ZUPT image an EKF update with the true velocity, both
-  biases and roll/pitch as measurements of std 1e-5 (position and yaw, which a stationary
-  stretch cannot observe, move only through the filter's correlations).
+  estimator: ``ekf``, and after every ZUPT image an EKF update with what a stationary
+  stretch observes, known exactly (std 1e-5): the true velocity, gyro bias and specific force
+  ``R_GtoI g + b_a``; the rest moves only through the filter's correlations;
+- ``oracle_state``: the same with more than a stop can observe: the true velocity, both
+  biases and roll/pitch separately (the split between tilt and horizontal accelerometer
+  bias that a stationary IMU cannot make).
 
 Per seed and variant: ATE (SE(3)-aligned position RMSE, as ``run_simulation.py``), NEES, and
 per true stationary stretch (true speed < ``--still-speed`` for over 1 s) how far the estimated
@@ -88,7 +91,7 @@ def configure_variant(opts, vio_factory, variant):
     opts.zupt.try_zupt = variant != "off"
     if variant in ZUPT_VARIANTS:
         opts.zupt.zupt_mode = variant
-    elif variant == "oracle_rest":
+    elif variant in ORACLES:
         opts.zupt.zupt_mode = "ekf"
     vio = vio_factory(opts)
     if variant == "seed":
@@ -98,30 +101,45 @@ def configure_variant(opts, vio_factory, variant):
     return opts, vio
 
 
+ORACLES = ("oracle_rest", "oracle_state")
 ORACLE_SIGMA = 1e-5  # std of the oracle's measurements (rad, m/s, rad/s, m/s^2)
 
 
-def _oracle_rest(state, x_true):
-    """``oracle_rest``: an EKF update of ``state`` with the true velocity, biases and gravity
-    direction in the IMU frame (roll/pitch) as measurements of std :data:`ORACLE_SIGMA`:
-    what a stationary stretch could at best teach the filter; the filter's correlations carry
-    it to the position, the clones and the landmarks. ``x_true``: 17 values as
-    ``Simulator.get_state``."""
+def _oracle_rest(state, x_true, separate_tilt, gravity_mag):
+    """The oracles: an EKF update of ``state`` with true quantities as measurements of std
+    :data:`ORACLE_SIGMA`; the filter's correlations carry them to the position, the clones and
+    the landmarks. ``x_true``: 17 values as ``Simulator.get_state``.
+
+    ``separate_tilt=False`` (``oracle_rest``): what a stationary stretch can observe, exactly:
+    ``v``, ``b_g`` and the specific force at rest ``f = R_GtoI g + b_a`` (roll/pitch and the
+    horizontal accelerometer bias only through that sum). ``True`` (``oracle_state``): more
+    than a stop can observe: ``v``, ``b_g``, ``b_a`` and the gravity direction in the IMU frame
+    (roll/pitch) separately."""
     from openvins_py.state.state_helper import StateHelper
     from openvins_py.utils.quat_ops import quat_2_rot, skew_x
     imu = state.imu
-    h = quat_2_rot(imu.value[0:4])[:, 2]  # R_GtoI e_z: gravity direction in the IMU frame
-    h_true = quat_2_rot(x_true[1:5])[:, 2]
-    # R = (I - [dtheta x]) R_hat, so h = h_hat + [h_hat x] dtheta; two rows orthogonal to h_hat
-    B = np.linalg.svd(h.reshape(1, 3))[2][1:3]
-    H = np.zeros((11, 12))
-    res = np.zeros(11)
-    H[0:2, 0:3] = B @ skew_x(h)
-    res[0:2] = B @ (h_true - h)
-    H[2:11, 3:12] = np.eye(9)
-    res[2:11] = x_true[8:17] - np.concatenate([imu.vel(), imu.bias_g(), imu.bias_a()])
+    R_hat, R_true = quat_2_rot(imu.value[0:4]), quat_2_rot(x_true[1:5])
+    # R = (I - [dtheta x]) R_hat, so R u = R_hat u + [R_hat u x] dtheta for a fixed u
+    if separate_tilt:
+        h, h_true = R_hat[:, 2], R_true[:, 2]  # gravity direction in the IMU frame
+        B = np.linalg.svd(h.reshape(1, 3))[2][1:3]  # two rows orthogonal to h
+        H = np.zeros((11, 12))
+        res = np.zeros(11)
+        H[0:2, 0:3] = B @ skew_x(h)
+        res[0:2] = B @ (h_true - h)
+        H[2:11, 3:12] = np.eye(9)
+        res[2:11] = x_true[8:17] - np.concatenate([imu.vel(), imu.bias_g(), imu.bias_a()])
+    else:
+        g = np.array([0.0, 0.0, float(gravity_mag)])
+        H = np.zeros((9, 12))
+        res = np.zeros(9)
+        H[0:3, 0:3] = skew_x(R_hat @ g)
+        H[0:3, 9:12] = np.eye(3)
+        res[0:3] = (R_true @ g + x_true[14:17]) - (R_hat @ g + imu.bias_a())
+        H[3:9, 3:9] = np.eye(6)
+        res[3:9] = x_true[8:14] - np.concatenate([imu.vel(), imu.bias_g()])
     StateHelper.EKFUpdate(state, [imu.q(), imu.v(), imu.bg(), imu.ba()], H, res,
-                          ORACLE_SIGMA ** 2 * np.eye(11))
+                          ORACLE_SIGMA ** 2 * np.eye(res.shape[0]))
 
 
 def run_variant(est_opts, sim, variant, out_dir):
@@ -138,8 +156,9 @@ def run_variant(est_opts, sim, variant, out_dir):
 
     def recording_feed(t_cam, cam_ids, feats):
         ok = feed(t_cam, cam_ids, feats)
-        if ok and variant == "oracle_rest" and vio.last_zupt:
-            _oracle_rest(vio.state, sim.get_state(t_cam + sim.true_calib_dt))
+        if ok and variant in ORACLES and vio.last_zupt:
+            _oracle_rest(vio.state, sim.get_state(t_cam + sim.true_calib_dt),
+                         variant == "oracle_state", opts.gravity_mag)
         if ok:
             det = -1
             u = vio.updater_zupt
@@ -226,7 +245,7 @@ def main(argv=None):
         print(f"acceptance_zupt: missing {config} or {traj}", file=sys.stderr)
         return 2
     variants = args.variants.split(",")
-    known = ZUPT_VARIANTS + ("seed", "off", "oracle_rest")
+    known = ZUPT_VARIANTS + ("seed", "off") + ORACLES
     bad = [v for v in variants if v not in known]
     if bad:
         print(f"acceptance_zupt: --variants: unknown {bad} ({', '.join(known)})", file=sys.stderr)
