@@ -275,6 +275,128 @@ def test_perform_anchor_change_covariance_and_value(rep, do_fej):
     assert lm.anchor_clone_timestamp == st.timestamp
 
 
+def _dense_anchor_change_phi(st, lm, old_clone, new_clone, ext, lin):
+    """Dense ``Phi`` (n x n) of the anchor change old -> new anchor by central finite
+    differences of the exact re-expression ``lambda_new = lambda_from_global(p_FinG(lambda,
+    anchor_old), anchor_new)`` over the whole error state (left errors on the poses, lambda
+    additive); rows outside the landmark are the identity. ``lin = (lam, R_o, p_o, R_n, p_n)``
+    is the point where the map is differentiated. The single depth keeps its old bearing and
+    takes the new one as the perturbed point's own (``rho_new = 1 / |p_FinCnew|``)."""
+    rep = int(lm.rep)
+    lam0, R_o0, p_o0, R_n0, p_n0 = (np.array(a, dtype=np.float64) for a in lin)
+    R_e0, p_e0 = np.array(ext.Rot()), np.array(ext.pos())
+    b_old = np.zeros(3) if lm.bearing_single is None else np.array(lm.bearing_single)
+    n = st.Cov.shape[0]
+
+    def g(dx):
+        lam = lam0 + dx[lm.id:lm.id + lm.size]
+        sl_o, sl_n, sl_e = (slice(v.id, v.id + 6) for v in (old_clone, new_clone, ext))
+        R_o, p_o = _left(R_o0, dx[sl_o][:3]), p_o0 + dx[sl_o][3:]
+        R_n, p_n = _left(R_n0, dx[sl_n][:3]), p_n0 + dx[sl_n][3:]
+        R_e, p_e = (_left(R_e0, dx[sl_e][:3]), p_e0 + dx[sl_e][3:]) if ext.id >= 0 \
+            else (R_e0, p_e0)
+        p_G = rp.global_from_lambda(rep, lam, R_o, p_o, R_e, p_e, b_old)
+        b_new = rp.bearing_from_global(p_G, R_n, p_n, R_e, p_e)
+        return rp.lambda_from_global(rep, p_G, R_n, p_n, R_e, p_e, b_new)
+
+    eps = 1e-6
+    J = np.array([(g(e) - g(-e)) / (2 * eps) for e in np.eye(n) * eps]).T
+    Phi = np.eye(n)
+    rows = np.arange(lm.id, lm.id + lm.size)
+    Phi[rows, :] = J
+    return Phi
+
+
+def _global_point_jacobian(st, lm, clone, ext, lin, b):
+    """``d p_FinG / d x`` (3 x n) of an anchored landmark by central differences at ``lin =
+    (lam, R_a, p_a)`` (a single depth: along the fixed bearing ``b``)."""
+    rep = int(lm.rep)
+    lam0, R_a0, p_a0 = (np.array(a, dtype=np.float64) for a in lin)
+    R_e0, p_e0 = np.array(ext.Rot()), np.array(ext.pos())
+    n = st.Cov.shape[0]
+
+    def f(dx):
+        sl_a, sl_e = slice(clone.id, clone.id + 6), slice(ext.id, ext.id + 6)
+        R_e, p_e = (_left(R_e0, dx[sl_e][:3]), p_e0 + dx[sl_e][3:]) if ext.id >= 0 \
+            else (R_e0, p_e0)
+        return rp.global_from_lambda(rep, lam0 + dx[lm.id:lm.id + lm.size],
+                                     _left(R_a0, dx[sl_a][:3]), p_a0 + dx[sl_a][3:], R_e, p_e, b)
+
+    eps = 1e-6
+    return np.array([(f(e) - f(-e)) / (2 * eps) for e in np.eye(n) * eps]).T
+
+
+@pytest.mark.parametrize("calib_ext", [True, False])
+@pytest.mark.parametrize("do_fej", [True, False])
+@pytest.mark.parametrize("rep", ANCHORED)
+def test_anchor_change_covariance_matches_dense_finite_difference_construction(rep, do_fej,
+                                                                             calib_ext):
+    """Issue 14 (b): the anchor change neither adds nor removes uncertainty. Reference, built
+    without the updater's Jacobians: re-express the landmark in the new anchor exactly,
+    differentiate that map by central differences over the whole error state, and propagate
+    the full covariance ``Phi P Phi^T``. Without FEJ the map is differentiated at the current
+    estimate; with FEJ at the OpenVINS linearization point (both anchors at their first
+    estimates, the estimate's global point). Then the global point's covariance and its
+    cross-covariance with every other state variable (the information the landmark carries)
+    must be the same before and after the change, each linearized at its own point (for the
+    single depth, its component along the new bearing)."""
+    rng = np.random.default_rng(70 + rep + 10 * do_fej + 20 * calib_ext)
+    st = _make_state(rng, calib_ext=calib_ext)
+    st.options.do_fej = do_fej
+    st.options.feat_rep_slam = rp.REP_NAMES[rep]
+    upd = _updater()
+    feat = _feature(st, rng, 12, [0.35, -0.25, 4.0])
+    assert len(upd.delayed_init(st, [feat])) == 1
+    lm = st.features_SLAM[12]
+    times = sorted(st.clones_IMU)
+    assert upd.perform_anchor_change(st, lm, times[0], 0)
+    old_clone, new_clone = st.clones_IMU[times[0]], st.clones_IMU[times[-1]]
+    ext = st.calib_IMUtoCAM[0]
+    assert (ext.id >= 0) == calib_ext
+    assert np.abs(old_clone.Rot_fej() - old_clone.Rot()).max() > 1e-6  # FEJ != current
+    b = np.zeros(3) if lm.bearing_single is None else np.array(lm.bearing_single)
+    p_best = rp.global_from_lambda(rep, np.asarray(lm.value), old_clone.Rot(), old_clone.pos(),
+                                   ext.Rot(), ext.pos(), b)
+    if do_fej:
+        R_o, p_o = old_clone.Rot_fej(), old_clone.pos_fej()
+        R_n, p_n = new_clone.Rot_fej(), new_clone.pos_fej()
+        lam_lin = rp.lambda_from_global(rep, p_best, R_o, p_o, ext.Rot(), ext.pos(), b)
+    else:
+        R_o, p_o, R_n, p_n = old_clone.Rot(), old_clone.pos(), new_clone.Rot(), new_clone.pos()
+        lam_lin = np.asarray(lm.value)
+    Phi = _dense_anchor_change_phi(st, lm, old_clone, new_clone, ext,
+                                   (lam_lin, R_o, p_o, R_n, p_n))
+    J_before = _global_point_jacobian(st, lm, old_clone, ext, (lam_lin, R_o, p_o), b)
+    P_before = st.Cov.copy()
+    assert upd.perform_anchor_change(st, lm, times[-1], 0)
+    P_dense = Phi @ P_before @ Phi.T
+    # FD truncation ~eps^2 |d3 g|, rounding ~1e-16 |g| / eps: well below 1e-7 of the entries
+    scale = np.abs(P_dense).max()
+    np.testing.assert_allclose(st.Cov, P_dense, rtol=0, atol=1e-7 * scale)
+    # the landmark's own block (the part that could be inflated) to a relative tolerance
+    rows = np.arange(lm.id, lm.id + lm.size)
+    np.testing.assert_allclose(st.Cov[np.ix_(rows, rows)], P_dense[np.ix_(rows, rows)],
+                               rtol=1e-6, atol=1e-9 * scale)
+    # the global point: same covariance and cross-covariances before and after
+    # the point the map was differentiated at (the single depth's lam_lin puts it along
+    # the old bearing, not exactly at p_best)
+    p_lin = rp.global_from_lambda(rep, lam_lin, R_o, p_o, ext.Rot(), ext.pos(), b)
+    b_new = rp.bearing_from_global(p_lin, R_n, p_n, ext.Rot(), ext.pos())
+    lam_new_lin = rp.lambda_from_global(rep, p_lin, R_n, p_n, ext.Rot(), ext.pos(), b_new)
+    J_after = _global_point_jacobian(st, lm, new_clone, ext, (lam_new_lin, R_n, p_n), b_new)
+    if rep == rp.ANCHORED_INVERSE_DEPTH_SINGLE:
+        # only the depth along the new bearing is kept (the bearing is not a state): the
+        # invariant is the global point's component along it
+        b_G = R_n.T @ (ext.Rot().T @ b_new)
+        J_before, J_after = b_G[None] @ J_before, b_G[None] @ J_after
+    C_before, C_after = J_before @ P_before, J_after @ st.Cov
+    keep = np.setdiff1d(np.arange(st.Cov.shape[0]), rows)
+    np.testing.assert_allclose(C_after[:, keep], C_before[:, keep], rtol=0,
+                               atol=1e-6 * np.abs(C_before).max())
+    np.testing.assert_allclose(C_after @ J_after.T, C_before @ J_before.T, rtol=1e-5,
+                               atol=1e-6 * np.abs(C_before @ J_before.T).max())
+
+
 # ------------------------------------------------------------------------------ marginalization
 @pytest.mark.parametrize("use_aruco", [False, True])
 def test_marginalize_lost_keeps_aruco_range_ids_only_with_aruco(use_aruco):
