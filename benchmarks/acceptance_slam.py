@@ -16,6 +16,9 @@ CASE:
   (SLAM ``GLOBAL_3D``) on the first seed; ATE relative to the all-``GLOBAL_3D`` run (bound 1.5).
 - ``all``: the three cases.
 
+``--start perturbed`` moves each run's start by a draw from the start covariance (the NEES
+then also covers the start error; see docs/semireal.md, "The simulated SLAM position NEES").
+
 Runs go one after the other (the estimator is single threaded).
 """
 import argparse
@@ -41,14 +44,16 @@ HEADER = (f"{'run':<56}{'seed':>5}{'ATE pos m':>11}{'ATE ori deg':>13}{'NEES pos
           f"{'NEES ori':>10}{'ms/frame':>10}{'#SLAM':>7}")
 
 
-def run_case(settings, seed, out_dir, duration=None):
-    """RunSummary of one simulated run with ``--set``-style ``settings``."""
+def run_case(settings, seed, out_dir, duration=None, start="truth"):
+    """RunSummary of one simulated run with ``--set``-style ``settings``; ``start``
+    ``perturbed``: the start is moved by a draw from the start covariance (seed 1000 + seed)."""
     from openvins_py.cli.common import parse_overrides
     from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
     cfg = SHARED / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
     traj = SHARED / "trajectories" / "udel_gore.txt"
     est, sim = build_simulation(str(cfg), str(traj), seed, duration, parse_overrides(settings))
-    return run_estimator_on_simulation(est, sim, str(out_dir))
+    return run_estimator_on_simulation(
+        est, sim, str(out_dir), start_error_seed=1000 + seed if start == "perturbed" else None)
 
 
 def _row(name, seed, s):
@@ -69,7 +74,8 @@ def _mean_line(name, rows):
 
 
 def case_mono(args, root, label="mono", settings=MONO, check=True):
-    rows = [_row(label, seed, run_case(settings, seed, root / f"{label}_seed{seed}", args.duration))
+    rows = [_row(label, seed, run_case(settings, seed, root / f"{label}_seed{seed}", args.duration,
+                                       args.start))
             for seed in args.seeds]
     m = _mean_line(label, rows)
     if not check:
@@ -117,6 +123,11 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--duration", type=float, default=None, help="shorter runs (debugging)")
     ap.add_argument("--out", default=None, help="keep the run folders here")
+    ap.add_argument("--start", choices=("truth", "perturbed"), default="truth",
+                    help="filter start: the true state (default), or the true state moved by "
+                         "a draw from the start covariance (seed 1000 + seed): with the exact "
+                         "truth the unobservable position and yaw keep their start variance "
+                         "without any error, and the position NEES reads low")
     args = ap.parse_args(argv)
     if not (SHARED / "trajectories" / "udel_gore.txt").is_file():
         sys.exit(f"acceptance_slam: needs the workspace data in {SHARED}")

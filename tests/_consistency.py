@@ -9,10 +9,10 @@ conservative. Samples of one run at different times are correlated, so each epoc
 separate test, with a Bonferroni share of the stated miss probability.
 """
 import numpy as np
-from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from openvins_py.eval.metrics import left_orientation_errors
+from openvins_py.runs.simulation_run import perturbed_start  # noqa: F401 (used by the tests)
 from openvins_py.utils.quat_ops import quat_2_rot, rot_2_quat
 
 
@@ -21,20 +21,6 @@ def mean_nees_bounds(dof, runs, alpha, tests=1):
     ``1 - alpha / tests`` (per test)."""
     a = alpha / tests
     return chi2.ppf([a / 2, 1 - a / 2], dof * runs) / runs
-
-
-def perturbed_start(x_true, std, rng):
-    """The 17-vector start ``[t, q_GtoI (JPL), p, v, bg, ba]`` moved by one draw from the
-    diagonal initial covariance ``std`` (``{"ori", "pos", "vel", "bg", "ba"}``; left
-    orientation error ``R = exp(-[dtheta]x) R_true``)."""
-    x = np.array(x_true, dtype=np.float64)
-    dth = rng.normal(0.0, std["ori"], 3)
-    R = Rotation.from_rotvec(-dth).as_matrix() @ quat_2_rot(x[1:5])
-    x[1:5] = rot_2_quat(np.ascontiguousarray(R))
-    for sl, key in ((slice(5, 8), "pos"), (slice(8, 11), "vel"), (slice(11, 14), "bg"),
-                    (slice(14, 17), "ba")):
-        x[sl] += rng.normal(0.0, std[key], 3)
-    return x
 
 
 def epoch_nees(out_dir, epochs, gauge=None):

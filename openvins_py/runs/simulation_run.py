@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core.config import load_config, resolve_path, sync_shared_options
-from ..core.vio_manager import VioManager
+from ..core.vio_manager import GT_INIT_STD, VioManager
 from ..sim.simulator import Simulator
+from ..utils.quat_ops import exp_so3, quat_2_rot, rot_2_quat
 from .progress import Progress
 from .run_loop import gauge_transform, run_stream
 from .streams import ns_time, simulation_stream
@@ -66,12 +67,32 @@ def true_handover(res, truth_fn):
                                clone_covariance_order=[], method=res.method + "+truth")
 
 
-def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth", quiet=True):
+def perturbed_start(x_true, std, rng):
+    """The 17-vector start ``[t, q_GtoI (JPL), p, v, bg, ba]`` moved by one draw from the
+    diagonal initial covariance ``std`` (``{"ori", "pos", "vel", "bg", "ba"}``; left
+    orientation error ``R = exp(-[dtheta]x) R_true``). A filter started exactly at the truth
+    under a non-zero covariance has no error along its unobservable directions (global
+    position and yaw) but keeps their prior variance: it looks conservative."""
+    x = np.array(x_true, dtype=np.float64)
+    dth = rng.normal(0.0, std["ori"], 3)
+    R = exp_so3(-dth) @ quat_2_rot(x[1:5])
+    x[1:5] = rot_2_quat(np.ascontiguousarray(R))
+    for sl, key in ((slice(5, 8), "pos"), (slice(8, 11), "vel"), (slice(11, 14), "bg"),
+                    (slice(14, 17), "ba")):
+        x[sl] += rng.normal(0.0, std[key], 3)
+    return x
+
+
+def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth", quiet=True,
+                                start_error_seed=None):
     """Run the estimator on the simulation; ``init`` is one of :data:`INIT_MODES`
     (``static`` / ``dynamic`` set ``init_dyn_use`` of ``est_opts`` accordingly). ``oracle``
     runs the config's initializer (``init_dyn_use`` as given) for the hand-over time and
     covariance, then starts the filter from the true state at that time with that covariance:
-    it separates the initializer's error from the filter's behaviour after a cold start."""
+    it separates the initializer's error from the filter's behaviour after a cold start.
+    ``start_error_seed`` (``groundtruth`` only): the start is moved by one draw from the start
+    covariance (:data:`GT_INIT_STD`, :func:`perturbed_start` with
+    ``default_rng(start_error_seed)``), so the NEES also covers the start error."""
     if init not in INIT_MODES:
         raise ValueError(f"run_estimator_on_simulation: init must be one of {INIT_MODES}, "
                          f"got {init!r}")
@@ -83,6 +104,9 @@ def run_estimator_on_simulation(est_opts, sim, out_dir, init="groundtruth", quie
         # time, stamped with the ns-rounded one), so recordings start identically.
         init_state = sim.get_state(float(sim.imu_times[0]))
         init_state[0] = float(ns_time(sim.imu_times[0]))
+        if start_error_seed is not None:
+            init_state = perturbed_start(init_state, GT_INIT_STD,
+                                         np.random.default_rng(int(start_error_seed)))
     elif init == "oracle":
         vio = VioManager(est_opts)
         vio.handover_hook = lambda res: true_handover(res, sim.get_state)
