@@ -430,12 +430,14 @@ class UpdaterSLAM:
 
         Call right before :meth:`StateHelper.marginalize_old_clone`. The new anchor is the
         newest clone (``state.timestamp``) seen through the same camera. A depth-parametrized
-        landmark that would be behind the new anchor camera is marginalized instead.
+        landmark that would be behind the new anchor camera is marginalized instead (an ArUco
+        corner becomes a global point). All changes go through one covariance propagation
+        (each touches only its landmark's rows, so this equals the changes one by one).
         """
         if len(state.clones_IMU) <= state.options.max_clone_size:
             return
         t_marg = state.margtimestep()
-        drop = []
+        drop, changes = [], []
         for fid, lm in state.features_SLAM.items():
             if not is_anchored(int(lm.rep)):
                 continue
@@ -443,10 +445,13 @@ class UpdaterSLAM:
                 raise RuntimeError(f"SLAM landmark {fid}: anchor clone {lm.anchor_clone_timestamp} "
                                    f"is older than the oldest clone {t_marg}")
             if lm.anchor_clone_timestamp == t_marg:
-                if not self.perform_anchor_change(state, lm, state.timestamp, lm.anchor_cam_id):
-                    # an ArUco corner (kept out of view) becomes a global point instead
-                    if not (self._is_aruco(state, fid) and self.convert_to_global(state, lm)):
-                        drop.append(fid)
+                change = self._anchor_change_terms(state, lm, state.timestamp, lm.anchor_cam_id)
+                if change is not None:
+                    changes.append(change)
+                # an ArUco corner (kept out of view) becomes a global point instead
+                elif not (self._is_aruco(state, fid) and self.convert_to_global(state, lm)):
+                    drop.append(fid)
+        self._apply_anchor_changes(state, changes)
         for fid in drop:
             StateHelper.marginalize(state, state.features_SLAM.pop(fid))
 
@@ -458,6 +463,17 @@ class UpdaterSLAM:
         extrinsics if calibrated]). Returns False (nothing changed) when a depth
         representation would put the point behind the new anchor camera.
         """
+        change = self._anchor_change_terms(state, lm, new_anchor_timestamp, new_cam_id)
+        if change is None:
+            return False
+        self._apply_anchor_changes(state, [change])
+        return True
+
+    @staticmethod
+    def _anchor_change_terms(state, lm, new_anchor_timestamp, new_cam_id):
+        """``(lm, [(variable, d lambda_new / d variable)], finish)`` of the change of ``lm`` to
+        the new anchor, ``finish()`` setting its new value, first estimate and anchor; None
+        when a depth representation would put the point behind the new anchor camera."""
         rep = int(lm.rep)
         old_clone = state.clones_IMU[lm.anchor_clone_timestamp]
         new_clone = state.clones_IMU[new_anchor_timestamp]
@@ -500,34 +516,56 @@ class UpdaterSLAM:
             p_new = global_from_lambda(rep, np.atleast_1d(lam_new), np.eye(3), np.zeros(3),
                                        np.eye(3), np.zeros(3), bearing_new)
             if not (p_new[2] > MIN_ANCHOR_DEPTH and np.all(np.isfinite(lam_new))):
-                return False
-        order_old, blocks = [lm], [J_lam]
-
-        def add(var, J):
-            for i, v in enumerate(order_old):
-                if v is var:
-                    blocks[i] = blocks[i] + J
-                    return
-            order_old.append(var)
-            blocks.append(J)
-        add(old_clone, J_ao)
-        add(new_clone, J_an)
+                return None
+        terms = [(lm, J_lam), (old_clone, J_ao), (new_clone, J_an)]
         if state.options.do_calib_camera_pose:
-            add(old_ext, J_eo)
-            add(new_ext, J_en)
-        Phi = np.hstack(blocks)
-        StateHelper.EKFPropagation(state, [lm], order_old, Phi, np.zeros((lm.size, lm.size)))
-        lam_fej, bearing_fej = value(lm.fej, old_clone.Rot_fej(), old_clone.pos_fej(),
-                                     new_clone.Rot_fej(), new_clone.pos_fej())
-        lm.anchor_clone_timestamp = float(new_anchor_timestamp)
-        lm.anchor_cam_id = int(new_cam_id)
-        if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
-            lm.set_from_xyz(p_new, reset_bearing=True)
-            lm.set_from_xyz(bearing_fej / lam_fej[0], isfej=True)
-        else:
-            lm.set_value(lam_new)
-            lm.set_fej(lam_fej)
-        return True
+            terms += [(old_ext, J_eo), (new_ext, J_en)]
+
+        def finish():
+            lam_fej, bearing_fej = value(lm.fej, old_clone.Rot_fej(), old_clone.pos_fej(),
+                                         new_clone.Rot_fej(), new_clone.pos_fej())
+            lm.anchor_clone_timestamp = float(new_anchor_timestamp)
+            lm.anchor_cam_id = int(new_cam_id)
+            if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
+                lm.set_from_xyz(p_new, reset_bearing=True)
+                lm.set_from_xyz(bearing_fej / lam_fej[0], isfej=True)
+            else:
+                lm.set_value(lam_new)
+                lm.set_fej(lam_fej)
+        return lm, terms, finish
+
+    @staticmethod
+    def _apply_anchor_changes(state, changes):
+        """One :meth:`StateHelper.EKFPropagation` of the landmarks of ``changes`` (from
+        :meth:`_anchor_change_terms`): new landmark rows ``Phi P Phi^T``, the Jacobians of a
+        variable met twice (the same extrinsics for both anchors) summed; then the values."""
+        if not changes:
+            return
+        order_new = [lm for lm, _, _ in changes]
+        order_old = list(order_new)
+        offsets = []
+        off = 0
+        for v in order_old:
+            offsets.append(off)
+            off += v.size
+        col = {id(v): o for v, o in zip(order_old, offsets)}
+        for _, terms, _ in changes:
+            for var, _ in terms:
+                if id(var) not in col:
+                    col[id(var)] = off
+                    order_old.append(var)
+                    off += var.size
+        Phi = np.zeros((sum(lm.size for lm in order_new), off))
+        row = 0
+        for lm, terms, _ in changes:
+            for var, J in terms:
+                c = col[id(var)]
+                Phi[row:row + lm.size, c:c + var.size] += J
+            row += lm.size
+        Q = np.zeros((row, row))
+        StateHelper.EKFPropagation(state, order_new, order_old, Phi, Q)
+        for _, _, finish in changes:
+            finish()
 
     @staticmethod
     def convert_to_global(state, lm):

@@ -397,6 +397,36 @@ def test_anchor_change_covariance_matches_dense_finite_difference_construction(r
                                atol=1e-6 * np.abs(C_before @ J_before.T).max())
 
 
+@pytest.mark.parametrize("calib_ext", [True, False])
+def test_change_anchors_in_one_propagation_equals_the_changes_one_by_one(calib_ext):
+    """change_anchors moves every landmark of the leaving clone in one propagation; each
+    change touches only its own rows, so the result is that of perform_anchor_change called
+    landmark by landmark (rounding apart), values and cross-covariances included."""
+    rng = np.random.default_rng(80 + calib_ext)
+    st = _make_state(rng, calib_ext=calib_ext)
+    st.options.feat_rep_slam = rp.REP_NAMES[rp.ANCHORED_MSCKF_INVERSE_DEPTH]
+    upd = _updater()
+    feats = [_feature(st, rng, k, p) for k, p in
+             enumerate([[-0.3, 0.2, 4.5], [0.4, -0.1, 5.0], [0.1, 0.3, 4.0], [0.5, 0.4, 3.0]])]
+    assert len(upd.delayed_init(st, feats)) == 4
+    times = sorted(st.clones_IMU)
+    for k in range(3):  # three in the oldest clone, one stays in the newest
+        assert upd.perform_anchor_change(st, st.features_SLAM[k], times[0], 0)
+    st.timestamp = 0.1 * (len(times) + 1)
+    StateHelper.augment_clone(st, np.zeros(3))
+    ref = copy.deepcopy(st)
+    upd.change_anchors(st)
+    for k in range(3):
+        assert upd.perform_anchor_change(ref, ref.features_SLAM[k], ref.timestamp, 0)
+    for k in range(4):
+        a, b = st.features_SLAM[k], ref.features_SLAM[k]
+        assert a.anchor_clone_timestamp == b.anchor_clone_timestamp
+        np.testing.assert_allclose(a.value, b.value, rtol=1e-12)
+        np.testing.assert_allclose(a.fej, b.fej, rtol=1e-12)
+    assert st.features_SLAM[0].anchor_clone_timestamp == st.timestamp
+    np.testing.assert_allclose(st.Cov, ref.Cov, rtol=0, atol=1e-12 * np.abs(ref.Cov).max())
+
+
 # ------------------------------------------------------------------------------ marginalization
 @pytest.mark.parametrize("use_aruco", [False, True])
 def test_marginalize_lost_keeps_aruco_range_ids_only_with_aruco(use_aruco):
