@@ -26,7 +26,7 @@ from numba import njit
 
 from ..utils.kernels import givens_qr_inplace
 from .jacobians import feature_jacobian_kernel
-from .representations import rep_size
+from .representations import global_from_lambda, lambda_from_global, rep_size
 
 # Per-feature outcome of :func:`msckf_features_stack`.
 FEATURE_USED = 0
@@ -492,6 +492,10 @@ def slam_landmarks_stack(reps, lam_all, lam_lin_all, bearing_all, anchor_clone, 
     The gate uses ``P_big`` (covariance of ``[window columns | landmark columns]``, landmark
     ``l`` at ``lm_cols[l]``) and rejects ``not chi2 < chi2_mult[l] * chi2_thresholds[dof]``.
 
+    With ``relinearize``, an anchored landmark's linearization value is computed here, from
+    its value (``lam_lin_all`` is ignored for it): the estimate's global point expressed in the
+    first-estimate anchor (:func:`~openvins_py.update.updater_slam.anchored_linearization_lambda`).
+
     Returns ``(H, res, R_diag, status)``: the accepted rows stacked in landmark order, columns
     ``[window | accepted landmarks in order]``, ``R_diag`` the per-row ``sigma_px_sq[l]``,
     ``status[l]`` one of ``FEATURE_USED``, ``FEATURE_CHI2_REJECTED``, ``FEATURE_SKIPPED``
@@ -530,8 +534,16 @@ def slam_landmarks_stack(reps, lam_all, lam_lin_all, bearing_all, anchor_clone, 
         if not ok:
             continue
         if relinearize:
+            lam_lin = lam_lin_all[l, :n_k]
+            if rep >= 2:  # anchored: the estimate's global point seen from the FEJ anchor
+                ac = anchor_clone[l]
+                cc = anchor_cam[l]
+                p_G = global_from_lambda(krep, lam_all[l, :n_k], R_GtoI[ac], p_IinG[ac],
+                                         R_ItoC[cc], p_IinC[cc], bearing_all[l])
+                lam_lin = lambda_from_global(krep, p_G, R_GtoI_lin[ac], p_IinG_lin[ac],
+                                             R_ItoC[cc], p_IinC[cc], bearing_all[l])
             _, H_f, H_x, ok = feature_jacobian_kernel(
-                krep, lam_lin_all[l, :n_k], zeros_K3[0], anchor_clone[l], anchor_cam[l],
+                krep, lam_lin, zeros_K3[0], anchor_clone[l], anchor_cam[l],
                 R_GtoI_lin, p_IinG_lin, R_GtoI_lin, p_IinG_lin, zeros_K3, zeros_K3,
                 obs_clone[a:b], obs_cam[a:b], uv[a:b], R_ItoC, p_IinC, calib8, model_codes,
                 calib_extrinsics, calib_intrinsics, False)

@@ -407,16 +407,9 @@ class UpdaterSLAM:
             anchor_clone[anchored] = k
         idx = np.concatenate(idx)
         P_big = np.ascontiguousarray(state.Cov[np.ix_(idx, idx)])
+        # with FEJ the kernel takes an anchored landmark's linearization value itself
+        # (anchored_linearization_lambda)
         relinearize = window.R_GtoI_lin is not window.R_GtoI
-        if relinearize:
-            for i in np.nonzero(anchored)[0]:
-                krep = ANCHORED_MSCKF_INVERSE_DEPTH if reps[i] == ANCHORED_INVERSE_DEPTH_SINGLE \
-                    else int(reps[i])
-                a, c = anchor_clone[i], anchor_cam[i]
-                lam_lin[i] = anchored_linearization_lambda(
-                    krep, lam_all[i], bearing_all[i], window.R_GtoI[a], window.p_IinG[a],
-                    window.R_GtoI_lin[a], window.p_IinG_lin[a], window.R_ItoC[c],
-                    window.p_IinC[c])
         return uk.slam_landmarks_stack(
             reps, lam_all, lam_lin, bearing_all, anchor_clone, anchor_cam,
             window.R_GtoI, window.p_IinG, window.R_GtoI_lin, window.p_IinG_lin, relinearize,
