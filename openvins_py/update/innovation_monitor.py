@@ -73,6 +73,11 @@ MIN_CAUSE_Z = 2.0
 # (6.2514 for 0.9): a consistent filter's level is 1 (drift_level()).
 DRIFT_LEVEL_QUANTILE = 0.9
 CHI2_3_QUANTILE = 6.251389
+# Updates after an alarm during which rejected-but-close features are re-tested
+# (InnovationMonitor.recovering(), updater_msckf): the inflated filter re-converges within
+# them, and outside them the re-test is not OpenVINS's behaviour and costs accuracy on real
+# IMU data (docs/semireal.md).
+RECOVERY_UPDATES = 50
 # Drift statistics a bias needs in its history before its own level is judged (drift_level()).
 DRIFT_BASELINE_MIN = 20
 # Updates after an alarm at which the bias moves confirm its cause (_confirm), and the move
@@ -123,6 +128,11 @@ class InnovationMonitor:
         self._pending = None     # the last alarm, until its cause is confirmed (_confirm)
         self.history = None  # list of (update, median, reject fraction, n, median now, t) when []
         self._state_t = np.nan
+
+    def recovering(self):
+        """True within ``RECOVERY_UPDATES`` updates after an alarm (its covariance inflation):
+        the window in which the MSCKF re-tests the features its gate rejected."""
+        return self.enabled and self._since_alarm < RECOVERY_UPDATES
 
     @property
     def enabled(self):

@@ -139,7 +139,8 @@ class UpdaterMSCKF:
         self._apply(state, window, H, res, oc)
 
         # robust re-test of the rejected-but-close features against the updated state
-        k = float(self.robust.retest_mult)
+        # only while the monitor recovers from an alarm (see RECOVERY_UPDATES)
+        k = float(self.robust.retest_mult) if mon is not None and mon.recovering() else 0.0
         if not (k > 0 and stats["used"] and np.any(rejected)):
             return
         limit = k * float(self.options.chi2_multipler) * thr[np.maximum(dof, 0)]

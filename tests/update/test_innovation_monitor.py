@@ -207,3 +207,30 @@ def test_alarm_cause_confirmed_by_the_bias_the_recovery_moves(caplog):
     assert a["cause"] == "accel bias" and "first_guess" not in a
     assert a["moved"]["accel bias"] > 1.9, a["moved"]
     assert not any("first guess" in r.getMessage() for r in caplog.records)
+
+
+def test_recovering_only_in_the_updates_after_an_alarm():
+    """The MSCKF re-tests rejected-but-close features only while ``recovering()``: from the
+    alarm for RECOVERY_UPDATES updates; never without an alarm nor with the monitor off."""
+    from openvins_py.update.innovation_monitor import RECOVERY_UPDATES
+    rng = np.random.default_rng(11)
+    st = _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=20))
+    off = InnovationMonitor(RobustOptions(monitor_enabled=False))
+    H = np.random.default_rng(1).normal(size=(8, 15))
+    L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
+    chi2, dof = rng.chisquare(4, 40), np.full(40, 4.0)
+    for k, x_err in enumerate(_errors(rng, L, 240, 0.0)):
+        if k >= 220:
+            x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
+        before = len(mon.alarms)
+        mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+        if len(mon.alarms) == before == 0:
+            assert not mon.recovering()
+        mon.observe(chi2, dof, 40, 0)
+        off.observe(chi2, dof, 40, 0)
+        assert not off.recovering()
+    assert len(mon.alarms) == 1 and mon.recovering()
+    for _ in range(RECOVERY_UPDATES):
+        mon.observe(chi2, dof, 40, 0)
+    assert not mon.recovering()

@@ -155,8 +155,8 @@ KEYS = (
        "a track whose largest reprojection residual through its triangulated point exceeds this "
        "many up_msckf_sigma_px is refused before the chi2 gate (a large value: off)"),
     _k("up_msckf_retest_mult", "robust.retest_mult", "float", _NONNEG, "faults",
-       "chi2-rejected MSCKF features below this multiple of their threshold are re-tested after "
-       "the update (0: off)"),
+       "in the 50 updates after an innovation-monitor alarm (its recovery), chi2-rejected MSCKF "
+       "features below this multiple of their threshold are re-tested after the update (0: off)"),
     # priors of the calibration states
     _k("prior_std_ext_ori", "state.prior_std_ext_ori", "float", gt(0, 3.2), "priors",
        "initial std of the camera-IMU rotation [rad] (also the MLE's prior with init_dyn_mle_opt_calib)",
