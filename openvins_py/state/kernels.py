@@ -198,6 +198,18 @@ def step_noise(A, dt, noise):
 
 
 @njit(cache=True)
+def _imu_state_vector(q, p, v, bg, ba):
+    """The IMU state ``[q (4), p, v, b_g, b_a]`` (16,) of its parts."""
+    x = np.empty(16)
+    x[0:4] = q
+    x[4:7] = p
+    x[7:10] = v
+    x[10:13] = bg
+    x[13:16] = ba
+    return x
+
+
+@njit(cache=True)
 def _imu_state_and_linearization(x, x_fej, do_fej):
     """Copies of ``q, p, v, b_g, b_a`` of the IMU state ``x`` (16,) and the linearization
     point ``q, p, v`` of the first step: ``x_fej``'s with ``do_fej``, else the state's."""
@@ -259,13 +271,7 @@ def propagate_imu_interval(x, x_fej, ts, wms, ams, gravity_mag, method, do_fej, 
                 Qd[i, j] = 0.5 * (T[i, j] + T[j, i]) + Qk[i, j]
         q, p, v = nq, np_, nv
         qL, pL, vL = nq, np_, nv
-    x_new = np.empty(16)
-    x_new[0:4] = q
-    x_new[4:7] = p
-    x_new[7:10] = v
-    x_new[10:13] = bg
-    x_new[13:16] = ba
-    return x_new, Phi, Qd
+    return _imu_state_vector(q, p, v, bg, ba), Phi, Qd
 
 
 @njit(cache=True)
@@ -534,13 +540,7 @@ def propagate_imu_interval_intrinsics(x, x_fej, ts, wms, ams, gravity_mag, metho
         Qd = 0.5 * (Qd + Qd.T)
         q, p, v = nq, np_, nv
         qL, pL, vL = nq, np_, nv
-    x_new = np.empty(16)
-    x_new[0:4] = q
-    x_new[4:7] = p
-    x_new[7:10] = v
-    x_new[10:13] = bg
-    x_new[13:16] = ba
-    return x_new, Phi, Qd
+    return _imu_state_vector(q, p, v, bg, ba), Phi, Qd
 
 
 @njit(cache=True)
