@@ -173,6 +173,16 @@ class TruePixels:
             return self.drop_far(vio, t, obs)
         return self.replace(vio, t, obs)
 
+    def true_pixels(self, c, t_imu, ids, uv):
+        """True projections at ``t_imu`` of the surface points the tracks ``ids`` started on
+        (a new id's point is the surface seen at its first pixel ``uv``)."""
+        new = [j for j, i in enumerate(ids.tolist()) if i not in self.points]
+        if new:
+            for j, p in zip(new, self.renderer.surface_points(c, t_imu, uv[new])):
+                self.points[int(ids[j])] = p
+        P = np.array([self.points[i] for i in ids.tolist()]).reshape(-1, 3)
+        return self.renderer.project(c, t_imu, P)
+
     def drop_far(self, vio, t, obs):
         """``--drop-px``: the measured pixels, but a track is cut (for good) at its first
         observation more than ``DROP_PX`` from the truth (an oracle of gross failures)."""
@@ -182,12 +192,7 @@ class TruePixels:
             ids, uv, uvn = obs[c]
             ids = np.asarray(ids, np.int64)
             uv = np.asarray(uv, np.float64)
-            new = [j for j, i in enumerate(ids.tolist()) if i not in self.points]
-            if new:
-                for j, p in zip(new, self.renderer.surface_points(c, t_imu, uv[new])):
-                    self.points[int(ids[j])] = p
-            P = np.array([self.points[i] for i in ids.tolist()]).reshape(-1, 3)
-            e = np.linalg.norm(self.renderer.project(c, t_imu, P) - uv, axis=1)
+            e = np.linalg.norm(self.true_pixels(c, t_imu, ids, uv) - uv, axis=1)
             bad = ~(e <= DROP_PX)
             self.cut.update(ids[bad].tolist())
             keep = ~np.isin(ids, list(self.cut)) if self.cut else np.ones(ids.size, bool)
@@ -201,12 +206,7 @@ class TruePixels:
             ids, uv, _ = obs[c]
             ids = np.asarray(ids, np.int64)
             uv = np.asarray(uv, np.float64)
-            new = [j for j, i in enumerate(ids.tolist()) if i not in self.points]
-            if new:
-                for j, p in zip(new, self.renderer.surface_points(c, t_imu, uv[new])):
-                    self.points[int(ids[j])] = p
-            P = np.array([self.points[i] for i in ids.tolist()]).reshape(-1, 3)
-            uvt = self.renderer.project(c, t_imu, P) + self.sigma * self.rng.standard_normal((ids.size, 2))
+            uvt = self.true_pixels(c, t_imu, ids, uv) + self.sigma * self.rng.standard_normal((ids.size, 2))
             ok = np.isfinite(uvt).all(axis=1)
             uvn = np.asarray(vio.tracker.cameras[c].undistort(np.ascontiguousarray(uvt[ok])), np.float64)
             good = np.isfinite(uvn).all(axis=1)

@@ -11,7 +11,7 @@ from openvins_py.utils.quat_ops import exp_so3, log_so3, quat_2_rot, quat_multip
     rotvec_2_quat
 from openvins_py.utils.sensor_calib import ImuIntrinsics, triangular_from_vec
 from _state_test_helpers import fd_discrete_noise
-from test_propagator import boxminus, boxplus  # the IMU error (+)/(-) of the plain propagation's tests
+from test_propagator import _random_imu_problem as _problem, boxminus, boxplus  # the IMU error (+)/(-) of the plain propagation's tests
 
 G = 9.81
 NOISE = np.array([1.6968e-04, 2.0e-3, 1.9393e-05, 3.0e-3])  # [w, a, wb, ab] (rpng_sim)
@@ -28,16 +28,6 @@ def _intrinsics(model, seed):
     return ImuIntrinsics.from_matrices(model, Dw, Da, 0.01 * rng.normal(size=(3, 3)),
                                        exp_so3(0.05 * rng.normal(size=3)),
                                        exp_so3(0.05 * rng.normal(size=3)))
-
-
-def _problem(seed, n=21, T=0.05):
-    rng = np.random.default_rng(seed)
-    x = np.concatenate([rot_2_quat(exp_so3(rng.normal(size=3))), rng.normal(size=6),
-                        0.01 * rng.normal(size=3), 0.05 * rng.normal(size=3)])
-    ts = np.linspace(0.0, T, n)
-    wms = np.array([0.8, -0.5, 1.2]) + 0.3 * np.sin(ts[:, None] * np.array([20.0, 30.0, 40.0]))
-    ams = np.array([0.5, 0.2, 9.81]) + np.cos(ts[:, None] * np.array([10.0, 25.0, 35.0]))
-    return x, ts, wms, ams
 
 
 def _prop(x, intr, ts, wms, ams, code, calib=True, g_sens=True):

@@ -89,20 +89,28 @@ def _errors(rng, L, n, rho):
         x = rho * x + np.sqrt(1.0 - rho ** 2) * (L @ rng.normal(size=L.shape[0]))
 
 
-def test_drift_alarm_names_the_bias_and_inflates(caplog):
-    """After a consistent start (the run's level: 1) a constant accelerometer-bias error
-    raises one drift alarm naming it, and the recovery inflates the bias covariance."""
-    caplog.set_level(logging.WARNING, logger="openvins_py")
+def _accel_step_run(st, mon):
+    """220 updates of consistent corrections, then 20 with a constant accelerometer-bias
+    error: each correction is handed to ``mon``; yields after each one."""
     rng = np.random.default_rng(11)
-    st = _state()
-    mon = InnovationMonitor(RobustOptions(monitor_drift_window=20))
     H = np.random.default_rng(1).normal(size=(8, 15))
     L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
-    ba_var = np.trace(st.Cov[12:15, 12:15])
     for k, x_err in enumerate(_errors(rng, L, 240, 0.0)):
         if k >= 220:
             x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
         mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
+        yield
+
+
+def test_drift_alarm_names_the_bias_and_inflates(caplog):
+    """After a consistent start (the run's level: 1) a constant accelerometer-bias error
+    raises one drift alarm naming it, and the recovery inflates the bias covariance."""
+    caplog.set_level(logging.WARNING, logger="openvins_py")
+    st = _state()
+    mon = InnovationMonitor(RobustOptions(monitor_drift_window=20))
+    ba_var = np.trace(st.Cov[12:15, 12:15])
+    for _ in _accel_step_run(st, mon):
+        pass
     assert len(mon.alarms) == 1 and mon.alarms[0]["cause"] == "accel bias"
     assert mon.drift_level("accel bias") < 2.0   # consistent start: level about 1
     assert np.trace(st.Cov[12:15, 12:15]) > ba_var + 3 * 0.2 ** 2 * 0.99  # the floor at least
@@ -213,19 +221,12 @@ def test_recovering_only_in_the_updates_after_an_alarm():
     """The MSCKF re-tests rejected-but-close features only while ``recovering()``: from the
     alarm for RECOVERY_UPDATES updates; never without an alarm nor with the monitor off."""
     from openvins_py.update.innovation_monitor import RECOVERY_UPDATES
-    rng = np.random.default_rng(11)
     st = _state()
     mon = InnovationMonitor(RobustOptions(monitor_drift_window=20))
     off = InnovationMonitor(RobustOptions(monitor_enabled=False))
-    H = np.random.default_rng(1).normal(size=(8, 15))
-    L = np.linalg.cholesky(st.Cov[0:15, 0:15].copy())
-    chi2, dof = rng.chisquare(4, 40), np.full(40, 4.0)
-    for k, x_err in enumerate(_errors(rng, L, 240, 0.0)):
-        if k >= 220:
-            x_err = x_err + np.r_[np.zeros(12), 0.05, -0.04, 0.05]
-        before = len(mon.alarms)
-        mon.observe_correction(st, np.arange(15), H, H @ x_err + 0.01 * rng.normal(size=8), 1e-4)
-        if len(mon.alarms) == before == 0:
+    chi2, dof = np.random.default_rng(12).chisquare(4, 40), np.full(40, 4.0)
+    for _ in _accel_step_run(st, mon):
+        if not mon.alarms:
             assert not mon.recovering()
         mon.observe(chi2, dof, 40, 0)
         off.observe(chi2, dof, 40, 0)
