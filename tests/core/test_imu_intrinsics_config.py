@@ -83,6 +83,7 @@ def test_kalibr_matrices_as_openvins_reads_them(tmp_path, model):
     np.testing.assert_allclose(intr.dw, [Dw[i, j] for i, j in order], rtol=0, atol=1e-14)
     np.testing.assert_allclose(intr.da, [Da[i, j] for i, j in order], rtol=0, atol=1e-14)
     np.testing.assert_array_equal(intr.tg, Tg.T.ravel())          # column-wise
+    # rotation -> quaternion -> rotation, unit-size entries: a few ulps
     np.testing.assert_allclose(quat_2_rot(intr.q_GYROtoIMU), R_IMUtoGYRO.T, rtol=0, atol=1e-14)
     np.testing.assert_allclose(quat_2_rot(intr.q_ACCtoIMU), R_IMUtoACC.T, rtol=0, atol=1e-14)
 

@@ -115,8 +115,11 @@ def test_oracle_start_hands_over_the_true_state_with_the_initializers_covariance
     # the initializer's covariance (its raw MLE block times the configured inflation, both
     # moved into the true frame alike), not the ground-truth start's
     k_vel = est.init.init_dyn_inflation_vel
-    np.testing.assert_allclose(res.covariance[6:9, 6:9], k_vel * res.covariance_raw[6:9, 6:9],
-                               rtol=1e-12, atol=0)
+    # T (k P) T^T and k (T P T^T) round apart by ~n eps |T|^2 |P| (T a rotation): relative to
+    # the block, not to each entry (an off-diagonal entry may be far smaller than the block)
+    blk = k_vel * res.covariance_raw[6:9, 6:9]
+    np.testing.assert_allclose(res.covariance[6:9, 6:9], blk, rtol=1e-12,
+                               atol=1e-12 * np.abs(blk).max())
     assert not np.allclose(np.diag(res.covariance)[6:9], GT_INIT_STD["vel"] ** 2, rtol=0.5)
     # a short run from a cold-start covariance: loose bounds
     assert summary.frames > 20 and summary.ate_pos < 0.2 and summary.ate_ori < 1.0, summary.line()
