@@ -165,3 +165,82 @@ def test_perturbation_changes_only_the_calibrated_parts():
         angle = np.linalg.norm(log_so3(quat_2_rot(getattr(out, rot_name))))
         assert 1e-5 < angle < 0.02
         assert np.any(perturb_imu_intrinsics(base, rng, g_sensitivity=True).tg)
+
+
+def _chain(x, intr, ts, wms, ams, code, n_int, g_sens=True):
+    """Propagate through ``n_int`` consecutive intervals as the filter does between images
+    (no update: each interval's first estimate is the previous end). Returns the end state
+    and the product of the interval transitions ``[[Phi_i], [0 I]]`` (15 x 15+n)."""
+    m = 15 + K.intrinsic_block_size(True, g_sens)
+    T = np.eye(m)
+    edges = np.linspace(0, ts.shape[0] - 1, n_int + 1).astype(int)
+    for a, b in zip(edges[:-1], edges[1:]):
+        sl = slice(a, b + 1)
+        x, Phi, _ = K.propagate_imu_interval_intrinsics(
+            x, x, ts[sl], wms[sl], ams[sl], G, code, True, NOISE, intr.model_code, intr.dw,
+            intr.da, intr.tg, intr.q_GYROtoIMU, intr.q_ACCtoIMU, True, g_sens)
+        F = np.eye(m)
+        F[0:15, :] = Phi
+        T = F @ T
+    return x, T[0:15, :]
+
+
+def _handheld_readings(seed, rate=400.0, T=1.0):
+    """Readings of a hand-held motion at ``rate`` Hz: rates ~1 rad/s, specific force around
+    gravity with ~2 m/s^2 of excitation on every axis (so every D_a entry is excited)."""
+    rng = np.random.default_rng(seed)
+    ts = np.arange(int(round(T * rate)) + 1) / rate
+    f = rng.uniform(0.5, 3.0, size=(2, 3))
+    ph = rng.uniform(0, 2 * np.pi, size=(2, 3))
+    wms = 0.2 * rng.normal(size=3) + np.sin(2 * np.pi * f[0] * ts[:, None] + ph[0])
+    ams = np.array([0.3, -0.2, G]) + 2.0 * np.sin(2 * np.pi * f[1] * ts[:, None] + ph[1])
+    x, _, _, _ = _problem(seed)
+    return x, ts, wms, ams
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("steps, n_int", ((1, 1), (400, 10)))
+def test_da_columns_over_one_step_and_many_intervals(method, model, steps, n_int):
+    """The D_a (and every other intrinsic) columns of the transition, chained over one IMU step
+    and over 1 s of 400 Hz readings split into 10 image intervals with the first-estimate hand
+    over of the filter, against central differences of the whole mean map. The readings go
+    through a_I = R_a D_a (a_m - b_a) with non-ideal D_a, T_g and rotations, so a wrong entry
+    order (upper/lower triangle, row/column) or a wrong product order changes a column by O(1)."""
+    code = K.METHOD_CODES[method]
+    intr = _intrinsics(model, 11)
+    x, ts, wms, ams = _handheld_readings(5)
+    ts, wms, ams = ts[:steps + 1], wms[:steps + 1], ams[:steps + 1]
+    x_new, Phi = _chain(x, intr, ts, wms, ams, code, n_int)
+    n = Phi.shape[1]
+    eps = 1e-6
+    Phi_fd = np.empty((15, n - 15))
+    for j in range(n - 15):
+        e = np.zeros(n - 15)
+        e[j] = eps
+        xp = _chain(x, intr_plus(intr, e, True), ts, wms, ams, code, n_int)[0]
+        xm = _chain(x, intr_plus(intr, -e, True), ts, wms, ams, code, n_int)[0]
+        Phi_fd[:, j] = (boxminus(xp, x_new) - boxminus(xm, x_new)) / (2 * eps)
+    # Tolerances relative to each 3-row block of a column group: discrete is the exact Jacobian
+    # of its mean map (left: central-difference O(eps^2) and cancellation eps_mach/eps, 1e-10
+    # relative, grown by the ~400 products of the chain); analytical integrates the position's
+    # coupling by Simpson's rule (~(w dt)^4 relative); RK4 takes the within-step couplings at
+    # constant rates and the intrinsic sensitivities at the step's mean reading: a relative
+    # error of the order of the reading's relative change over a step (``rel``, ~4e-2 here;
+    # the one-step velocity-from-D_w block, itself O(dt^2), shows ~1e-2 of it). A wrong D_a
+    # entry or order is off by O(1). Floor: the differences of states of size |x| lose
+    # eps_mach |x| / eps absolutely (a one-step position block is ~1e-5).
+    rel = max(np.abs(np.diff(wms, axis=0)).max() / np.abs(wms).max(),
+              np.abs(np.diff(ams, axis=0)).max() / np.abs(ams).max())
+    tol = {"discrete": 1e-6, "analytical": 1e-5, "rk4": 0.5 * rel}[method]
+    atol = 100 * np.finfo(float).eps * max(1.0, np.abs(x_new).max()) / eps
+    groups = {"dw": (0, 6), "da": (6, 12), "tg": (12, 21), "rot": (21, 24)}
+    for r0 in (0, 3, 6):
+        for name, (c0, c1) in groups.items():
+            blk = np.s_[r0:r0 + 3, c0:c1]
+            ref = Phi_fd[blk]
+            got = Phi[r0:r0 + 3, 15 + c0:15 + c1]
+            scale = max(np.abs(ref).max(), 1e-12)
+            assert np.abs(got - ref).max() <= tol * scale + atol, (name, r0, np.abs(got - ref).max() / scale)
+    # every D_a entry moves the velocity by about its reading times the time (readings >= ~0.1)
+    assert np.all(np.abs(Phi_fd[6:9, 6:12]).max(axis=0) > 0.01 * ts[-1])
