@@ -10,7 +10,11 @@ calibration on (``calib_imu_intrinsics``, ``calib_imu_g_sensitivity``: D_w, D_a,
 R_GYROtoIMU of the config's kalibr IMU model), ``sim_do_perturbation: true`` (cameras and IMU
 intrinsics), ``max_slam 50``; per seed ATE, NEES, ms/frame and the final IMU intrinsic errors
 (largest |entry| of D_w, D_a, T_g; angle of R_GYROtoIMU), then the mean against OpenVINS C++
-(``OV_IMU``) with the issue's criteria: ATE <= 1.3x, NEES in [0.5, 6], errors <= 1.5x.
+(``OV_IMU``) with the issue's criteria: ATE <= 1.3x, NEES in [0.5, 6], errors <= 1.5x. Per
+seed a ``D_a`` line (the entry with the largest error, error / std of every entry, the final
+std), and at the end what a consistent filter with the runs' own final std gives for the
+largest-|entry| figures (mean +- sd of the mean over the seeds, seeded Monte Carlo): the
+figure's spread from seed to seed, to read a mean against its bound.
 
 The case is ``udel_gore.txt`` with cam0 of the workspace's ``rpng_sim`` config (mono radtan),
 ``max_slam 0`` (``--max-slam`` to change), ``max_msckf_in_update 40``; per seed ``N`` the
@@ -214,7 +218,26 @@ def imu_intrinsic_errors(run_dir, row=-1):
                     for k in errs)
     return {"dw": float(np.max(np.abs(errs["dw"]))), "da": float(np.max(np.abs(errs["da"]))),
             "tg": float(np.max(np.abs(errs["tg"]))), "rot_deg": math.degrees(float(np.linalg.norm(rot))),
-            "ratio3s": ratio}
+            "ratio3s": ratio, "model": "kalibr" if kalibr else "rpng",
+            "z": {k: errs[k] / stds[k] for k in ("dw", "da", "tg")},
+            "std": {k: stds[k] for k in ("dw", "da", "tg")}}
+
+
+def expected_max_abs(std, n_seeds=1, draws=120000, seed=0):
+    """Mean and standard deviation of the mean over ``n_seeds`` runs of ``max_k |e_k|`` for
+    independent ``e_k ~ N(0, std_k^2)``: what a consistent filter with these final standard
+    deviations gives for a "largest |entry|" figure (correlations between the entries, not
+    written out, would lower it a little). Seeded Monte Carlo."""
+    z = np.random.default_rng(seed).standard_normal((draws * n_seeds, len(std)))
+    m = np.abs(z * np.asarray(std, float)).max(axis=1).reshape(draws, n_seeds).mean(axis=1)
+    return float(m.mean()), float(m.std())
+
+
+def _entry_names(key, model):
+    from openvins_py.utils.sensor_calib import TRI_INDEX, IMU_MODEL_CODES
+    if key == "tg":
+        return [f"Tg[{i},{j}]" for j in range(3) for i in range(3)]
+    return [f"{'Dw' if key == 'dw' else 'Da'}[{i},{j}]" for i, j in TRI_INDEX[IMU_MODEL_CODES[model]]]
 
 
 def run_imu_case(seed, out_dir, duration=None, max_slam=50):
@@ -247,7 +270,7 @@ def main_imu(args, root):
     head = (f"{'seed':>4} {'ATE m':>7} {'ATE deg':>8} {'NEES p':>7} {'NEES o':>7} {'ms/fr':>6} "
             f"{'max|Dw| 0>end':>19} {'max|Da| 0>end':>19} {'max|Tg| 0>end':>19} {'R deg 0>end':>15} {'3s':>5}")
     print(head)
-    rows = []
+    rows, stds = [], []
     for seed in args.seeds:
         out = root / f"imu_seed{seed}"
         t0 = time.perf_counter()
@@ -264,10 +287,20 @@ def main_imu(args, root):
         print(" ".join(cells) + f"   ({time.perf_counter() - t0:.0f} s)", flush=True)
         if s["error"]:
             print(f"     stopped early: {s['error']}")
+        z, names = e1["z"]["da"], _entry_names("da", e1["model"])
+        k = int(np.argmax(np.abs(z * e1["std"]["da"])))
+        print(f"     D_a: largest {names[k]} ({z[k]:+.2f} std); err/std "
+              + " ".join(f"{n} {v:+.2f}" for n, v in zip(names, z))
+              + "; std " + " ".join(f"{v:.2g}" for v in e1["std"]["da"]))
+        stds.append(e1["std"])
     mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
     print(f"mean: ATE {mean['ate_pos']:.3f} m / {mean['ate_ori']:.3f} deg, NEES pos {mean['nees_pos']:.2f} "
           f"ori {mean['nees_ori']:.2f}, {mean['ms_per_frame']:.1f} ms/frame (OpenVINS {OV_IMU['ms_per_frame']}); "
           + ", ".join(f"{k} {mean[k]:.3g}" for k in IMU_ERR_KEYS))
+    n = len(rows)
+    print(f"expected from the filter's own final std (consistent filter, mean of {n} seeds): "
+          + ", ".join("{} {:.3g} +- {:.2g}".format(k, *expected_max_abs(np.mean([s_[k] for s_ in stds], axis=0), n))
+                      for k in ("dw", "da", "tg")))
     print(f"{'criterion':<22} {'mean':>10}  {'bound':<28} verdict")
     failures = 0
     for name, value, bound, ok in imu_verdicts(mean):
