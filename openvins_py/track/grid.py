@@ -33,14 +33,15 @@ def mask_lookup(mask, uv):
 
 
 def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_features, grid_x,
-                  grid_y, min_px_dist, dedupe_px=None):
+                  grid_y, min_px_dist, dedupe_px=None, budget_pass_only=False):
     """Choose which existing features to keep and which candidates to add.
 
     Returns ``(keep_existing (N,) bool, accept (M,) bool)`` with at most
     ``num_features - keep_existing.sum()`` accepted candidates, visited by decreasing
     ``cand_response``. ``dedupe_px`` (default ``min_px_dist / 2``) is the distance under which
     a converged existing track is dropped (the one listed later loses: pass existing features
-    oldest first).
+    oldest first). ``budget_pass_only``: only the first pass (cell budgets enforced; no
+    refill from textured cells).
     """
     existing_uv = np.ascontiguousarray(np.asarray(existing_uv, dtype=np.float64).reshape(-1, 2))
     cand_uv = np.ascontiguousarray(np.asarray(cand_uv, dtype=np.float64).reshape(-1, 2))
@@ -62,7 +63,7 @@ def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_featur
         return keep, np.zeros(cand_uv.shape[0], dtype=bool)
     return _k.select_spaced_features(existing_uv, cand_uv, order, float(width), float(height),
                                      int(grid_x), int(grid_y), budget, max_new,
-                                     float(min_px_dist), float(dedupe_px))
+                                     float(min_px_dist), float(dedupe_px), bool(budget_pass_only))
 
 
 def refine_subpixel(img, uv):
@@ -85,19 +86,69 @@ def refine_subpixel(img, uv):
 _FAST_DETECTORS = {}
 
 
-def _fast_corners(img, fast_threshold, mask):
-    """FAST corners ``(uv (M,2) float64, response (M,) int16)`` in OpenCV's order. OpenCV finds
-    them; the responses come from a kernel instead of M Python ``KeyPoint`` reads (which
-    cost more than the detection)."""
+def _fast_detect(img, fast_threshold, mask):
+    """FAST corner positions (M,2) float64 of ``img`` (a view is fine) in OpenCV's raster order."""
     detector = _FAST_DETECTORS.get(int(fast_threshold))
     if detector is None:
         detector = _FAST_DETECTORS[int(fast_threshold)] = cv2.FastFeatureDetector_create(int(fast_threshold), True)
     cv_mask = None if mask is None else np.where(mask > 127, 0, 255).astype(np.uint8)
     kps = detector.detect(img, cv_mask)
     if not kps:
+        return np.zeros((0, 2))
+    return cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float64)
+
+
+def _fast_corners(img, fast_threshold, mask):
+    """FAST corners ``(uv (M,2) float64, response (M,) int16)`` in OpenCV's (raster) order.
+    OpenCV finds them; the responses come from a kernel instead of M Python ``KeyPoint``
+    reads (which cost more than the detection)."""
+    uv = _fast_detect(img, fast_threshold, mask)
+    return uv, _k.fast_responses(np.ascontiguousarray(img), uv)
+
+
+# A FAST corner depends on the pixels within 3 px and non-maximum suppression on its 8
+# neighbours' scores: a corner at least 4 px inside a sub-image is found there as in the whole.
+_ROI_MARGIN = 5
+
+
+def _fast_corners_cells(img, fast_threshold, mask, cell_open, grid_x, grid_y):
+    """The FAST corners of the whole image that lie in the open grid cells (``cell_open``,
+    row-major), as :func:`_fast_corners` (whole-image raster order): FAST runs on one
+    sub-image per run of open cells in a grid row, with a margin of ``_ROI_MARGIN`` px, and
+    keeps the corners of its own cells (the margins overlap the neighbours)."""
+    h, w = img.shape
+    uvs, runs = [], []
+    flags = cell_open.tolist()
+    for gy in range(grid_y):
+        gx = 0
+        while gx < grid_x:
+            if not flags[gy * grid_x + gx]:
+                gx += 1
+                continue
+            gx1 = gx
+            while gx1 + 1 < grid_x and flags[gy * grid_x + gx1 + 1]:
+                gx1 += 1
+            x0 = max(math.floor(gx * w / grid_x) - _ROI_MARGIN, 0)
+            y0 = max(math.floor(gy * h / grid_y) - _ROI_MARGIN, 0)
+            x1 = min(math.ceil((gx1 + 1) * w / grid_x) + _ROI_MARGIN, w)
+            y1 = min(math.ceil((gy + 1) * h / grid_y) + _ROI_MARGIN, h)
+            uv = _fast_detect(img[y0:y1, x0:x1], fast_threshold,
+                              None if mask is None else mask[y0:y1, x0:x1])
+            uvs.append(uv)
+            runs.append((x0, y0, gy * grid_x + gx, gy * grid_x + gx1, uv.shape[0]))
+            gx = gx1 + 1
+    if not uvs:
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int16)
-    uv = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float64)
-    resp = _k.fast_responses(np.ascontiguousarray(img), uv)
+    uv = _k.merge_cell_corners(np.concatenate(uvs), np.array(runs, dtype=np.int64), float(w),
+                               float(h), int(grid_x), int(grid_y))
+    return uv, _k.fast_responses(np.ascontiguousarray(img), uv)
+
+
+def _inside_border(uv, resp, w, h, border):
+    if border > 0 and uv.shape[0]:
+        inside = ((uv[:, 0] >= border) & (uv[:, 1] >= border)
+                  & (uv[:, 0] <= w - 1 - border) & (uv[:, 1] <= h - 1 - border))
+        return uv[inside], resp[inside]
     return uv, resp
 
 
@@ -127,13 +178,24 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
     missing = int(num_features) - int(keep.sum())
     if missing < max(min(int(min_missing), int(num_features) // 2), 1):
         return (np.zeros((0, 2)), keep) + ((np.zeros(0, np.int16),) if with_response else ())
-    cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
-    if border > 0 and cand_uv.shape[0]:
-        inside = ((cand_uv[:, 0] >= border) & (cand_uv[:, 1] >= border)
-                  & (cand_uv[:, 0] <= w - 1 - border) & (cand_uv[:, 1] <= h - 1 - border))
-        cand_uv, cand_resp = cand_uv[inside], cand_resp[inside]
-    keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
-                                 min_px_dist, dedupe_px)
+    accept = None
+    budget = int(math.ceil(num_features / (grid_x * grid_y)))
+    cell_open = _k.grid_cell_counts(ex, keep, float(w), float(h), int(grid_x), int(grid_y)) < budget
+    if not cell_open.all():
+        # The first selection pass takes corners only from cells under their budget: FAST
+        # runs there alone. When that pass fills the quota the result is the whole-image one;
+        # else the second pass (any cell) needs all corners: detect on the whole image.
+        cand_uv, cand_resp = _fast_corners_cells(img, fast_threshold, mask, cell_open, grid_x, grid_y)
+        cand_uv, cand_resp = _inside_border(cand_uv, cand_resp, w, h, border)
+        keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
+                                     min_px_dist, dedupe_px, budget_pass_only=True)
+        if int(accept.sum()) < missing:
+            accept = None
+    if accept is None:
+        cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
+        cand_uv, cand_resp = _inside_border(cand_uv, cand_resp, w, h, border)
+        keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
+                                     min_px_dist, dedupe_px)
     new_uv = cand_uv[accept]
     new_resp = cand_resp[accept]
     if subpixel:

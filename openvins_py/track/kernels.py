@@ -52,6 +52,53 @@ def _store(u, v, slot, cell, nbx, nby, head, nxt, pu, pv):
 
 
 @numba.njit(cache=True)
+def grid_cell_counts(uv, keep, width, height, grid_x, grid_y):
+    """Number of the kept points ``uv[keep]`` in each of the ``grid_x`` x ``grid_y`` cells
+    (row-major, the cell index of :func:`select_spaced_features`)."""
+    counts = np.zeros(grid_x * grid_y, dtype=np.int64)
+    for i in range(uv.shape[0]):
+        if keep[i]:
+            counts[_grid_index(uv[i, 0], uv[i, 1], width, height, grid_x, grid_y)] += 1
+    return counts
+
+
+@numba.njit(cache=True)
+def merge_cell_corners(uv, runs, width, height, grid_x, grid_y):
+    """Corners found on sub-images, in whole-image coordinates and raster order, each kept once.
+
+    ``uv`` (M,2): the sub-images' corners (their own coordinates) one sub-image after the
+    other; ``runs`` (R,5) int64 per sub-image ``[x0, y0, first cell, last cell, n corners]``:
+    its offset in the image, the range of row-major grid cells it stands for (one grid row) and
+    how many rows of ``uv`` are its corners. A corner is kept by the sub-image whose cell range
+    holds its cell. Returns (K,2) float64 sorted by row, then column."""
+    n = uv.shape[0]
+    out = np.empty((n, 2))
+    key = np.empty(n, dtype=np.int64)
+    wi = int(width)
+    k = 0
+    pos = 0
+    for r in range(runs.shape[0]):
+        x0 = runs[r, 0]
+        y0 = runs[r, 1]
+        for i in range(pos, pos + runs[r, 4]):
+            u = uv[i, 0] + x0
+            v = uv[i, 1] + y0
+            g = _grid_index(u, v, width, height, grid_x, grid_y)
+            if g >= runs[r, 2] and g <= runs[r, 3]:
+                out[k, 0] = u
+                out[k, 1] = v
+                key[k] = int(v) * wi + int(u)
+                k += 1
+        pos += runs[r, 4]
+    order = np.argsort(key[:k])
+    res = np.empty((k, 2))
+    for i in range(k):
+        res[i, 0] = out[order[i], 0]
+        res[i, 1] = out[order[i], 1]
+    return res
+
+
+@numba.njit(cache=True)
 def _grid_index(u, v, width, height, grid_x, grid_y):
     gx = int(u * grid_x / width)
     gy = int(v * grid_y / height)
@@ -62,7 +109,7 @@ def _grid_index(u, v, width, height, grid_x, grid_y):
 
 @numba.njit(cache=True)
 def select_spaced_features(existing_uv, cand_uv, cand_order, width, height, grid_x, grid_y,
-                           cell_budget, max_new, min_dist, dedupe_dist):
+                           cell_budget, max_new, min_dist, dedupe_dist, budget_pass_only=False):
     """Greedy, spatially spread feature selection.
 
     ``existing_uv`` (N,2): tracked points, processed in the given order (oldest first); one is
@@ -73,6 +120,7 @@ def select_spaced_features(existing_uv, cand_uv, cand_order, width, height, grid
     ``min_dist``; pass 2 drops the cell budget to fill the remaining quota (textureless cells).
     At most ``max_new`` candidates are accepted. Distances are checked exactly, through a
     bucket grid of ``min_dist``-sized cells (a downsampled occupancy map).
+    ``budget_pass_only``: run pass 1 only.
 
     Returns ``(keep_existing (N,) bool, accept (M,) bool)``.
     """
@@ -104,6 +152,8 @@ def select_spaced_features(existing_uv, cand_uv, cand_order, width, height, grid
         counts[_grid_index(u, v, width, height, grid_x, grid_y)] += 1
     n_new = 0
     for use_budget in (True, False):
+        if budget_pass_only and not use_budget:
+            break
         for k in range(cand_order.shape[0]):
             if n_new >= max_new:
                 break

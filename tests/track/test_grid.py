@@ -218,3 +218,67 @@ def test_detect_min_missing_skips_small_top_ups():
     # 0 (and 1): top up whenever one feature is missing, as before the option
     new, _ = detect_grid_features(img, 40, 4, 3, 20, 10, existing_uv=uv[:39], min_missing=0)
     assert new.shape[0] == 1
+
+
+def _textured_image(h=240, w=320, seed=0):
+    """Smoothed noise: thousands of FAST corners, unevenly spread."""
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (h, w)).astype(np.uint8), (3, 3), 0.8)
+    img[:, : w // 4] //= 8        # a low-texture band: cells there stay under budget
+    return img
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_in_open_cells_equals_whole_image_corners(seed):
+    # Reference: OpenCV FAST on the whole image, KeyPoint order, cell of each corner in NumPy.
+    from openvins_py.track.grid import _fast_corners_cells
+    img = _textured_image(seed=seed)
+    h, w = img.shape
+    gx, gy = 5, 4
+    rng = np.random.default_rng(seed)
+    cell_open = rng.random(gx * gy) < 0.5
+    kps = cv2.FastFeatureDetector_create(20, True).detect(img, None)
+    ref = np.array([kp.pt for kp in kps])
+    ref_resp = np.array([kp.response for kp in kps])
+    cell = (np.minimum((ref[:, 1] * gy / h).astype(int), gy - 1) * gx
+            + np.minimum((ref[:, 0] * gx / w).astype(int), gx - 1))
+    sel = cell_open[cell]
+    uv, resp = _fast_corners_cells(img, 20, None, cell_open, gx, gy)
+    np.testing.assert_array_equal(uv, ref[sel])
+    np.testing.assert_array_equal(resp, ref_resp[sel])
+
+
+@pytest.mark.parametrize("seed, n_exist", [(0, 150), (1, 195), (2, 60), (3, 199), (4, 120)])
+def test_detect_grid_features_open_cells_equal_whole_image_selection(seed, n_exist):
+    # Reference: whole-image FAST (OpenCV KeyPoints) and the two-pass selection, as before
+    # detection was restricted to the cells under budget. The cases cover the three paths:
+    # cells under budget fill the quota, they do not (whole-image fallback), no cell is full.
+    img = _textured_image(480, 752, seed=seed)
+    h, w = img.shape
+    kps = cv2.FastFeatureDetector_create(20, True).detect(img, None)
+    pts = np.array([kp.pt for kp in kps])
+    rng = np.random.default_rng(seed)
+    existing = pts[rng.choice(len(pts), n_exist, replace=False)] + rng.uniform(-0.4, 0.4, (n_exist, 2))
+    keep_ref, accept = select_spaced(existing, pts, np.array([kp.response for kp in kps]), w, h,
+                                     200, 5, 5, 10)
+    new_ref = refine_subpixel(img, pts[accept])
+    new_uv, keep = detect_grid_features(img, 200, 5, 5, 20, 10, existing_uv=existing)
+    np.testing.assert_array_equal(keep, keep_ref)
+    np.testing.assert_array_equal(new_uv, new_ref)
+
+
+def test_merge_cell_corners_against_plain_sort():
+    rng = np.random.default_rng(4)
+    w, h, gx, gy = 100.0, 80.0, 4, 2
+    # two sub-images of grid row 0: cells 0-1 at offset (0, 0), cell 3 at offset (70, 0); their
+    # margins make both see points of cell 2, which neither keeps
+    a = np.stack(np.divmod(rng.choice(55 * 55, 40, replace=False), 55), axis=1)[:, ::-1].astype(float)
+    b = np.stack(np.divmod(rng.choice(30 * 30, 30, replace=False), 30), axis=1)[:, ::-1].astype(float)
+    runs = np.array([[0, 0, 0, 1, 40], [70, 0, 3, 3, 30]], dtype=np.int64)
+    out = K.merge_cell_corners(np.concatenate([a, b]), runs, w, h, gx, gy)
+    allp = np.concatenate([a, b + [70, 0]])
+    cell = (allp[:, 1] * gy / h).astype(int) * gx + (allp[:, 0] * gx / w).astype(int)
+    own = np.concatenate([np.isin(cell[:40], [0, 1]), cell[40:] == 3])
+    ref = allp[own]
+    ref = ref[np.lexsort((ref[:, 0], ref[:, 1]))]    # raster order: by row, then column
+    np.testing.assert_array_equal(out, ref)
