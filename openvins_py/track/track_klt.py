@@ -11,6 +11,8 @@ is tracked into the right image by KLT, gated forward-backward and by RANSAC tog
 verified pairs, and shares the left id; the right image is then topped up with right-only
 features (new ids). Fewer than 10 correspondences cannot be verified and are rejected.
 """
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 
@@ -37,6 +39,12 @@ class TrackKLT(TrackBase):
         self.win_size = (int(win_size), int(win_size))
         self.pyr_levels = int(pyr_levels)
         self._criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 0.01)
+        self._worker = None    # thread of the right camera's temporal tracking (made on first use)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_worker"] = None
+        return state
 
     # ------------------------------------------------------------------ primitives
     def _pyramid(self, img):
@@ -139,8 +147,18 @@ class TrackKLT(TrackBase):
         """Track a synchronized pair (``cam_id0`` left, ``cam_id1`` right)."""
         t, c0, c1, im0, im1 = self._stereo_inputs(timestamp, img0, img1, cam_id0, cam_id1)
         pyr0, pyr1 = self._pyramid(im0), self._pyramid(im1)
-        ids0, uv0, uvn0 = self._track_temporal(c0, pyr0)
-        ids1, uv1, uvn1 = self._track_temporal(c1, pyr1)
+        if cv2.getNumThreads() > 1:
+            # As OpenVINS (parallel_for_ over the two cameras): the two temporal trackings
+            # run side by side when OpenCV may use threads; each is independent of the other,
+            # so the result is the serial one (OpenCV releases the GIL inside LK and RANSAC).
+            if self._worker is None:
+                self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="TrackKLT")
+            right = self._worker.submit(self._track_temporal, c1, pyr1)
+            ids0, uv0, uvn0 = self._track_temporal(c0, pyr0)
+            ids1, uv1, uvn1 = right.result()
+        else:
+            ids0, uv0, uvn0 = self._track_temporal(c0, pyr0)
+            ids1, uv1, uvn1 = self._track_temporal(c1, pyr1)
 
         # Existing stereo pairs must still agree with one epipolar geometry (looser threshold:
         # they passed once, and re-running RANSAC on the same pairs every frame would erode the

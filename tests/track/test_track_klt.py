@@ -327,6 +327,23 @@ def test_klt_real_deterministic(euroc, klt_stereo):
             np.testing.assert_array_equal(a[cam][1], b[cam][1])
 
 
+def test_klt_stereo_parallel_temporal_equals_serial(euroc, klt_stereo):
+    # With OpenCV threads (the fixture: 4) the two cameras' temporal tracking runs in two
+    # threads; with one OpenCV thread it runs serially. The results must be the same arrays.
+    before = cv2.getNumThreads()
+    tr = TrackKLT(euroc[1], TrackerOptions(num_pts=NUM_PTS, num_opencv_threads=1))
+    try:
+        for (t, im0, im1), ref in zip(euroc[2][:12], klt_stereo[1][:12]):
+            tr.feed_stereo(t, im0, im1, 0, 1)
+            obs = tr.get_last_obs_full()
+            for cam in (0, 1):
+                for a, b in zip(obs[cam], ref[cam]):
+                    np.testing.assert_array_equal(a, b)
+    finally:
+        cv2.setNumThreads(before)
+    assert klt_stereo[0]._worker is not None and tr._worker is None
+
+
 def test_feed_dict_mono_cameras_share_id_counter():
     cams = {0: _pinhole(), 2: _pinhole()}
     tr = TrackKLT(cams, TrackerOptions(num_pts=40, fast_threshold=10))
