@@ -150,7 +150,8 @@ class TrackKLT(TrackBase):
         if cv2.getNumThreads() > 1:
             # As OpenVINS (parallel_for_ over the two cameras): the two temporal trackings
             # run side by side when OpenCV may use threads; each is independent of the other,
-            # so the result is the serial one (OpenCV releases the GIL inside LK and RANSAC).
+            # so the result is the serial one (OpenCV releases the GIL inside LK and RANSAC, the
+            # bulk of the work).
             if self._worker is None:
                 self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="TrackKLT")
             right = self._worker.submit(self._track_temporal, c1, pyr1)
