@@ -66,15 +66,16 @@ def grid_cell_counts(uv, keep, width, height, grid_x, grid_y):
 def merge_cell_corners(uv, runs, width, height, grid_x, grid_y):
     """Corners found on sub-images, in whole-image coordinates and raster order, each kept once.
 
-    ``uv`` (M,2): the sub-images' corners (their own coordinates) one sub-image after the
-    other; ``runs`` (R,5) int64 per sub-image ``[x0, y0, first cell, last cell, n corners]``:
-    its offset in the image, the range of row-major grid cells it stands for (one grid row) and
-    how many rows of ``uv`` are its corners. A corner is kept by the sub-image whose cell range
-    holds its cell. Returns (K,2) float64 sorted by row, then column."""
+    ``uv`` (M,2): the sub-images' corners (their own integer coordinates, raster order) one
+    sub-image after the other; ``runs`` (R,5) int64 per sub-image ``[x0, y0, first cell, last
+    cell, n corners]``: its offset in the image, the range of row-major grid cells it stands
+    for (within one grid row) and how many rows of ``uv`` are its corners, sub-images ordered by
+    cell. A corner is kept by the sub-image whose cell range holds its cell. Returns (K,2)
+    float64 sorted by row, then column (a stable counting sort on the row: within a row the
+    sub-images come left to right and each lists its corners by column)."""
     n = uv.shape[0]
-    out = np.empty((n, 2))
-    key = np.empty(n, dtype=np.int64)
-    wi = int(width)
+    hi = int(height)
+    kept = np.empty((n, 2))
     k = 0
     pos = 0
     for r in range(runs.shape[0]):
@@ -85,16 +86,21 @@ def merge_cell_corners(uv, runs, width, height, grid_x, grid_y):
             v = uv[i, 1] + y0
             g = _grid_index(u, v, width, height, grid_x, grid_y)
             if g >= runs[r, 2] and g <= runs[r, 3]:
-                out[k, 0] = u
-                out[k, 1] = v
-                key[k] = int(v) * wi + int(u)
+                kept[k, 0] = u
+                kept[k, 1] = v
                 k += 1
         pos += runs[r, 4]
-    order = np.argsort(key[:k])
+    start = np.zeros(hi + 1, dtype=np.int64)
+    for i in range(k):
+        start[int(kept[i, 1]) + 1] += 1
+    for y in range(hi):
+        start[y + 1] += start[y]
     res = np.empty((k, 2))
     for i in range(k):
-        res[i, 0] = out[order[i], 0]
-        res[i, 1] = out[order[i], 1]
+        y = int(kept[i, 1])
+        res[start[y], 0] = kept[i, 0]
+        res[start[y], 1] = kept[i, 1]
+        start[y] += 1
     return res
 
 

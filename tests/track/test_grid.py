@@ -274,6 +274,8 @@ def test_merge_cell_corners_against_plain_sort():
     # margins make both see points of cell 2, which neither keeps
     a = np.stack(np.divmod(rng.choice(55 * 55, 40, replace=False), 55), axis=1)[:, ::-1].astype(float)
     b = np.stack(np.divmod(rng.choice(30 * 30, 30, replace=False), 30), axis=1)[:, ::-1].astype(float)
+    # each sub-image lists its corners in raster order, as FAST does
+    a, b = (p[np.lexsort((p[:, 0], p[:, 1]))] for p in (a, b))
     runs = np.array([[0, 0, 0, 1, 40], [70, 0, 3, 3, 30]], dtype=np.int64)
     out = K.merge_cell_corners(np.concatenate([a, b]), runs, w, h, gx, gy)
     allp = np.concatenate([a, b + [70, 0]])
