@@ -33,7 +33,7 @@ def mask_lookup(mask, uv):
 
 
 def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_features, grid_x,
-                  grid_y, min_px_dist, dedupe_px=None, budget_pass_only=False):
+                  grid_y, min_px_dist, dedupe_px=None, budget_pass_only=False, keep_existing=None):
     """Choose which existing features to keep and which candidates to add.
 
     Returns ``(keep_existing (N,) bool, accept (M,) bool)`` with at most
@@ -41,7 +41,9 @@ def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_featur
     ``cand_response``. ``dedupe_px`` (default ``min_px_dist / 2``) is the distance under which
     a converged existing track is dropped (the one listed later loses: pass existing features
     oldest first). ``budget_pass_only``: only the first pass (cell budgets enforced; no
-    refill from textured cells).
+    refill from textured cells). ``keep_existing``: the ``keep_existing`` of an earlier call
+    with the same existing features (it does not depend on the candidates), which saves the
+    selection's dedupe-only run.
     """
     existing_uv = np.ascontiguousarray(np.asarray(existing_uv, dtype=np.float64).reshape(-1, 2))
     cand_uv = np.ascontiguousarray(np.asarray(cand_uv, dtype=np.float64).reshape(-1, 2))
@@ -55,9 +57,12 @@ def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_featur
     # Stable: equal responses keep the detector's order (int16 FAST responses: a radix sort).
     order = np.argsort(-cand_response, kind="stable").astype(np.int64)
     # The quota of new features depends on how many existing ones survive: first dedupe alone.
-    keep, _ = _k.select_spaced_features(existing_uv, cand_uv[:0], order[:0], float(width),
-                                        float(height), int(grid_x), int(grid_y), budget, 0,
-                                        float(min_px_dist), float(dedupe_px))
+    if keep_existing is None:
+        keep, _ = _k.select_spaced_features(existing_uv, cand_uv[:0], order[:0], float(width),
+                                            float(height), int(grid_x), int(grid_y), budget, 0,
+                                            float(min_px_dist), float(dedupe_px))
+    else:
+        keep = keep_existing
     max_new = int(num_features) - int(keep.sum())
     if max_new <= 0 or cand_uv.shape[0] == 0:
         return keep, np.zeros(cand_uv.shape[0], dtype=bool)
@@ -188,14 +193,14 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
         cand_uv, cand_resp = _fast_corners_cells(img, fast_threshold, mask, cell_open, grid_x, grid_y)
         cand_uv, cand_resp = _inside_border(cand_uv, cand_resp, w, h, border)
         keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
-                                     min_px_dist, dedupe_px, budget_pass_only=True)
+                                     min_px_dist, dedupe_px, budget_pass_only=True, keep_existing=keep)
         if int(accept.sum()) < missing:
             accept = None
     if accept is None:
         cand_uv, cand_resp = _fast_corners(img, fast_threshold, mask)
         cand_uv, cand_resp = _inside_border(cand_uv, cand_resp, w, h, border)
         keep, accept = select_spaced(ex, cand_uv, cand_resp, w, h, num_features, grid_x, grid_y,
-                                     min_px_dist, dedupe_px)
+                                     min_px_dist, dedupe_px, keep_existing=keep)
     new_uv = cand_uv[accept]
     new_resp = cand_resp[accept]
     if subpixel:

@@ -12,8 +12,10 @@ from openvins_py.track.grid import detect_grid_features, refine_subpixel, select
 EUROC_CAM0 = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "euroc_micro" / "mav0" / "cam0"
 
 
-def _reference_select(existing, cand, order, w, h, gx, gy, budget, max_new, min_dist, dedupe):
-    """Plain-Python greedy selection with O(N^2) distance checks (same rules as the kernel)."""
+def _reference_select(existing, cand, order, w, h, gx, gy, budget, max_new, min_dist, dedupe,
+                      passes=(True, False)):
+    """Plain-Python greedy selection with O(N^2) distance checks (same rules as the kernel);
+    ``passes``: the cell-budget flag of each pass."""
     kept = []
     counts = np.zeros(gx * gy, int)
 
@@ -34,7 +36,7 @@ def _reference_select(existing, cand, order, w, h, gx, gy, budget, max_new, min_
             counts[cell(u, v)] += 1
     accept = np.zeros(len(cand), bool)
     n_new = 0
-    for use_budget in (True, False):
+    for use_budget in passes:
         for j in order:
             if n_new >= max_new:
                 break
@@ -284,3 +286,29 @@ def test_merge_cell_corners_against_plain_sort():
     ref = allp[own]
     ref = ref[np.lexsort((ref[:, 0], ref[:, 1]))]    # raster order: by row, then column
     np.testing.assert_array_equal(out, ref)
+
+
+@pytest.mark.parametrize("budget_pass_only", [False, True])
+def test_select_spaced_with_given_keep_and_first_pass_only(budget_pass_only):
+    # Reference: the plain-Python selection (both passes or the budget pass alone), with the
+    # quota from its own dedupe; select_spaced gets keep_existing from a dedupe-only call.
+    rng = np.random.default_rng(9)
+    w, h, num, gx, gy, mind = 320.0, 240.0, 120, 4, 3, 10.0
+    existing = rng.uniform([0, 0], [w, h], size=(90, 2))
+    cand = np.concatenate([rng.uniform([0, 0], [w, h], size=(20, 2)),
+                           rng.normal([60, 60], 10.0, size=(300, 2))])
+    resp = rng.integers(0, 200, cand.shape[0]).astype(np.int16)
+    order = np.argsort(-resp, kind="stable")
+    budget = math.ceil(num / (gx * gy))
+    keep0, _ = _reference_select(existing, cand[:0], order[:0], w, h, gx, gy, budget, 0, mind, mind / 2)
+    max_new = num - int(keep0.sum())
+    passes = (True,) if budget_pass_only else (True, False)
+    keep_ref, acc_ref = _reference_select(existing, cand, order, w, h, gx, gy, budget, max_new,
+                                          mind, mind / 2, passes)
+    keep, _ = select_spaced(existing, cand[:0], resp[:0], w, h, num, gx, gy, mind)
+    keep, acc = select_spaced(existing, cand, resp, w, h, num, gx, gy, mind,
+                              budget_pass_only=budget_pass_only, keep_existing=keep)
+    np.testing.assert_array_equal(keep, keep_ref)
+    np.testing.assert_array_equal(acc, acc_ref)
+    if budget_pass_only:
+        assert acc.sum() < max_new   # the clustered candidates cannot fill the quota in pass 1
