@@ -7,8 +7,12 @@ import numpy as np
 import pytest
 
 from openvins_py.feat.feature import Feature
+from openvins_py.state import State, StateHelper
+from openvins_py.state.options import StateOptions
 from openvins_py.update import representations as rp
-from test_updater_slam import _feature, _make_state, _updater
+from openvins_py.utils.quat_ops import rot_2_quat
+from openvins_py.utils.sensor_calib import CameraCalib
+from test_updater_slam import _feature, _make_state, _rot, _updater
 
 import _dense_reference as dense
 
@@ -96,3 +100,87 @@ def test_slam_update_counts_failures_and_spends_measurements():
     assert [st.features_SLAM[fid].update_fail_count for fid in range(10, 16)] == [0, 0, 1, 0, 0, 0]
     assert all(f.to_delete for f in feats)
     # (what the update does to the covariance: test_slam_update_matches_dense_numpy_ekf)
+
+
+# ------------------------------------------------------------------ stereo with calibration
+STEREO_P_IinC1 = np.array([-0.11, 0.002, 0.001])   # cam1 ~11 cm beside cam0 (EuRoC-like)
+
+
+def _stereo_state(rng, n_clones=5):
+    """Two cameras, extrinsics and intrinsics calibrated; covariance random SPD."""
+    opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=True,
+                        do_calib_camera_intrinsics=True, num_cameras=2)
+    cams = [CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
+                        distortion=np.array([-0.2, 0.05, 1e-4, -2e-4])),
+            CameraCalib(cam_id=1, intrinsics=np.array([455.0, 454.0, 370.0, 245.0]),
+                        distortion=np.array([-0.25, 0.06, -2e-4, 1e-4]),
+                        q_ItoC=rot_2_quat(_rot([0.01, -0.02, 0.005])), p_IinC=STEREO_P_IinC1)]
+    st = State(opts, cams, 0.0)
+    for k in range(n_clones):
+        R = _rot(rng.normal(0, 0.05, 3))
+        x = np.concatenate([rot_2_quat(R), [0.15 * k, 0.02 * k, 0.0], np.zeros(9)])
+        st.imu.set_value(x)
+        st.imu.set_fej(x)
+        st.timestamp = 0.1 * (k + 1)
+        StateHelper.augment_clone(st, np.zeros(3))
+    n = st.max_covariance_size()
+    A = rng.normal(size=(n, n))
+    st.Cov = 1e-4 * (A @ A.T / n + 0.2 * np.eye(n))
+    return st
+
+
+def _stereo_feature(st, rng, featid, p_FinG, cams_of_clone, sigma_px=0.5):
+    """Measurements of ``p_FinG`` (+ noise) in camera ``c`` of clone ``k`` for every ``c`` in
+    ``cams_of_clone[k]``, predicted by the dense reference's OpenCV projection."""
+    point = dense.Point(st)
+    times = np.array(sorted(st.clones_IMU))
+    f = Feature(featid)
+    for c in (0, 1):
+        ts = [t for t, cs in zip(times, cams_of_clone) if c in cs]
+        if not ts:
+            continue
+        uv = np.array([point.pixel(np.asarray(p_FinG, float), t, c) for t in ts])
+        uv += rng.normal(0, sigma_px, uv.shape)
+        f.set_measurements(c, np.array(ts), uv, st.cam_intrinsics_cameras[c].undistort(uv))
+    return f
+
+
+# clone k seen by: both cameras, or mostly cam1 (anchor cam1: the camera with most measurements)
+BOTH = [(0, 1)] * 5
+MOSTLY_CAM1 = [(1,), (0, 1), (1,), (1,), (0, 1)]
+
+
+@pytest.mark.parametrize("do_fej", [True, False])
+def test_stereo_slam_update_with_calibration_matches_dense_numpy_ekf(do_fej):
+    """Stereo, extrinsics and intrinsics of both cameras calibrated, landmarks anchored in cam0
+    and in cam1 and seen by both: the update equals the dense finite-difference EKF (the
+    second camera's extrinsic and intrinsic columns, and the anchor-camera extrinsics of a
+    cam1 anchor, are all in the dense H)."""
+    rng = np.random.default_rng(21 + do_fej)
+    st = _stereo_state(rng)
+    upd = _updater()
+    cams = {}
+    for i, (rep, p) in enumerate(zip(range(6), POINTS)):
+        st.options.feat_rep_slam = rp.REP_NAMES[rep]
+        cams[10 + i] = MOSTLY_CAM1 if i % 2 else BOTH
+        f = _stereo_feature(st, rng, 10 + i, p, cams[10 + i])
+        assert len(upd.delayed_init(st, [f])) == 1
+    anchors = {fid: lm.anchor_cam_id for fid, lm in st.features_SLAM.items()
+               if rp.rep_code(lm.feat_representation) >= 2}
+    assert set(anchors.values()) == {0, 1}, anchors
+    st.options.do_fej = do_fej
+    feats = [_stereo_feature(st, rng, fid, p, cams[fid], sigma_px=0.3)
+             for fid, p in zip(range(10, 16), POINTS)]
+    for f in feats:
+        f.clean_old_measurements(list(st.clones_IMU))
+    st_ref = copy.deepcopy(st)
+    status, dx_ref, P_ref = _dense_reference_update(st_ref, upd, feats)
+    assert set(status.values()) == {"used"}
+    upd.update(st, feats)
+    assert upd.last_stats["used"] == 6
+    # tolerances as in test_slam_update_matches_dense_numpy_ekf (the same conditioning)
+    scale = np.abs(st_ref.Cov).max()
+    assert np.abs(P_ref - st_ref.Cov).max() > 1e4 * 1e-7 * scale
+    np.testing.assert_allclose(st.Cov, P_ref, rtol=0, atol=1e-7 * scale)
+    dx = dense.applied_correction(st_ref, st)
+    np.testing.assert_allclose(dx, dx_ref, rtol=0, atol=1e-5 * np.abs(dx_ref).max())
