@@ -3,6 +3,7 @@
 
     python benchmarks/acceptance_semireal.py [--seeds 1 2 3] [--cases ...] [--duration S]
                                              [--jobs N] [--out DIR] [--set KEY=VALUE ...]
+                                             [--start truth|perturbed]
 
 For every map seed, two recordings are made with ``scripts/make_semireal.py`` from the
 workspace's ``euroc_micro`` (real V1_01 IMU and ground truth from 6 s after its first
@@ -28,6 +29,12 @@ Checks per seed (each recording against its own MSCKF-only, calibration-off run)
   against ``mono_msckf``, stereo ones against ``stereo_msckf``);
 - ``mono_slam_calib`` orientation ATE <= 0.65x ``mono_msckf``'s;
 - ``stereo_slam`` orientation ATE <= 1.1x ``stereo_msckf``'s.
+
+``--start perturbed`` starts every case of a seed from the same draw of the start covariance
+(seed 1000 + map seed, as ``acceptance_slam.py``): from the exact truth, the unobservable global
+position and yaw keep their start variance (5 cm, 1 deg) without any error, which makes a
+reference whose position covariance is mostly that start variance (the stereo MSCKF) look
+conservative; with the draw, the NEES covers the start error too.
 
 ``--cases`` picks a subset (a reference is added when a check needs it); ``--duration`` cuts
 the recordings (debugging: the bounds are meant for the full length). ``--jobs N`` runs N cases
@@ -79,7 +86,7 @@ def make_recording(seed, cams, out, duration):
 
 def run_case(job):
     """``(seed, case, figures dict)`` of one run (worker-process entry point)."""
-    seed, case, rec_dir, out_dir, extra = job
+    seed, case, rec_dir, out_dir, extra, start = job
     from openvins_py.utils.threads import limit_blas_threads
     limit_blas_threads()
     from openvins_py.cli.common import parse_overrides
@@ -89,7 +96,8 @@ def run_case(job):
     opts = load_config(str(CONFIG), overrides=parse_overrides(CASES[case][1] + list(extra)))
     rec = load_recording(rec_dir)
     prepare_recording_options(opts, rec, "recording")
-    s = run_on_recording(opts, rec, str(out_dir))
+    s = run_on_recording(opts, rec, str(out_dir),
+                         start_error_seed=1000 + seed if start == "perturbed" else None)
     return seed, case, {"ate_pos": s.ate_pos, "ate_ori": s.ate_ori, "nees_pos": s.nees_pos,
                         "nees_ori": s.nees_ori, "ms": s.ms_per_frame, "error": s.error}
 
@@ -126,6 +134,9 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="keep the recordings and run folders here")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="extra config override for every case (e.g. a variant)")
+    ap.add_argument("--start", choices=("truth", "perturbed"), default="truth",
+                    help="perturbed: every case of a seed starts from the same draw of the start "
+                         "covariance (seed 1000 + map seed)")
     args = ap.parse_args(argv)
     if not (EUROC / "mav0").is_dir() or not CONFIG.is_file():
         print(f"acceptance_semireal: needs {EUROC} and {CONFIG}", file=sys.stderr)
@@ -149,7 +160,8 @@ def main(argv=None):
                 make_recording(seed, cams, rec, args.duration)
             for c in cases:
                 if CASES[c][0] == cams:
-                    jobs.append((seed, c, str(rec), str(root / f"run_seed{seed}_{c}"), args.set))
+                    jobs.append((seed, c, str(rec), str(root / f"run_seed{seed}_{c}"), args.set,
+                                 args.start))
     print(f"{'case':<20}{'seed':>5}{'ATE pos m':>11}{'ATE ori deg':>13}{'NEES pos':>10}"
           f"{'NEES ori':>10}{'ms/frame':>10}", flush=True)
     results = {}
@@ -173,7 +185,8 @@ def main(argv=None):
             all_ok &= ok
             print(f"  {text}: {'PASS' if ok else 'FAIL'}")
     print(f"acceptance_semireal: {'PASS' if all_ok else 'FAIL'}"
-          + (f" (recordings cut to {args.duration} s)" if args.duration else ""))
+          + (f" (recordings cut to {args.duration} s)" if args.duration else "")
+          + (" (perturbed start)" if args.start == "perturbed" else ""))
     if tmp is not None:
         tmp.cleanup()
     return 0 if all_ok else 1

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 
 from openvins_py.feat.feature import Feature
-from openvins_py.state import State, StateHelper
-from openvins_py.state.options import StateOptions
 from openvins_py.update import representations as rp
 from openvins_py.utils.quat_ops import rot_2_quat
 from openvins_py.utils.sensor_calib import CameraCalib
@@ -106,27 +104,14 @@ def test_slam_update_counts_failures_and_spends_measurements():
 STEREO_P_IinC1 = np.array([-0.11, 0.002, 0.001])   # cam1 ~11 cm beside cam0 (EuRoC-like)
 
 
-def _stereo_state(rng, n_clones=5):
+def _stereo_state(rng):
     """Two cameras, extrinsics and intrinsics calibrated; covariance random SPD."""
-    opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=True,
-                        do_calib_camera_intrinsics=True, num_cameras=2)
     cams = [CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
                         distortion=np.array([-0.2, 0.05, 1e-4, -2e-4])),
             CameraCalib(cam_id=1, intrinsics=np.array([455.0, 454.0, 370.0, 245.0]),
                         distortion=np.array([-0.25, 0.06, -2e-4, 1e-4]),
                         q_ItoC=rot_2_quat(_rot([0.01, -0.02, 0.005])), p_IinC=STEREO_P_IinC1)]
-    st = State(opts, cams, 0.0)
-    for k in range(n_clones):
-        R = _rot(rng.normal(0, 0.05, 3))
-        x = np.concatenate([rot_2_quat(R), [0.15 * k, 0.02 * k, 0.0], np.zeros(9)])
-        st.imu.set_value(x)
-        st.imu.set_fej(x)
-        st.timestamp = 0.1 * (k + 1)
-        StateHelper.augment_clone(st, np.zeros(3))
-    n = st.max_covariance_size()
-    A = rng.normal(size=(n, n))
-    st.Cov = 1e-4 * (A @ A.T / n + 0.2 * np.eye(n))
-    return st
+    return _make_state(rng, calib_ext=True, calib_intr=True, cams=cams)
 
 
 def _stereo_feature(st, rng, featid, p_FinG, cams_of_clone, sigma_px=0.5):

@@ -87,11 +87,14 @@ def test_anchor_change_jacobian_matches_finite_differences(rep):
 
 
 # ------------------------------------------------------------------------------ small state
-def _make_state(rng, n_clones=5, calib_ext=False):
-    opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=calib_ext)
-    cam = CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
-                      distortion=np.array([-0.2, 0.05, 1e-4, -2e-4]))
-    st = State(opts, [cam], 0.0)
+def _make_state(rng, n_clones=5, calib_ext=False, calib_intr=False, cams=None):
+    """Clones along x, random SPD covariance; ``cams`` (default one radtan camera)."""
+    if cams is None:
+        cams = [CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
+                            distortion=np.array([-0.2, 0.05, 1e-4, -2e-4]))]
+    opts = StateOptions(max_clone_size=n_clones, do_calib_camera_pose=calib_ext,
+                        do_calib_camera_intrinsics=calib_intr, num_cameras=len(cams))
+    st = State(opts, cams, 0.0)
     for k in range(n_clones):
         R = _rot(rng.normal(0, 0.05, 3))
         x = np.concatenate([rot_2_quat(R), [0.15 * k, 0.02 * k, 0.0], np.zeros(9)])
