@@ -173,3 +173,28 @@ def test_slam_orientation_nees_stays_near_the_msckf_only_run(tmp_path):
     assert slam.nees_ori <= 1.5 * msckf.nees_ori
     assert slam.nees_pos <= 2.0 * msckf.nees_pos
     assert slam.ate_ori <= msckf.ate_ori   # SLAM helps orientation here (0.54 vs 0.85 deg)
+
+
+def test_perturbed_start_is_one_draw_from_the_start_covariance(stereo_rec, tmp_path, monkeypatch):
+    """``run_on_recording(start_error_seed=s)`` starts from the truth moved by one draw of
+    ``GT_INIT_STD`` from ``default_rng(s)``: orientation (left error), position, velocity and
+    biases, drawn in that order (checked against the draws themselves, not the helper);
+    without a seed the start is the truth."""
+    import openvins_py.runs.recording_run as rr
+    from openvins_py.core.config import load_config
+    from openvins_py.core.vio_manager import GT_INIT_STD
+    rec, _ = stereo_rec
+    starts = []
+    monkeypatch.setattr(rr, "run_stream", lambda *a, init_state=None, **k: starts.append(init_state))
+    opts = rr.prepare_recording_options(load_config(str(CONFIG)), rec, "recording")
+    rr.run_on_recording(opts, rec, str(tmp_path / "a"))
+    rr.run_on_recording(opts, rec, str(tmp_path / "b"), start_error_seed=1002)
+    truth, moved = starts
+    np.testing.assert_allclose(truth[1:17], rr.interpolated_truth(rec.gt_states)(float(rec.imu_t[0]))[1:17])
+    rng = np.random.default_rng(1002)
+    draws = [rng.normal(0.0, GT_INIT_STD[k], 3) for k in ("ori", "pos", "vel", "bg", "ba")]
+    # R_moved = exp(-[dtheta]x) R_true (left error), dtheta the rotation draw (to round-off)
+    from scipy.spatial.transform import Rotation
+    R_rel = quat_2_rot(moved[1:5]) @ quat_2_rot(truth[1:5]).T
+    np.testing.assert_allclose(-Rotation.from_matrix(R_rel).as_rotvec(), draws[0], atol=1e-12)
+    np.testing.assert_allclose(moved[5:17] - truth[5:17], np.concatenate(draws[1:]), atol=1e-12)
