@@ -8,9 +8,7 @@ import pytest
 
 from openvins_py.feat.feature import Feature
 from openvins_py.update import representations as rp
-from openvins_py.utils.quat_ops import rot_2_quat
-from openvins_py.utils.sensor_calib import CameraCalib
-from test_updater_slam import _feature, _make_state, _rot, _updater
+from test_updater_slam import _feature, _make_state, _stereo_cams, _updater
 
 import _dense_reference as dense
 
@@ -101,17 +99,9 @@ def test_slam_update_counts_failures_and_spends_measurements():
 
 
 # ------------------------------------------------------------------ stereo with calibration
-STEREO_P_IinC1 = np.array([-0.11, 0.002, 0.001])   # cam1 ~11 cm beside cam0 (EuRoC-like)
-
-
 def _stereo_state(rng):
     """Two cameras, extrinsics and intrinsics calibrated; covariance random SPD."""
-    cams = [CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
-                        distortion=np.array([-0.2, 0.05, 1e-4, -2e-4])),
-            CameraCalib(cam_id=1, intrinsics=np.array([455.0, 454.0, 370.0, 245.0]),
-                        distortion=np.array([-0.25, 0.06, -2e-4, 1e-4]),
-                        q_ItoC=rot_2_quat(_rot([0.01, -0.02, 0.005])), p_IinC=STEREO_P_IinC1)]
-    return _make_state(rng, calib_ext=True, calib_intr=True, cams=cams)
+    return _make_state(rng, calib_ext=True, calib_intr=True, cams=_stereo_cams())
 
 
 def _stereo_feature(st, rng, featid, p_FinG, cams_of_clone, sigma_px=0.5):

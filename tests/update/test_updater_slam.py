@@ -108,6 +108,16 @@ def _make_state(rng, n_clones=5, calib_ext=False, calib_intr=False, cams=None):
     return st
 
 
+def _stereo_cams():
+    """Two radtan cameras, cam1 ~11 cm beside cam0 and slightly rotated (EuRoC-like)."""
+    return [CameraCalib(cam_id=0, intrinsics=np.array([450.0, 452.0, 376.0, 240.0]),
+                        distortion=np.array([-0.2, 0.05, 1e-4, -2e-4])),
+            CameraCalib(cam_id=1, intrinsics=np.array([455.0, 454.0, 370.0, 245.0]),
+                        distortion=np.array([-0.25, 0.06, -2e-4, 1e-4]),
+                        q_ItoC=rot_2_quat(_rot([0.01, -0.02, 0.005])),
+                        p_IinC=np.array([-0.11, 0.002, 0.001]))]
+
+
 def _feature(st, rng, featid, p_FinG, sigma_px=0.5):
     """Measurements of ``p_FinG`` in every clone of camera 0 (+ noise)."""
     window = UpdateWindow(st)
@@ -230,9 +240,9 @@ def test_perform_anchor_change_covariance_and_value(rep, do_fej):
     lm = st.features_SLAM[11]
     times = sorted(st.clones_IMU)
     # anchor the landmark in the oldest clone first (a change to the oldest), then back
-    assert upd.perform_anchor_change(st, lm, times[0], 0)
+    assert upd.perform_anchor_change(st, lm, times[0], anchor_cam)
     old_clone, new_clone = st.clones_IMU[times[0]], st.clones_IMU[times[-1]]
-    ext = st.calib_IMUtoCAM[0]
+    ext = st.calib_IMUtoCAM[anchor_cam]
 
     def p_FinG(landmark, clone):
         return rp.global_from_lambda(rep, np.asarray(landmark.value), clone.Rot(), clone.pos(),
@@ -329,11 +339,13 @@ def _global_point_jacobian(st, lm, clone, ext, lin, b):
     return np.array([(f(e) - f(-e)) / (2 * eps) for e in np.eye(n) * eps]).T
 
 
+@pytest.mark.parametrize("anchor_cam", [0, 1])
 @pytest.mark.parametrize("calib_ext", [True, False])
 @pytest.mark.parametrize("do_fej", [True, False])
 @pytest.mark.parametrize("rep", ANCHORED)
 def test_anchor_change_covariance_matches_dense_finite_difference_construction(rep, do_fej,
-                                                                             calib_ext):
+                                                                             calib_ext,
+                                                                             anchor_cam):
     """Issue 14 (b): the anchor change neither adds nor removes uncertainty. Reference, built
     without the updater's Jacobians: re-express the landmark in the new anchor exactly,
     differentiate that map by central differences over the whole error state, and propagate
@@ -342,9 +354,10 @@ def test_anchor_change_covariance_matches_dense_finite_difference_construction(r
     estimates, the estimate's global point). Then the global point's covariance and its
     cross-covariance with every other state variable (the information the landmark carries)
     must be the same before and after the change, each linearized at its own point (for the
-    single depth, its component along the new bearing)."""
-    rng = np.random.default_rng(70 + rep + 10 * do_fej + 20 * calib_ext)
-    st = _make_state(rng, calib_ext=calib_ext)
+    single depth, its component along the new bearing). ``anchor_cam`` 1: a stereo state,
+    the landmark anchored in the second camera (its extrinsics on both sides of the change)."""
+    rng = np.random.default_rng(70 + rep + 10 * do_fej + 20 * calib_ext + 40 * anchor_cam)
+    st = _make_state(rng, calib_ext=calib_ext, cams=_stereo_cams() if anchor_cam else None)
     st.options.do_fej = do_fej
     st.options.feat_rep_slam = rp.REP_NAMES[rep]
     upd = _updater()
@@ -371,7 +384,8 @@ def test_anchor_change_covariance_matches_dense_finite_difference_construction(r
                                    (lam_lin, R_o, p_o, R_n, p_n))
     J_before = _global_point_jacobian(st, lm, old_clone, ext, (lam_lin, R_o, p_o), b)
     P_before = st.Cov.copy()
-    assert upd.perform_anchor_change(st, lm, times[-1], 0)
+    assert upd.perform_anchor_change(st, lm, times[-1], anchor_cam)
+    assert lm.anchor_cam_id == anchor_cam
     P_dense = Phi @ P_before @ Phi.T
     # FD truncation ~eps^2 |d3 g|, rounding ~1e-16 |g| / eps: well below 1e-7 of the entries
     scale = np.abs(P_dense).max()
