@@ -240,9 +240,9 @@ def test_perform_anchor_change_covariance_and_value(rep, do_fej):
     lm = st.features_SLAM[11]
     times = sorted(st.clones_IMU)
     # anchor the landmark in the oldest clone first (a change to the oldest), then back
-    assert upd.perform_anchor_change(st, lm, times[0], anchor_cam)
+    assert upd.perform_anchor_change(st, lm, times[0], 0)
     old_clone, new_clone = st.clones_IMU[times[0]], st.clones_IMU[times[-1]]
-    ext = st.calib_IMUtoCAM[anchor_cam]
+    ext = st.calib_IMUtoCAM[0]
 
     def p_FinG(landmark, clone):
         return rp.global_from_lambda(rep, np.asarray(landmark.value), clone.Rot(), clone.pos(),
@@ -365,9 +365,9 @@ def test_anchor_change_covariance_matches_dense_finite_difference_construction(r
     assert len(upd.delayed_init(st, [feat])) == 1
     lm = st.features_SLAM[12]
     times = sorted(st.clones_IMU)
-    assert upd.perform_anchor_change(st, lm, times[0], 0)
+    assert upd.perform_anchor_change(st, lm, times[0], anchor_cam)
     old_clone, new_clone = st.clones_IMU[times[0]], st.clones_IMU[times[-1]]
-    ext = st.calib_IMUtoCAM[0]
+    ext = st.calib_IMUtoCAM[anchor_cam]
     assert (ext.id >= 0) == calib_ext
     assert np.abs(old_clone.Rot_fej() - old_clone.Rot()).max() > 1e-6  # FEJ != current
     b = np.zeros(3) if lm.bearing_single is None else np.array(lm.bearing_single)
