@@ -8,7 +8,7 @@ import pytest
 
 from openvins_py.feat.feature import Feature
 from openvins_py.update import representations as rp
-from test_updater_slam import _feature, _make_state, _updater
+from test_updater_slam import _feature, _make_state, _stereo_cams, _updater
 
 import _dense_reference as dense
 
@@ -96,3 +96,66 @@ def test_slam_update_counts_failures_and_spends_measurements():
     assert [st.features_SLAM[fid].update_fail_count for fid in range(10, 16)] == [0, 0, 1, 0, 0, 0]
     assert all(f.to_delete for f in feats)
     # (what the update does to the covariance: test_slam_update_matches_dense_numpy_ekf)
+
+
+# ------------------------------------------------------------------ stereo with calibration
+def _stereo_state(rng):
+    """Two cameras, extrinsics and intrinsics calibrated; covariance random SPD."""
+    return _make_state(rng, calib_ext=True, calib_intr=True, cams=_stereo_cams())
+
+
+def _stereo_feature(st, rng, featid, p_FinG, cams_of_clone, sigma_px=0.5):
+    """Measurements of ``p_FinG`` (+ noise) in camera ``c`` of clone ``k`` for every ``c`` in
+    ``cams_of_clone[k]``, predicted by the dense reference's OpenCV projection."""
+    point = dense.Point(st)
+    times = np.array(sorted(st.clones_IMU))
+    f = Feature(featid)
+    for c in (0, 1):
+        ts = [t for t, cs in zip(times, cams_of_clone) if c in cs]
+        if not ts:
+            continue
+        uv = np.array([point.pixel(np.asarray(p_FinG, float), t, c) for t in ts])
+        uv += rng.normal(0, sigma_px, uv.shape)
+        f.set_measurements(c, np.array(ts), uv, st.cam_intrinsics_cameras[c].undistort(uv))
+    return f
+
+
+# clone k seen by: both cameras, or mostly cam1 (anchor cam1: the camera with most measurements)
+BOTH = [(0, 1)] * 5
+MOSTLY_CAM1 = [(1,), (0, 1), (1,), (1,), (0, 1)]
+
+
+@pytest.mark.parametrize("do_fej", [True, False])
+def test_stereo_slam_update_with_calibration_matches_dense_numpy_ekf(do_fej):
+    """Stereo, extrinsics and intrinsics of both cameras calibrated, landmarks anchored in cam0
+    and in cam1 and seen by both: the update equals the dense finite-difference EKF (the
+    second camera's extrinsic and intrinsic columns, and the anchor-camera extrinsics of a
+    cam1 anchor, are all in the dense H)."""
+    rng = np.random.default_rng(21 + do_fej)
+    st = _stereo_state(rng)
+    upd = _updater()
+    cams = {}
+    for i, (rep, p) in enumerate(zip(range(6), POINTS)):
+        st.options.feat_rep_slam = rp.REP_NAMES[rep]
+        cams[10 + i] = MOSTLY_CAM1 if i % 2 else BOTH
+        f = _stereo_feature(st, rng, 10 + i, p, cams[10 + i])
+        assert len(upd.delayed_init(st, [f])) == 1
+    anchors = {fid: lm.anchor_cam_id for fid, lm in st.features_SLAM.items()
+               if rp.rep_code(lm.feat_representation) >= 2}
+    assert set(anchors.values()) == {0, 1}, anchors
+    st.options.do_fej = do_fej
+    feats = [_stereo_feature(st, rng, fid, p, cams[fid], sigma_px=0.3)
+             for fid, p in zip(range(10, 16), POINTS)]
+    for f in feats:
+        f.clean_old_measurements(list(st.clones_IMU))
+    st_ref = copy.deepcopy(st)
+    status, dx_ref, P_ref = _dense_reference_update(st_ref, upd, feats)
+    assert set(status.values()) == {"used"}
+    upd.update(st, feats)
+    assert upd.last_stats["used"] == 6
+    # tolerances as in test_slam_update_matches_dense_numpy_ekf (the same conditioning)
+    scale = np.abs(st_ref.Cov).max()
+    assert np.abs(P_ref - st_ref.Cov).max() > 1e4 * 1e-7 * scale
+    np.testing.assert_allclose(st.Cov, P_ref, rtol=0, atol=1e-7 * scale)
+    dx = dense.applied_correction(st_ref, st)
+    np.testing.assert_allclose(dx, dx_ref, rtol=0, atol=1e-5 * np.abs(dx_ref).max())
