@@ -357,6 +357,71 @@ class StateHelper:
         ``R`` must be isotropic (``sigma^2 I``), as the rotations then leave it unchanged.
         Returns False (state untouched) when the chi2 test fails.
         """
+        idx = _indices(H_order, "initialize(H_order)")
+        split = StateHelper._init_split(state, new_variable, idx, H_R, H_L, R, res)
+        H_x_init, H_f_init, res_init, H_up, res_up, sigma2 = split
+        if H_up.shape[0] > 0 and not StateHelper._init_chi2(
+                _square_block(state.Cov, idx), H_up, res_up, sigma2, chi_2_mult):
+            return False
+        StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
+                                          sigma2 * np.eye(new_variable.size), res_init)
+        if H_up.shape[0] > 0:
+            StateHelper.EKFUpdate(state, H_order, H_up, res_up, sigma2 * np.eye(H_up.shape[0]))
+        return True
+
+    @staticmethod
+    def initialize_batch(state, items, H_order):
+        """Delayed initialization of several new variables at once (one covariance growth and
+        one EKF update), each from its own system ``res_i = H_R_i x~ + H_L_i f_i~ + n_i``.
+
+        ``items``: ``(new_variable, H_R, H_L, R, res, chi_2_mult)`` as for :meth:`initialize`
+        (``R_i = sigma_i^2 I``; the noises of different items independent). Every system is
+        split by its own Givens QR and gated by the chi2 test of its remaining rows against the
+        covariance *before* the batch (the sequential :meth:`initialize` calls test each one
+        after the previous variables' updates). The accepted ones are added together by
+        :meth:`initialize_invertible_batch` (their invertible rows stacked, ``H_L`` block
+        diagonal), then one EKF update with all their remaining rows stacked (noise
+        ``diag(sigma_i^2 I)``). For a linear model at one linearization point this is the same
+        posterior as the sequential calls: both are the exact linear-Gaussian posterior of the
+        same rows with a diffuse prior on each new variable, and the rows of different items
+        have independent noise, so the order of processing does not matter.
+
+        Returns one bool per item (False: rejected, not added).
+        """
+        idx = _indices(H_order, "initialize_batch(H_order)")
+        P_small = None
+        accepted, ok = [], []
+        for var, H_R, H_L, R, res, chi_2_mult in items:
+            H_x_init, H_f_init, res_init, H_up, res_up, sigma2 = StateHelper._init_split(
+                state, var, idx, H_R, H_L, R, res)
+            if H_up.shape[0] > 0:
+                if P_small is None:
+                    P_small = _square_block(state.Cov, idx)
+                if not StateHelper._init_chi2(P_small, H_up, res_up, sigma2, chi_2_mult):
+                    ok.append(False)
+                    continue
+            if any(a[0] is var for a in accepted):
+                raise ValueError("initialize_batch: a variable is given twice")
+            ok.append(True)
+            accepted.append((var, H_x_init, H_f_init, res_init, H_up, res_up, sigma2))
+        if not accepted:
+            return ok
+        sig_init = np.concatenate([np.full(a[0].size, a[6]) for a in accepted])
+        StateHelper.initialize_invertible_batch(
+            state, [a[0] for a in accepted], H_order, np.vstack([a[1] for a in accepted]),
+            [a[2] for a in accepted], np.diag(sig_init), np.concatenate([a[3] for a in accepted]))
+        H_up = np.vstack([a[4] for a in accepted])
+        if H_up.shape[0] > 0:
+            res_up = np.concatenate([a[5] for a in accepted])
+            R_up = np.concatenate([np.full(a[5].size, a[6]) for a in accepted])
+            StateHelper.EKFUpdate(state, H_order, H_up, res_up, np.diag(R_up))
+        return ok
+
+    @staticmethod
+    def _init_split(state, new_variable, idx, H_R, H_L, R, res):
+        """Validate one delayed-initialization system and split it by a Givens QR of ``H_L``:
+        ``(H_x_init, H_f_init, res_init, H_up, res_up, sigma2)`` (invertible rows, remaining
+        rows free of the new variable, the isotropic noise variance)."""
         if any(v is new_variable for v in state.variables):
             raise ValueError("initialize: the variable is already in the state")
         H_R = np.array(H_R, dtype=np.float64, order="C")
@@ -374,40 +439,54 @@ class StateHelper:
         if R.shape != (m, m) or not np.array_equal(R, R[0, 0] * np.eye(m)):
             raise ValueError("initialize: R must be isotropic sigma^2 I of size "
                              f"{(m, m)} (got shape {R.shape})")
-        idx = _indices(H_order, "initialize(H_order)")
         if H_R.shape[1] != idx.size:
             raise ValueError(f"initialize: H_R must have {idx.size} columns, got {H_R.shape[1]}")
         givens_qr_inplace(H_L, H_R, res)
-        H_x_init, H_f_init, res_init = H_R[:nf], H_L[:nf, :nf], res[:nf]
-        H_up, res_up = H_R[nf:], res[nf:]
-        sigma2 = R[0, 0]
-        if H_up.shape[0] > 0:
-            P_small = _square_block(state.Cov, idx)
-            S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
-            chi2 = float(res_up @ np.linalg.solve(S, res_up))
-            if chi2 > chi_2_mult * chi2_threshold(H_up.shape[0]):
-                return False
-        StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
-                                          sigma2 * np.eye(nf), res_init)
-        if H_up.shape[0] > 0:
-            StateHelper.EKFUpdate(state, H_order, H_up, res_up, sigma2 * np.eye(H_up.shape[0]))
-        return True
+        return H_R[:nf], H_L[:nf, :nf], res[:nf], H_R[nf:], res[nf:], float(R[0, 0])
+
+    @staticmethod
+    def _init_chi2(P_small, H_up, res_up, sigma2, chi_2_mult):
+        """The delayed initialization's chi2 gate on the remaining rows (covariance of the
+        columns ``P_small``): True when ``res^T S^-1 res <= chi_2_mult * chi2_95(rows)``."""
+        S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
+        chi2 = float(res_up @ np.linalg.solve(S, res_up))
+        return not chi2 > chi_2_mult * chi2_threshold(H_up.shape[0])
 
     @staticmethod
     def initialize_invertible(state, new_variable, H_order, H_R, H_L, R, res):
         """Add ``new_variable`` from a square invertible system ``res = H_R x~ + H_L f~ + n``:
         ``P_ff = H_L^-1 (H_R P H_R^T + R) H_L^-T``, ``P_xf = -P H_R^T H_L^-T``, and
         ``f <- f + H_L^-1 res``. Any SPD ``R`` is accepted here (no isotropy needed)."""
-        if any(v is new_variable for v in state.variables):
-            raise ValueError("initialize_invertible: the variable is already in the state")
+        H_L = np.atleast_2d(np.asarray(H_L, dtype=np.float64))
+        StateHelper.initialize_invertible_batch(state, [new_variable], H_order, H_R, [H_L], R,
+                                                res)
+
+    @staticmethod
+    def initialize_invertible_batch(state, new_variables, H_order, H_R, H_L_blocks, R, res):
+        """:meth:`initialize_invertible` of several new variables ``f = [f_1; ...; f_K]`` at
+        once (appended in that order, one covariance growth): ``H_L`` is block diagonal with
+        the square invertible ``H_L_blocks[i]`` (``f_i``'s rows), ``H_R`` the stacked rows
+        over ``H_order``, ``R`` their joint noise (any SPD matrix). The formulas are those of
+        one variable with ``H_L^-1 = diag(H_L_i^-1)``; with a block-diagonal ``R`` the blocks
+        ``P_{f_i f_j}`` are the cross terms the sequential growths would give."""
+        new_variables = list(new_variables)
+        for var in new_variables:
+            if any(v is var for v in state.variables):
+                raise ValueError("initialize_invertible: the variable is already in the state")
         idx = _indices(H_order, "initialize_invertible(H_order)")
         H_R = np.atleast_2d(np.asarray(H_R, dtype=np.float64))
-        H_L = np.atleast_2d(np.asarray(H_L, dtype=np.float64))
         res = np.asarray(res, dtype=np.float64).reshape(-1)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
-        nf = new_variable.size
-        if H_L.shape != (nf, nf):
-            raise ValueError(f"initialize_invertible: H_L must be {(nf, nf)}, got {H_L.shape}")
+        sizes = [var.size for var in new_variables]
+        nf = sum(sizes)
+        H_Linv = np.zeros((nf, nf))
+        o = 0
+        for var, H_L, k in zip(new_variables, H_L_blocks, sizes):
+            H_L = np.atleast_2d(np.asarray(H_L, dtype=np.float64))
+            if H_L.shape != (k, k):
+                raise ValueError(f"initialize_invertible: H_L must be {(k, k)}, got {H_L.shape}")
+            H_Linv[o:o + k, o:o + k] = np.linalg.inv(H_L)
+            o += k
         if H_R.shape != (nf, idx.size) or res.shape[0] != nf or R.shape != (nf, nf):
             raise ValueError(f"initialize_invertible: shapes H_R {H_R.shape}, res {res.shape}, "
                              f"R {R.shape} do not match ({nf}, {idx.size})")
@@ -415,7 +494,6 @@ class StateHelper:
         n = P.shape[0]
         M_a = P[:, idx] @ H_R.T                       # n x nf
         M = H_R @ M_a[idx, :] + R
-        H_Linv = np.linalg.inv(H_L)
         P_LL = H_Linv @ M @ H_Linv.T
         P_new = np.empty((n + nf, n + nf))
         P_new[:n, :n] = P
@@ -423,9 +501,13 @@ class StateHelper:
         P_new[n:, :n] = P_new[:n, n:].T
         P_new[n:, n:] = 0.5 * (P_LL + P_LL.T)
         state.Cov = P_new
-        new_variable.update(H_Linv @ res)
-        new_variable.set_local_id(n)
-        state.variables.append(new_variable)
+        df = H_Linv @ res
+        o = n
+        for var, k in zip(new_variables, sizes):
+            var.update(df[o - n:o - n + k])
+            var.set_local_id(o)
+            state.variables.append(var)
+            o += k
         StateHelper.check_covariance(state, "initialize_invertible")
 
     # ------------------------------------------------------------------ clones

@@ -236,7 +236,8 @@ class UpdaterSLAM:
         ok = window.triangulate(self.initializer, feats)
         rep_slam = rep_code(state.options.feat_rep_slam)
         rep_aruco = rep_code(state.options.feat_rep_aruco)
-        added = []
+        batch = state.options.slam_delayed_init == "batch"
+        added, pending = [], []
         for feat, good in zip(feats, ok):
             if not good:
                 continue
@@ -252,14 +253,26 @@ class UpdaterSLAM:
                 H_x, H_f = H[:, :H_x.shape[1]], H[:, H_x.shape[1]:]
             opts = self._opts(state, feat.featid)
             R = opts.sigma_pix_sq * np.eye(r.size)
-            if StateHelper.initialize(state, lm, window.H_order, H_x, H_f, R, r,
-                                      opts.chi2_multipler):
+            if batch:
+                pending.append((lm, H_x, H_f, R, r, opts.chi2_multipler))
+            elif StateHelper.initialize(state, lm, window.H_order, H_x, H_f, R, r,
+                                        opts.chi2_multipler):
                 state.features_SLAM[feat.featid] = lm
                 added.append(lm)
                 # The state moved: relinearize the next features at the new estimate.
                 window.refresh()
             else:
                 stats["rejected"] += 1
+        if pending:
+            # slam_delayed_init batch: all linearized at this estimate, chi2-tested against
+            # this covariance, added in one growth and one update (StateHelper.initialize_batch)
+            for item, good in zip(pending, StateHelper.initialize_batch(state, pending,
+                                                                        window.H_order)):
+                if good:
+                    state.features_SLAM[item[0].featid] = item[0]
+                    added.append(item[0])
+                else:
+                    stats["rejected"] += 1
         stats["initialized"] = len(added)
         return added
 

@@ -274,6 +274,67 @@ def test_initialize_matches_dense_augmented_reference():
     np.testing.assert_allclose(lm.value, f0 + dx_ref[-3:], atol=1e-10)
 
 
+def test_initialize_batch_matches_dense_augmented_reference():
+    """Three new variables (sizes 3, 1, 3; different pixel noises) initialized in one batch,
+    a fourth rejected by its chi2 gate: the posterior of [x, f1, f2, f3] with the prior on x
+    and a flat prior on every f (information form over all their rows), the rejected one
+    leaving no trace. Tolerance: the information matrix has condition ~1e6 here (prior 1e-2
+    against rows of 1e-2..1e-4 noise), so 1e-10 absolute on entries of order 1 is loose."""
+    rng = np.random.default_rng(17)
+    state = _make_state(rng)
+    clones = list(state.clones_IMU.values())
+    H_order = [clones[0], clones[2], state.imu]
+    k = 27
+    items, ref_rows = [], []
+    for j, (nf, m, sig2, rep) in enumerate([(3, 10, 1e-2, "GLOBAL_3D"),
+                                            (1, 6, 1e-4, "ANCHORED_INVERSE_DEPTH_SINGLE"),
+                                            (3, 3, 1e-2, "ANCHORED_3D"),
+                                            (3, 8, 1e-4, "GLOBAL_3D")]):
+        H_R, H_L = rng.normal(size=(m, k)), rng.normal(size=(m, nf))
+        res = 0.01 * rng.normal(size=m)
+        if j == 3:
+            res = 10.0 * rng.normal(size=m)   # hugely inconsistent: rejected
+        lm = Landmark(rep, featid=9100 + j)
+        lm.set_from_xyz([0.1 * j, -0.2, 2.0 + j])
+        items.append((lm, H_R, H_L, sig2 * np.eye(m), res, 1.0))
+        if j != 3:
+            ref_rows.append((lm, H_R, H_L, sig2, res))
+    n = state.max_covariance_size()
+    nf_all = sum(lm.size for lm, *_ in ref_rows)
+    H = np.zeros((0, n + nf_all))
+    res_all, R_diag, o = [], [], n
+    for lm, H_R, H_L, sig2, res in ref_rows:
+        rows = np.zeros((res.size, n + nf_all))
+        rows[:, :n] = _dense_cols(state, H_order, H_R)
+        rows[:, o:o + lm.size] = H_L
+        o += lm.size
+        H = np.vstack([H, rows])
+        res_all.append(res)
+        R_diag.append(np.full(res.size, sig2))
+    Ri = np.diag(1.0 / np.concatenate(R_diag))
+    res_all = np.concatenate(res_all)
+    Lam = H.T @ Ri @ H
+    Lam[:n, :n] += np.linalg.inv(state.Cov)
+    cov_ref = np.linalg.inv(Lam)
+    dx_ref = cov_ref @ (H.T @ Ri @ res_all)
+    expected = copy.deepcopy(state)
+    StateHelper._apply_correction(expected, dx_ref[:n])
+    values0 = [np.array(lm.value) for lm, *_ in ref_rows]
+    ok = StateHelper.initialize_batch(
+        state, [(lm, H_R.copy(), H_L.copy(), R, res.copy(), mult)
+                for lm, H_R, H_L, R, res, mult in items], H_order)
+    assert ok == [True, True, True, False]
+    assert items[3][0].id == -1 and state.variables[-3:] == [lm for lm, *_ in ref_rows]
+    np.testing.assert_allclose(state.Cov, cov_ref, atol=1e-10)
+    for va, vb in zip(state.variables, expected.variables):
+        np.testing.assert_allclose(va.value, vb.value, atol=1e-10)
+    o = n
+    for (lm, *_), v0 in zip(ref_rows, values0):
+        assert lm.id == o
+        np.testing.assert_allclose(lm.value, v0 + dx_ref[o:o + lm.size], atol=1e-10)
+        o += lm.size
+
+
 def test_initialize_single_depth_and_chi2_rejection():
     rng = np.random.default_rng(8)
     state = _make_state(rng)

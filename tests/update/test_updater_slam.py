@@ -193,6 +193,70 @@ def test_delayed_init_matches_dense_ekf_with_diffuse_prior(rep):
                                        atol=1e-9)
 
 
+@pytest.mark.parametrize("rep", ALL_REPS)
+def test_batched_delayed_init_matches_dense_ekf_with_diffuse_prior(rep):
+    """slam_delayed_init=batch: three features initialized together equal the EKF update of
+    the state augmented with the three points under a diffuse prior, all linearized at the
+    estimate before the batch (what the batch uses: no relinearization between them); for the
+    single depth, each point's bearing is then marginalized. Same tolerances as the one-feature
+    test above (the condition of the diffuse-limit information matrix)."""
+    rng = np.random.default_rng(200 + rep)
+    st = _make_state(rng, calib_ext=True)
+    st.options.feat_rep_slam = rp.REP_NAMES[rep]
+    st.options.slam_delayed_init = "batch"
+    feats = [_feature(st, rng, 7 + i, p) for i, p in
+             enumerate([[0.4, -0.2, 4.0], [-0.6, 0.3, 6.0], [0.1, 0.5, 3.0]])]
+    upd = _updater()
+
+    ref_state = copy.deepcopy(st)
+    ref_feats = [f.copy() for f in feats]
+    for f in ref_feats:
+        f.clean_old_measurements(list(ref_state.clones_IMU))
+    window = UpdateWindow(ref_state)
+    assert window.triangulate(upd.initializer, ref_feats) == [True] * 3
+    lin_rep = rp.ANCHORED_MSCKF_INVERSE_DEPTH if rep == rp.ANCHORED_INVERSE_DEPTH_SINGLE else rep
+    systems = [upd._init_system(window, f, lin_rep) for f in ref_feats]
+
+    added = upd.delayed_init(st, feats)
+    assert [lm.featid for lm in added] == [7, 8, 9]
+    assert upd.last_stats["initialized"] == 3
+
+    n = ref_state.max_covariance_size()
+    idx = _full_idx(window.H_order)
+    H = np.zeros((sum(r.size for _, r, _, _ in systems), n + 9))
+    r_all = np.concatenate([r for _, r, _, _ in systems])
+    row = 0
+    for i, (_, r, H_x, H_f) in enumerate(systems):
+        H[row:row + r.size, idx] = H_x
+        H[row:row + r.size, n + 3 * i:n + 3 * i + 3] = H_f
+        row += r.size
+    info = H.T @ H
+    info[:n, :n] += np.linalg.inv(ref_state.Cov)
+    P_post = np.linalg.inv(info)
+    P_post = 0.5 * (P_post + P_post.T)
+    dx = P_post @ (H.T @ r_all)
+    lam_post = [np.asarray(lm0.value) + dx[n + 3 * i:n + 3 * i + 3]
+                for i, (lm0, _, _, _) in enumerate(systems)]
+    if rep == rp.ANCHORED_INVERSE_DEPTH_SINGLE:
+        keep = np.r_[np.arange(n), n + 2, n + 5, n + 8]
+        T = np.eye(n + 3)
+        for i, lm in enumerate(added):
+            b = lm.bearing_single
+            T[n + i, n + i] = b[2]
+            lam_post[i] = np.array([lam_post[i][2] * b[2]])
+        P_post = T @ P_post[np.ix_(keep, keep)] @ T.T
+    got = st.Cov
+    assert got.shape == P_post.shape
+    scale = np.abs(P_post).max()
+    np.testing.assert_allclose(got, P_post, atol=2e-6 * scale, rtol=0)
+    for lm, lp in zip(added, lam_post):
+        np.testing.assert_allclose(lm.value, lp, rtol=1e-6, atol=1e-9)
+    for va, vb in zip(st.variables[:len(ref_state.variables)], ref_state.variables):
+        if va.size == 6:
+            np.testing.assert_allclose(va.value[4:], vb.value[4:] + dx[va.id + 3:va.id + 6],
+                                       atol=1e-9)
+
+
 def test_single_depth_projection_uses_the_rho_column():
     """``rho`` column from the MSCKF-inverse-depth linearization equals the single-depth
     kernel's own Jacobian (the projected update itself is checked against a dense NumPy EKF

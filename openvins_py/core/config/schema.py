@@ -9,7 +9,8 @@ is generated from this module (:mod:`.docs`).
 import re
 from dataclasses import dataclass
 
-from ...state.options import FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, UPDATE_JACOBIANS
+from ...state.options import (FEATURE_REPRESENTATIONS, INTEGRATION_METHODS, SLAM_DELAYED_INIT,
+                              UPDATE_JACOBIANS)
 from ...track.options import HISTOGRAM_METHODS
 from ...update.options import ZUPT_MODES
 from ...utils.input_checks import (FOCAL_MAX_REL, FOCAL_MIN_REL, MAX_DISTORTION, MAX_EXTRINSIC_TRANSLATION,
@@ -79,6 +80,11 @@ KEYS = (
        "linearized: fej at the first estimates (OpenVINS), oc at the current estimates with the first "
        "estimates' unobservable directions (global yaw, position) projected out of H "
        "(observability-constrained update; the shipped simulation configs use it)"),
+    _k("slam_delayed_init", "state.slam_delayed_init", SLAM_DELAYED_INIT, None, "estimator",
+       "new SLAM landmarks of a frame: sequential (OpenVINS: one by one, each chi2-tested and "
+       "relinearized after the previous one's update) or batch (one covariance growth and one EKF "
+       "update for all, each linearized and chi2-tested at the estimate before the batch; the same "
+       "posterior for a linear model, faster)", consumer="update/updater_slam.py"),
     _k("integration", "state.integration", INTEGRATION_METHODS, None, "estimator",
        "IMU mean integration: discrete, rk4 or analytical"),
     _k("use_stereo", "use_stereo", "bool", None, "estimator",
