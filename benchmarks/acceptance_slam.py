@@ -2,6 +2,7 @@
 """Full-length SLAM acceptance runs (issue "SLAM features in every representation, ...").
 
     python benchmarks/acceptance_slam.py CASE [--seeds 1 2 3] [--duration S] [--out DIR]
+                                         [--set KEY=VALUE ...]
 
 CASE:
 
@@ -18,6 +19,7 @@ CASE:
 
 ``--start perturbed`` moves each run's start by a draw from the start covariance (the NEES
 then also covers the start error; see docs/semireal.md, "The simulated SLAM position NEES").
+``--set`` adds config overrides to every run (e.g. ``--set slam_delayed_init=batch``).
 
 Runs go one after the other (the estimator is single threaded).
 """
@@ -39,6 +41,7 @@ MONO = ["max_cameras=1", "use_stereo=false", "calib_cam_extrinsics=false",
 STEREO = MONO + ["max_cameras=2", "use_stereo=true"]
 REPS = ["GLOBAL_3D", "GLOBAL_FULL_INVERSE_DEPTH", "ANCHORED_3D", "ANCHORED_FULL_INVERSE_DEPTH",
         "ANCHORED_MSCKF_INVERSE_DEPTH", "ANCHORED_INVERSE_DEPTH_SINGLE"]
+EXTRA = []   # --set overrides, after every case's own settings
 BOUNDS = {"ate_pos": 0.083, "ate_ori": 0.31, "nees": (0.75, 6.0)}
 HEADER = (f"{'run':<56}{'seed':>5}{'ATE pos m':>11}{'ATE ori deg':>13}{'NEES pos':>10}"
           f"{'NEES ori':>10}{'ms/frame':>10}{'#SLAM':>7}")
@@ -51,7 +54,8 @@ def run_case(settings, seed, out_dir, duration=None, start="truth"):
     from openvins_py.cli.run_simulation import build_simulation, run_estimator_on_simulation
     cfg = SHARED / "openvins_configs" / "rpng_sim" / "estimator_config.yaml"
     traj = SHARED / "trajectories" / "udel_gore.txt"
-    est, sim = build_simulation(str(cfg), str(traj), seed, duration, parse_overrides(settings))
+    est, sim = build_simulation(str(cfg), str(traj), seed, duration,
+                                parse_overrides(list(settings) + list(EXTRA)))
     return run_estimator_on_simulation(
         est, sim, str(out_dir), start_error_seed=1000 + seed if start == "perturbed" else None)
 
@@ -128,7 +132,10 @@ def main(argv=None):
                          "a draw from the start covariance (seed 1000 + seed): with the exact "
                          "truth the unobservable position and yaw keep their start variance "
                          "without any error, and the position NEES reads low")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override after every case's own (repeatable)")
     args = ap.parse_args(argv)
+    EXTRA[:] = args.set
     if not (SHARED / "trajectories" / "udel_gore.txt").is_file():
         sys.exit(f"acceptance_slam: needs the workspace data in {SHARED}")
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="acc_slam_"))
