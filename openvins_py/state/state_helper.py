@@ -18,34 +18,67 @@ SYMMETRY_REL_TOL = 1e-6
 
 def _indices(variables, what):
     """Covariance indices of a list of variables (in order), validating their ids."""
-    starts, stops = [], []
     for var in variables:
         if not isinstance(var, Type):
             raise TypeError(f"{what}: expected Type variables, got {type(var).__name__}")
-        i0 = var.id
-        if i0 < 0:
-            raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
-        if stops and stops[-1] == i0:   # adjacent to the previous block: one run
-            stops[-1] = i0 + var.size
-        else:
-            starts.append(i0)
-            stops.append(i0 + var.size)
-    if len(starts) == 1:
-        return np.arange(starts[0], stops[0], dtype=np.int64)
-    idx = []
-    for a, b in zip(starts, stops):
-        idx.extend(range(a, b))
-    return np.asarray(idx, dtype=np.int64)
+    ids = np.fromiter([var._id for var in variables], dtype=np.int64, count=len(variables))
+    if ids.size and ids.min() < 0:
+        var = variables[int(np.argmin(ids))]
+        raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
+    sizes = np.fromiter([var._size for var in variables], dtype=np.int64, count=len(variables))
+    if ids.size == 1:
+        return np.arange(ids[0], ids[0] + sizes[0], dtype=np.int64)
+    # entry k of a variable starting at position o of the result is its id + (k - o)
+    ends = np.cumsum(sizes)
+    return np.arange(int(ends[-1]) if ends.size else 0, dtype=np.int64) + np.repeat(
+        ids - (ends - sizes), sizes)
+
+
+# Up to this many contiguous runs of indices, a gather is done as block copies (cheaper than
+# NumPy's fancy indexing; the same values).
+_MAX_RUNS = 4
+
+
+def _runs(idx):
+    """``[(position in idx, first index, length)]`` of the increasing contiguous runs of
+    ``idx``, or None when there are more than ``_MAX_RUNS``."""
+    n = idx.size
+    if n == 0:
+        return []
+    if idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool((np.diff(idx) == 1).all())):
+        return [(0, int(idx[0]), n)]
+    cuts = np.flatnonzero(np.diff(idx) != 1) + 1
+    if cuts.size >= _MAX_RUNS:
+        return None
+    bounds = [0] + cuts.tolist() + [n]
+    return [(a, int(idx[a]), b - a) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def _square_block(P, idx):
-    """``P[np.ix_(idx, idx)]`` (a new C-ordered array): a slice copy when ``idx`` is one
-    increasing run (the usual window of clones), else the gather."""
-    n = idx.size
-    if n and idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool((np.diff(idx) == 1).all())):
-        a = int(idx[0])
+    """``P[np.ix_(idx, idx)]`` (a new C-ordered array): block copies when ``idx`` is a few
+    contiguous runs (the usual window of clones, then landmarks), else the gather."""
+    runs = _runs(idx)
+    if runs is None:
+        return P[np.ix_(idx, idx)]
+    if len(runs) == 1:
+        _, a, n = runs[0]
         return P[a:a + n, a:a + n].copy()
-    return P[np.ix_(idx, idx)]
+    out = np.empty((idx.size, idx.size))
+    for o, a, k in runs:
+        for o2, a2, k2 in runs:
+            out[o:o + k, o2:o2 + k2] = P[a:a + k, a2:a2 + k2]
+    return out
+
+
+def _columns(P, idx):
+    """``P[:, idx]`` (a new C-ordered array): block copies for a few contiguous runs."""
+    runs = _runs(idx)
+    if runs is None:
+        return P[:, idx]
+    out = np.empty((P.shape[0], idx.size))
+    for o, a, k in runs:
+        out[:, o:o + k] = P[:, a:a + k]
+    return out
 
 
 def _solve_lower(L, B):
@@ -255,7 +288,7 @@ class StateHelper:
     @staticmethod
     def _gain(P, idx, H, res, R):
         """``(W, z)``: ``W = P H^T L^-T`` (n x m) and ``z = L^-1 res`` with ``L L^T = S``."""
-        M = P[:, idx] @ H.T                          # P H^T  (n x m)
+        M = _columns(P, idx) @ H.T                   # P H^T  (n x m)
         S = H @ M[idx, :] + R
         S = 0.5 * (S + S.T)
         try:
@@ -492,7 +525,7 @@ class StateHelper:
                              f"R {R.shape} do not match ({nf}, {idx.size})")
         P = state.Cov
         n = P.shape[0]
-        M_a = P[:, idx] @ H_R.T                       # n x nf
+        M_a = _columns(P, idx) @ H_R.T                # n x nf
         M = H_R @ M_a[idx, :] + R
         P_LL = H_Linv @ M @ H_Linv.T
         P_new = np.empty((n + nf, n + nf))

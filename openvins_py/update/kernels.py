@@ -24,9 +24,10 @@ import math
 import numpy as np
 from numba import njit
 
-from ..utils.kernels import givens_qr_inplace
+from ..utils.kernels import givens_qr_inplace, mat_mat
 from .jacobians import feature_jacobian_kernel
-from .representations import global_from_lambda, lambda_from_global, rep_size
+from .representations import (anchor_point_from_global, global_from_lambda, lambda_from_global,
+                              rep_size, representation_jacobians)
 
 # Per-feature outcome of :func:`msckf_features_stack`.
 FEATURE_USED = 0
@@ -604,3 +605,63 @@ def slam_landmarks_stack(reps, lam_all, lam_lin_all, bearing_all, anchor_clone, 
             R_diag[i] = sigma_px_sq[l]
         col += n_f
     return H, r_all[:row].copy(), R_diag, status
+
+
+# ---------------------------------------------------------------------------------------------
+# anchor changes of SLAM landmarks (updater_slam.anchor_change_jacobian, change_anchors)
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _reanchor(rep, lam, bearing, R_o, p_o, Re_o, pe_o, R_n, p_n, Re_n, pe_n):
+    """``(p_FinG, lambda_new, bearing_new)``: the point of ``lam`` (anchor ``R_o, p_o``,
+    camera ``Re_o, pe_o``) expressed in the new anchor and camera, with its unit bearing
+    there (for the single depth)."""
+    p_FinG = global_from_lambda(rep, lam, R_o, p_o, Re_o, pe_o, bearing)
+    p_Cn = anchor_point_from_global(p_FinG, R_n, p_n, Re_n, pe_n)
+    b_new = p_Cn / math.sqrt(p_Cn[0] * p_Cn[0] + p_Cn[1] * p_Cn[1] + p_Cn[2] * p_Cn[2])
+    return p_FinG, lambda_from_global(rep, p_FinG, R_n, p_n, Re_n, pe_n, b_new), b_new
+
+
+@njit(cache=True)
+def anchor_change_kernel(rep, lam_old, bearing_old, R_o, p_o, Re_o, pe_o, R_n, p_n, Re_n, pe_n):
+    """:func:`~openvins_py.update.updater_slam.anchor_change_jacobian` (its derivation there):
+    ``(lam_new, bearing_new, J_lam, J_anchor_old, J_anchor_new, J_ext_old, J_ext_new)``."""
+    p_FinG, F_old, A_old, E_old = representation_jacobians(rep, lam_old, R_o, p_o, Re_o, pe_o,
+                                                           bearing_old)
+    p_Cn = anchor_point_from_global(p_FinG, R_n, p_n, Re_n, pe_n)
+    b_new = p_Cn / math.sqrt(p_Cn[0] * p_Cn[0] + p_Cn[1] * p_Cn[1] + p_Cn[2] * p_Cn[2])
+    lam_new = lambda_from_global(rep, p_FinG, R_n, p_n, Re_n, pe_n, b_new)
+    _, F_new, A_new, E_new = representation_jacobians(rep, lam_new, R_n, p_n, Re_n, pe_n, b_new)
+    n = F_new.shape[1]
+    F_inv = np.empty((n, 3))
+    if n == 1:   # single depth: least-squares inverse of the 3x1 column
+        s = F_new[0, 0] * F_new[0, 0] + F_new[1, 0] * F_new[1, 0] + F_new[2, 0] * F_new[2, 0]
+        for j in range(3):
+            F_inv[0, j] = F_new[j, 0] / s
+    else:
+        F_inv[:, :] = np.linalg.inv(F_new)
+    return (lam_new, b_new, mat_mat(F_inv, F_old), mat_mat(F_inv, A_old),
+            -mat_mat(F_inv, A_new), mat_mat(F_inv, E_old), -mat_mat(F_inv, E_new))
+
+
+@njit(cache=True)
+def anchor_change_terms_kernel(rep, lam, lam_fej, bearing, R_o, p_o, R_n, p_n, R_of, p_of,
+                               R_nf, p_nf, Re_o, pe_o, Re_n, pe_n, fej):
+    """Everything a landmark's anchor change needs (``UpdaterSLAM._anchor_change_terms``):
+    ``(lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en, lam_fej_new, bearing_fej_new)``.
+
+    The new value is the estimate's point in the new anchor. With ``fej`` the Jacobians are
+    taken at the first-estimate anchors ``(R_of, p_of)``, ``(R_nf, p_nf)`` at the estimate's
+    global point (OpenVINS), else at the current anchors. The new first estimate is the first
+    estimate's point re-expressed between the first-estimate anchors."""
+    p_best, lam_new, b_new = _reanchor(rep, lam, bearing, R_o, p_o, Re_o, pe_o, R_n, p_n,
+                                       Re_n, pe_n)
+    if fej:
+        lam_lin = lambda_from_global(rep, p_best, R_of, p_of, Re_o, pe_o, bearing)
+        _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_kernel(
+            rep, lam_lin, bearing, R_of, p_of, Re_o, pe_o, R_nf, p_nf, Re_n, pe_n)
+    else:   # the value from the Jacobians' own evaluation of the point
+        lam_new, b_new, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_kernel(
+            rep, lam, bearing, R_o, p_o, Re_o, pe_o, R_n, p_n, Re_n, pe_n)
+    _, lam_fej_new, b_fej_new = _reanchor(rep, lam_fej, bearing, R_of, p_of, Re_o, pe_o, R_nf,
+                                          p_nf, Re_n, pe_n)
+    return lam_new, b_new, J_lam, J_ao, J_an, J_eo, J_en, lam_fej_new, b_fej_new

@@ -111,20 +111,8 @@ def anchor_change_jacobian(rep, lam_old, bearing_old, R_GtoI_old, p_IinG_old, R_
                                                                R_ItoC_old, p_IinC_old))
     R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new = map(f64, (R_GtoI_new, p_IinG_new,
                                                                R_ItoC_new, p_IinC_new))
-    p_FinG, F_old, A_old, E_old = representation_jacobians(
-        rep, lam_old, R_GtoI_old, p_IinG_old, R_ItoC_old, p_IinC_old, bearing_old)
-    p_FinCnew = R_ItoC_new @ (R_GtoI_new @ (p_FinG - p_IinG_new)) + p_IinC_new
-    bearing_new = p_FinCnew / np.linalg.norm(p_FinCnew)
-    lam_new = lambda_from_global(rep, p_FinG, R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new,
-                                 bearing_new)
-    _, F_new, A_new, E_new = representation_jacobians(
-        rep, lam_new, R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new, bearing_new)
-    if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
-        F_inv = F_new.T / float(F_new[:, 0] @ F_new[:, 0])
-    else:
-        F_inv = np.linalg.inv(F_new)
-    return (lam_new, bearing_new, F_inv @ F_old, F_inv @ A_old, -F_inv @ A_new,
-            F_inv @ E_old, -F_inv @ E_new)
+    return uk.anchor_change_kernel(rep, lam_old, bearing_old, R_GtoI_old, p_IinG_old, R_ItoC_old,
+                                   p_IinC_old, R_GtoI_new, p_IinG_new, R_ItoC_new, p_IinC_new)
 
 
 def anchored_linearization_lambda(rep, lam, bearing, R_GtoIa, p_IainG, R_GtoIa_lin,
@@ -155,6 +143,7 @@ class UpdaterSLAM:
         self.use_aruco = bool(use_aruco)
         self.initializer = FeatureInitializer(featinit_options)
         self.last_stats = {}
+        self._window_cache = None
 
     # ------------------------------------------------------------------ helpers
     def _is_aruco(self, state, featid):
@@ -162,6 +151,20 @@ class UpdaterSLAM:
 
     def _opts(self, state, featid):
         return self.options_aruco if self._is_aruco(state, featid) else self.options
+
+    def _window(self, state, oc):
+        """The :class:`UpdateWindow` of ``state``: the previous call's, refreshed to the
+        current estimates, while the clones and the calibration variables are the same ones
+        (the SLAM updates and the delayed initialization of one frame share it), else new."""
+        key = (id(state), tuple(id(c) for c in state.clones_IMU.values()),
+               tuple(id(v) for v in state.calib_IMUtoCAM.values()),
+               tuple(id(v) for v in state.cam_intrinsics.values()), bool(oc))
+        cached = self._window_cache
+        if cached is not None and cached[0] == key and cached[1].state is state:
+            return cached[1].refresh()
+        window = UpdateWindow(state, current_jacobians=oc)
+        self._window_cache = (key, window)
+        return window
 
     @staticmethod
     def _clean(state, features):
@@ -232,7 +235,7 @@ class UpdaterSLAM:
         if not feats:
             return []
         oc = uses_oc_update(state)
-        window = UpdateWindow(state, current_jacobians=oc)
+        window = self._window(state, oc)
         ok = window.triangulate(self.initializer, feats)
         rep_slam = rep_code(state.options.feat_rep_slam)
         rep_aruco = rep_code(state.options.feat_rep_aruco)
@@ -346,7 +349,7 @@ class UpdaterSLAM:
         for f, _ in cand:
             f.to_delete = True
         oc = uses_oc_update(state)
-        window = UpdateWindow(state, current_jacobians=oc)
+        window = self._window(state, oc)
         H, res, R_diag, status = self._stack_landmarks(state, window, cand)
         for (f, lm), st in zip(cand, status.tolist()):
             if st == uk.FEATURE_USED:
@@ -375,41 +378,38 @@ class UpdaterSLAM:
         ``(feature, landmark)`` pairs ``cand``; one covariance gather for all chi2 gates."""
         L = len(cand)
         feats = [f for f, _ in cand]
+        lms = [lm for _, lm in cand]
         offsets, obs_clone, obs_cam, uv = self.landmark_observations(window, feats)
-        reps = np.empty(L, dtype=np.int64)
+        reps = np.fromiter([int(lm.rep) for lm in lms], dtype=np.int64, count=L)
+        sizes = np.fromiter([lm._size for lm in lms], dtype=np.int64, count=L)
         lam_all = np.zeros((L, 3))
         lam_lin = np.zeros((L, 3))
         bearing_all = np.zeros((L, 3))
         anchor_t = np.zeros(L)
         anchor_cam = np.zeros(L, dtype=np.int64)
         anchored = np.zeros(L, dtype=bool)
-        sigma = np.empty(L)
-        mult = np.empty(L)
-        idx = [np.concatenate([np.arange(v.id, v.id + v.size) for v in window.H_order])]
-        lm_cols = np.empty(L, dtype=np.int64)
-        col = window.num_cols
-        for i, (f, lm) in enumerate(cand):
-            rep = int(lm.rep)
-            reps[i] = rep
+        for i, lm in enumerate(lms):
+            rep = int(reps[i])
             if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
                 bearing = np.asarray(lm.bearing_single, dtype=np.float64)
                 bearing_all[i] = bearing
                 lam_all[i] = _single_to_msckf_lambda(bearing, lm.value[0])
                 lam_lin[i] = lam_all[i]
             else:
-                n = lm.size
-                lam_all[i, :n] = lm.value
-                lam_lin[i, :n] = lm.value if is_anchored(rep) else lm.fej
+                lam_all[i, :sizes[i]] = lm.value
+                lam_lin[i, :sizes[i]] = lm.value if is_anchored(rep) else lm.fej
             if is_anchored(rep):
                 anchored[i] = True
                 anchor_t[i] = lm.anchor_clone_timestamp
                 anchor_cam[i] = window.cam_index[lm.anchor_cam_id]
-            opts = self._opts(state, f.featid)
-            sigma[i] = opts.sigma_pix_sq
-            mult[i] = opts.chi2_multipler
-            idx.append(np.arange(lm.id, lm.id + lm.size))
-            lm_cols[i] = col
-            col += lm.size
+        if self.use_aruco:
+            opts = [self._opts(state, f.featid) for f in feats]
+            sigma = np.array([o.sigma_pix_sq for o in opts])
+            mult = np.array([o.chi2_multipler for o in opts])
+        else:   # no ArUco: every landmark is a natural feature
+            sigma = np.full(L, self.options.sigma_pix_sq)
+            mult = np.full(L, float(self.options.chi2_multipler))
+        lm_cols = window.num_cols + np.cumsum(sizes) - sizes
         anchor_clone = np.zeros(L, dtype=np.int64)
         if anchored.any():
             t = anchor_t[anchored]
@@ -418,8 +418,7 @@ class UpdaterSLAM:
                 bad = t[np.argmax(window.times[k] != t)]
                 raise KeyError(f"no clone at time {bad:.9f}")
             anchor_clone[anchored] = k
-        idx = np.concatenate(idx)
-        P_big = np.ascontiguousarray(state.Cov[np.ix_(idx, idx)])
+        P_big = StateHelper.get_marginal_covariance(state, list(window.H_order) + lms)
         # with FEJ the kernel takes an anchored landmark's linearization value itself
         # (anchored_linearization_lambda)
         relinearize = window.R_GtoI_lin is not window.R_GtoI
@@ -487,36 +486,18 @@ class UpdaterSLAM:
         new_ext = state.calib_IMUtoCAM[new_cam_id]
         bearing = None if lm.bearing_single is None else np.array(lm.bearing_single)
 
-        f64 = lambda a: np.ascontiguousarray(np.atleast_1d(a), dtype=np.float64)
         b_arg = np.zeros(3) if bearing is None else bearing
         ext = (old_ext.Rot(), old_ext.pos(), new_ext.Rot(), new_ext.pos())
-
-        def value(lam, R_o, p_o, R_n, p_n):
-            """``(lambda_new, bearing_new)`` of the same global point in the new anchor."""
-            p_FinG = global_from_lambda(rep, f64(lam), R_o, p_o, ext[0], ext[1], b_arg)
-            p_Cn = ext[2] @ (R_n @ (p_FinG - p_n)) + ext[3]
-            b_new = p_Cn / np.linalg.norm(p_Cn)
-            return lambda_from_global(rep, p_FinG, R_n, p_n, ext[2], ext[3], b_new), b_new
-
-        if state.options.do_fej:
-            # Jacobians at the first-estimate anchor poses (OpenVINS): the estimate's global
-            # point seen from the FEJ old and new anchors. Every visual Jacobian keeps the
-            # first estimates' global yaw unobservable; with the current anchors here, the
-            # re-anchored landmark would move along it (Phi N != 0) and the next updates
-            # would take yaw information the images do not carry.
-            lam_new, bearing_new = value(lm.value, old_clone.Rot(), old_clone.pos(),
-                                         new_clone.Rot(), new_clone.pos())
-            p_best = global_from_lambda(rep, f64(lm.value), old_clone.Rot(), old_clone.pos(),
-                                        ext[0], ext[1], b_arg)
-            R_of, p_of = old_clone.Rot_fej(), old_clone.pos_fej()
-            lam_lin = lambda_from_global(rep, p_best, R_of, p_of, ext[0], ext[1], b_arg)
-            _, _, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
-                rep, lam_lin, bearing, R_of, p_of, ext[0], ext[1], new_clone.Rot_fej(),
-                new_clone.pos_fej(), ext[2], ext[3])
-        else:
-            lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en = anchor_change_jacobian(
-                rep, lm.value, bearing, old_clone.Rot(), old_clone.pos(), ext[0], ext[1],
-                new_clone.Rot(), new_clone.pos(), ext[2], ext[3])
+        # With FEJ the Jacobians are taken at the first-estimate anchor poses (OpenVINS): the
+        # estimate's global point seen from the FEJ old and new anchors. Every visual Jacobian
+        # keeps the first estimates' global yaw unobservable; with the current anchors here,
+        # the re-anchored landmark would move along it (Phi N != 0) and the next updates
+        # would take yaw information the images do not carry.
+        lam_new, bearing_new, J_lam, J_ao, J_an, J_eo, J_en, lam_fej, bearing_fej = \
+            uk.anchor_change_terms_kernel(
+                rep, lm.value, lm.fej, b_arg, old_clone.Rot(), old_clone.pos(), new_clone.Rot(),
+                new_clone.pos(), old_clone.Rot_fej(), old_clone.pos_fej(), new_clone.Rot_fej(),
+                new_clone.pos_fej(), ext[0], ext[1], ext[2], ext[3], bool(state.options.do_fej))
         p_new = None
         if rep in (ANCHORED_MSCKF_INVERSE_DEPTH, ANCHORED_INVERSE_DEPTH_SINGLE):
             p_new = global_from_lambda(rep, np.atleast_1d(lam_new), np.eye(3), np.zeros(3),
@@ -528,8 +509,6 @@ class UpdaterSLAM:
             terms += [(old_ext, J_eo), (new_ext, J_en)]
 
         def finish():
-            lam_fej, bearing_fej = value(lm.fej, old_clone.Rot_fej(), old_clone.pos_fej(),
-                                         new_clone.Rot_fej(), new_clone.pos_fej())
             lm.anchor_clone_timestamp = float(new_anchor_timestamp)
             lm.anchor_cam_id = int(new_cam_id)
             if rep == ANCHORED_INVERSE_DEPTH_SINGLE:
