@@ -10,18 +10,19 @@ INTEGRATION_METHODS = ("discrete", "rk4", "analytical")
 # first estimates (OpenVINS), or at the current estimates with the first estimates' unobservable
 # directions projected out ("oc").
 UPDATE_JACOBIANS = ("fej", "oc")
-# How the new SLAM landmarks of one frame are initialized (update/updater_slam.py): one after
-# the other, each chi2-tested and relinearized after the previous one's update (OpenVINS), or
-# all in one covariance growth and one EKF update, every one linearized and chi2-tested at the
-# estimate before the batch ("batch"; the same posterior for a linear model).
-SLAM_DELAYED_INIT = ("sequential", "batch")
+# How the new SLAM landmarks of one frame are initialized (update/updater_slam.py): all in one
+# covariance growth and one EKF update, every one linearized and chi2-tested at the estimate
+# before the batch ("batch", the default: the same posterior for a linear model, the same
+# accuracy measured in BENCHMARKS.md, faster), or one after the other, each chi2-tested and
+# relinearized after the previous one's update ("sequential", OpenVINS).
+SLAM_DELAYED_INIT = ("batch", "sequential")
 
 
 @dataclass
 class StateOptions:
     do_fej: bool = True                      # use_fej
     update_jacobians: str = "fej"            # update_jacobians: fej | oc
-    slam_delayed_init: str = "sequential"    # slam_delayed_init: sequential | batch
+    slam_delayed_init: str = "batch"         # slam_delayed_init: batch | sequential (OpenVINS)
     integration: str = "rk4"                 # integration: discrete | rk4 | analytical
     # IMU gaps up to this long [s] are propagated through with a WARNING and inflated noise;
     # longer ones are refused (loaders: file and line; propagator: the times).

@@ -1,7 +1,9 @@
 """EKF operations on a :class:`State`: propagation, update, marginalization, cloning and
 delayed initialization, with covariance health checks."""
 
+import bisect
 import functools
+import itertools
 
 import numpy as np
 from scipy.linalg.lapack import dtrtrs
@@ -18,20 +20,24 @@ SYMMETRY_REL_TOL = 1e-6
 
 def _indices(variables, what):
     """Covariance indices of a list of variables (in order), validating their ids."""
+    starts, stops = [], []
     for var in variables:
         if not isinstance(var, Type):
             raise TypeError(f"{what}: expected Type variables, got {type(var).__name__}")
-    ids = np.fromiter([var._id for var in variables], dtype=np.int64, count=len(variables))
-    if ids.size and ids.min() < 0:
-        var = variables[int(np.argmin(ids))]
-        raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
-    sizes = np.fromiter([var._size for var in variables], dtype=np.int64, count=len(variables))
-    if ids.size == 1:
-        return np.arange(ids[0], ids[0] + sizes[0], dtype=np.int64)
-    # entry k of a variable starting at position o of the result is its id + (k - o)
-    ends = np.cumsum(sizes)
-    return np.arange(int(ends[-1]) if ends.size else 0, dtype=np.int64) + np.repeat(
-        ids - (ends - sizes), sizes)
+        i0 = var._id
+        if i0 < 0:
+            raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
+        if stops and stops[-1] == i0:   # adjacent to the previous block: one run
+            stops[-1] = i0 + var._size
+        else:
+            starts.append(i0)
+            stops.append(i0 + var._size)
+    if len(starts) == 1:
+        return np.arange(starts[0], stops[0], dtype=np.int64)
+    idx = []
+    for a, b in zip(starts, stops):
+        idx.extend(range(a, b))
+    return np.asarray(idx, dtype=np.int64)
 
 
 # Up to this many contiguous runs of indices, a gather is done as block copies (cheaper than
@@ -332,32 +338,60 @@ class StateHelper:
     @staticmethod
     def marginalize(state, marg):
         """Remove a top-level variable from the covariance and from ``state.variables``."""
-        if not any(v is marg for v in state.variables):
-            owner = _find_owner(state, marg)
-            if owner is not None:
-                raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
-                                 f"{state.variable_name(owner)}; only whole variables can be "
-                                 "marginalized")
-            raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
-        i0, size = marg.id, marg.size
+        StateHelper.marginalize_many(state, [marg])
+
+    @staticmethod
+    def marginalize_many(state, margs):
+        """:meth:`marginalize` of several top-level variables at once: one copy of the kept
+        blocks of the covariance (the same values as removing them one by one)."""
+        margs = list(margs)
+        for marg in margs:
+            if not any(v is marg for v in state.variables):
+                owner = _find_owner(state, marg)
+                if owner is not None:
+                    raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
+                                     f"{state.variable_name(owner)}; only whole variables can "
+                                     "be marginalized")
+                raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+        if not margs:
+            return
+        if len({id(m) for m in margs}) != len(margs):
+            raise ValueError("marginalize: a variable is given twice")
         n = state.Cov.shape[0]
-        # The four blocks around the removed rows / columns, copied (same values as a gather).
-        P, j = state.Cov, i0 + size
-        out = np.empty((n - size, n - size))
-        out[:i0, :i0] = P[:i0, :i0]
-        out[:i0, i0:] = P[:i0, j:]
-        out[i0:, :i0] = P[j:, :i0]
-        out[i0:, i0:] = P[j:, j:]
+        removed = sorted((m.id, m.size) for m in margs)
+        # kept runs [a, b) between the removed blocks, and where they land
+        keep, a = [], 0
+        for i0, size in removed:
+            if i0 > a:
+                keep.append((a, i0))
+            a = i0 + size
+        if a < n:
+            keep.append((a, n))
+        dest, o = [], 0
+        for a, b in keep:
+            dest.append(o)
+            o += b - a
+        # The kept blocks, copied (same values as a gather).
+        P = state.Cov
+        out = np.empty((o, o))
+        for (a, b), d in zip(keep, dest):
+            for (a2, b2), d2 in zip(keep, dest):
+                out[d:d + b - a, d2:d2 + b2 - a2] = P[a:b, a2:b2]
         state.Cov = out
+        gone = {id(m) for m in margs}
+        starts = [i0 for i0, _ in removed]
+        shift = list(itertools.accumulate(size for _, size in removed))
         remaining = []
         for var in state.variables:
-            if var is marg:
+            if id(var) in gone:
                 continue
-            if var.id > i0:
-                var.set_local_id(var.id - size)
+            k = bisect.bisect_left(starts, var.id)   # removed blocks before this variable
+            if k:
+                var.set_local_id(var.id - shift[k - 1])
             remaining.append(var)
         state.variables = remaining
-        marg.set_local_id(-1)
+        for marg in margs:
+            marg.set_local_id(-1)
 
     @staticmethod
     def clone(state, variable_to_clone):
@@ -585,8 +619,9 @@ class StateHelper:
     def marginalize_slam(state, *, use_aruco):
         """Marginalize the SLAM landmarks flagged ``should_marg``; ArUco tags
         (:meth:`is_aruco_feature`, only with ``use_aruco``) are never marginalized."""
-        for featid in list(state.features_SLAM):
-            lm = state.features_SLAM[featid]
-            if lm.should_marg and not StateHelper.is_aruco_feature(state, lm.featid, use_aruco):
-                StateHelper.marginalize(state, lm)
-                del state.features_SLAM[featid]
+        lost = [featid for featid, lm in state.features_SLAM.items()
+                if lm.should_marg and not StateHelper.is_aruco_feature(state, lm.featid,
+                                                                       use_aruco)]
+        StateHelper.marginalize_many(state, [state.features_SLAM[f] for f in lost])
+        for featid in lost:
+            del state.features_SLAM[featid]

@@ -457,8 +457,7 @@ class UpdaterSLAM:
                 elif not (self._is_aruco(state, fid) and self.convert_to_global(state, lm)):
                     drop.append(fid)
         self._apply_anchor_changes(state, changes)
-        for fid in drop:
-            StateHelper.marginalize(state, state.features_SLAM.pop(fid))
+        StateHelper.marginalize_many(state, [state.features_SLAM.pop(fid) for fid in drop])
 
     def perform_anchor_change(self, state, lm, new_anchor_timestamp, new_cam_id):
         """Move ``lm`` to the anchor (clone at ``new_anchor_timestamp``, camera ``new_cam_id``).

@@ -192,6 +192,31 @@ def test_augment_clone_with_time_offset():
         StateHelper.augment_clone(state, w)
 
 
+def test_marginalize_many_equals_the_gather_of_the_kept_rows():
+    """Several variables at once (adjacent ones, the last one, one in the middle, given out of
+    order): the covariance is exactly the kept rows / columns (marginal of a Gaussian), the
+    remaining ids shift by the removed sizes before them, and the variables stay contiguous."""
+    rng = np.random.default_rng(13)
+    state = _make_state(rng, n_clones=4, n_slam=3)
+    P = state.Cov.copy()
+    lms = list(state.features_SLAM.values())
+    clones = list(state.clones_IMU.values())
+    margs = [lms[2], clones[1], lms[0], clones[2]]
+    others = [v for v in state.variables if all(v is not m for m in margs)]
+    gone = np.concatenate([np.arange(m.id, m.id + m.size) for m in margs])
+    keep = np.setdiff1d(np.arange(P.shape[0]), gone)
+    new_ids = [int(np.searchsorted(keep, v.id)) for v in others]
+    StateHelper.marginalize_many(state, margs)
+    np.testing.assert_array_equal(state.Cov, P[np.ix_(keep, keep)])
+    assert state.variables == others and all(m.id == -1 for m in margs)
+    assert [v.id for v in others] == new_ids
+    ends = sorted((v.id, v.id + v.size) for v in state.variables)
+    assert ends[0][0] == 0 and ends[-1][1] == state.max_covariance_size()
+    assert all(a[1] == b[0] for a, b in zip(ends, ends[1:]))
+    with pytest.raises(ValueError, match="twice"):
+        StateHelper.marginalize_many(state, [lms[1], lms[1]])
+
+
 def test_marginalize_old_clone():
     rng = np.random.default_rng(6)
     state = _make_state(rng, n_clones=4, n_slam=0, max_clone_size=3)
