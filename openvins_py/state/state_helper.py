@@ -18,8 +18,19 @@ _CHECK_NAMES = {1: "non-finite", 2: "non-symmetric", 3: "negative diagonal"}
 SYMMETRY_REL_TOL = 1e-6
 
 
+# Up to this many contiguous runs of indices, a gather is done as block copies (cheaper than
+# NumPy's fancy indexing; the same values).
+_MAX_RUNS = 4
+
+
 def _indices(variables, what):
     """Covariance indices of a list of variables (in order), validating their ids."""
+    return _index_runs(variables, what)[0]
+
+
+def _index_runs(variables, what):
+    """``(idx, runs)``: :func:`_indices` and its contiguous runs ``[(position in idx, first
+    index, length)]`` (None beyond ``_MAX_RUNS``), for :func:`_square_block` / :func:`_columns`."""
     starts, stops = [], []
     for var in variables:
         if not isinstance(var, Type):
@@ -33,16 +44,15 @@ def _indices(variables, what):
             starts.append(i0)
             stops.append(i0 + var._size)
     if len(starts) == 1:
-        return np.arange(starts[0], stops[0], dtype=np.int64)
+        return np.arange(starts[0], stops[0], dtype=np.int64), [(0, starts[0],
+                                                                 stops[0] - starts[0])]
     idx = []
+    runs = [] if len(starts) <= _MAX_RUNS else None
     for a, b in zip(starts, stops):
+        if runs is not None:
+            runs.append((len(idx), a, b - a))
         idx.extend(range(a, b))
-    return np.asarray(idx, dtype=np.int64)
-
-
-# Up to this many contiguous runs of indices, a gather is done as block copies (cheaper than
-# NumPy's fancy indexing; the same values).
-_MAX_RUNS = 4
+    return np.asarray(idx, dtype=np.int64), runs
 
 
 def _runs(idx):
@@ -51,8 +61,6 @@ def _runs(idx):
     n = idx.size
     if n == 0:
         return []
-    if idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool((np.diff(idx) == 1).all())):
-        return [(0, int(idx[0]), n)]
     cuts = np.flatnonzero(np.diff(idx) != 1) + 1
     if cuts.size >= _MAX_RUNS:
         return None
@@ -60,10 +68,12 @@ def _runs(idx):
     return [(a, int(idx[a]), b - a) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _square_block(P, idx):
+def _square_block(P, idx, runs=False):
     """``P[np.ix_(idx, idx)]`` (a new C-ordered array): block copies when ``idx`` is a few
-    contiguous runs (the usual window of clones, then landmarks), else the gather."""
-    runs = _runs(idx)
+    contiguous runs (the usual window of clones, then landmarks), else the gather. ``runs``:
+    those of :func:`_index_runs` (found here when not given)."""
+    if runs is False:
+        runs = _runs(idx)
     if runs is None:
         return P[np.ix_(idx, idx)]
     if len(runs) == 1:
@@ -76,9 +86,10 @@ def _square_block(P, idx):
     return out
 
 
-def _columns(P, idx):
+def _columns(P, idx, runs=False):
     """``P[:, idx]`` (a new C-ordered array): block copies for a few contiguous runs."""
-    runs = _runs(idx)
+    if runs is False:
+        runs = _runs(idx)
     if runs is None:
         return P[:, idx]
     out = np.empty((P.shape[0], idx.size))
@@ -271,7 +282,7 @@ class StateHelper:
         sees the update's factorization before it is applied; when it returns True it has
         changed ``state.Cov`` (the innovation monitor's recovery) and the gain is formed again.
         """
-        idx = _indices(H_order, "EKFUpdate(H_order)")
+        idx, runs = _index_runs(H_order, "EKFUpdate(H_order)")
         H = np.atleast_2d(np.asarray(H, dtype=np.float64))
         res = np.asarray(res, dtype=np.float64).reshape(-1)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
@@ -283,18 +294,18 @@ class StateHelper:
             raise ValueError(f"EKFUpdate: R must be {(m, m)}, got {R.shape}")
         if not (np.isfinite(H).all() and np.isfinite(res).all() and np.isfinite(R).all()):
             raise ValueError("EKFUpdate: H, res or R contains a non-finite value")
-        W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+        W, z = StateHelper._gain(state.Cov, idx, H, res, R, runs)
         if observe_gain is not None and observe_gain(W, z):
-            W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+            W, z = StateHelper._gain(state.Cov, idx, H, res, R, runs)
         dx = W @ z
         state.Cov -= W @ W.T
         StateHelper.check_covariance(state, "EKFUpdate")
         StateHelper._apply_correction(state, dx)
 
     @staticmethod
-    def _gain(P, idx, H, res, R):
+    def _gain(P, idx, H, res, R, runs=False):
         """``(W, z)``: ``W = P H^T L^-T`` (n x m) and ``z = L^-1 res`` with ``L L^T = S``."""
-        M = _columns(P, idx) @ H.T                   # P H^T  (n x m)
+        M = _columns(P, idx, runs) @ H.T             # P H^T  (n x m)
         S = H @ M[idx, :] + R
         S = 0.5 * (S + S.T)
         try:
@@ -331,20 +342,47 @@ class StateHelper:
     @staticmethod
     def get_marginal_covariance(state, small_variables):
         """Covariance of the listed variables (in the given order)."""
-        idx = _indices(small_variables, "get_marginal_covariance")
-        return _square_block(state.Cov, idx)
+        idx, runs = _index_runs(small_variables, "get_marginal_covariance")
+        return _square_block(state.Cov, idx, runs)
 
     # ------------------------------------------------------------------ structure
     @staticmethod
     def marginalize(state, marg):
         """Remove a top-level variable from the covariance and from ``state.variables``."""
-        StateHelper.marginalize_many(state, [marg])
+        if not any(v is marg for v in state.variables):
+            owner = _find_owner(state, marg)
+            if owner is not None:
+                raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
+                                 f"{state.variable_name(owner)}; only whole variables can be "
+                                 "marginalized")
+            raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+        i0, size = marg.id, marg.size
+        n = state.Cov.shape[0]
+        # The four blocks around the removed rows / columns, copied (same values as a gather).
+        P, j = state.Cov, i0 + size
+        out = np.empty((n - size, n - size))
+        out[:i0, :i0] = P[:i0, :i0]
+        out[:i0, i0:] = P[:i0, j:]
+        out[i0:, :i0] = P[j:, :i0]
+        out[i0:, i0:] = P[j:, j:]
+        state.Cov = out
+        remaining = []
+        for var in state.variables:
+            if var is marg:
+                continue
+            if var.id > i0:
+                var.set_local_id(var.id - size)
+            remaining.append(var)
+        state.variables = remaining
+        marg.set_local_id(-1)
 
     @staticmethod
     def marginalize_many(state, margs):
         """:meth:`marginalize` of several top-level variables at once: one copy of the kept
         blocks of the covariance (the same values as removing them one by one)."""
         margs = list(margs)
+        if len(margs) == 1:
+            return StateHelper.marginalize(state, margs[0])
         for marg in margs:
             if not any(v is marg for v in state.variables):
                 owner = _find_owner(state, marg)
@@ -424,11 +462,11 @@ class StateHelper:
         ``R`` must be isotropic (``sigma^2 I``), as the rotations then leave it unchanged.
         Returns False (state untouched) when the chi2 test fails.
         """
-        idx = _indices(H_order, "initialize(H_order)")
+        idx, runs = _index_runs(H_order, "initialize(H_order)")
         split = StateHelper._init_split(state, new_variable, idx, H_R, H_L, R, res)
         H_x_init, H_f_init, res_init, H_up, res_up, sigma2 = split
         if H_up.shape[0] > 0 and not StateHelper._init_chi2(
-                _square_block(state.Cov, idx), H_up, res_up, sigma2, chi_2_mult):
+                _square_block(state.Cov, idx, runs), H_up, res_up, sigma2, chi_2_mult):
             return False
         StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
                                           sigma2 * np.eye(new_variable.size), res_init)
@@ -455,7 +493,7 @@ class StateHelper:
 
         Returns one bool per item (False: rejected, not added).
         """
-        idx = _indices(H_order, "initialize_batch(H_order)")
+        idx, runs = _index_runs(H_order, "initialize_batch(H_order)")
         P_small = None
         accepted, ok = [], []
         for var, H_R, H_L, R, res, chi_2_mult in items:
@@ -463,7 +501,7 @@ class StateHelper:
                 state, var, idx, H_R, H_L, R, res)
             if H_up.shape[0] > 0:
                 if P_small is None:
-                    P_small = _square_block(state.Cov, idx)
+                    P_small = _square_block(state.Cov, idx, runs)
                 if not StateHelper._init_chi2(P_small, H_up, res_up, sigma2, chi_2_mult):
                     ok.append(False)
                     continue
@@ -540,7 +578,7 @@ class StateHelper:
         for var in new_variables:
             if any(v is var for v in state.variables):
                 raise ValueError("initialize_invertible: the variable is already in the state")
-        idx = _indices(H_order, "initialize_invertible(H_order)")
+        idx, runs = _index_runs(H_order, "initialize_invertible(H_order)")
         H_R = np.atleast_2d(np.asarray(H_R, dtype=np.float64))
         res = np.asarray(res, dtype=np.float64).reshape(-1)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
@@ -559,7 +597,7 @@ class StateHelper:
                              f"R {R.shape} do not match ({nf}, {idx.size})")
         P = state.Cov
         n = P.shape[0]
-        M_a = _columns(P, idx) @ H_R.T                # n x nf
+        M_a = _columns(P, idx, runs) @ H_R.T          # n x nf
         M = H_R @ M_a[idx, :] + R
         P_LL = H_Linv @ M @ H_Linv.T
         P_new = np.empty((n + nf, n + nf))
