@@ -123,6 +123,17 @@ def _find_owner(state, var):
     return None
 
 
+def _check_top_level(state, marg):
+    """Raise ValueError unless ``marg`` is a whole variable of ``state.variables``."""
+    if not any(v is marg for v in state.variables):
+        owner = _find_owner(state, marg)
+        if owner is not None:
+            raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
+                             f"{state.variable_name(owner)}; only whole variables can be "
+                             "marginalized")
+        raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+
+
 @functools.lru_cache(maxsize=None)
 def _stacked_kind(cls):
     """``STACKED_KIND`` of a variable class, or None when a class on its MRO below the one that
@@ -349,13 +360,7 @@ class StateHelper:
     @staticmethod
     def marginalize(state, marg):
         """Remove a top-level variable from the covariance and from ``state.variables``."""
-        if not any(v is marg for v in state.variables):
-            owner = _find_owner(state, marg)
-            if owner is not None:
-                raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
-                                 f"{state.variable_name(owner)}; only whole variables can be "
-                                 "marginalized")
-            raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+        _check_top_level(state, marg)
         i0, size = marg.id, marg.size
         n = state.Cov.shape[0]
         # The four blocks around the removed rows / columns, copied (same values as a gather).
@@ -384,13 +389,7 @@ class StateHelper:
         if len(margs) == 1:
             return StateHelper.marginalize(state, margs[0])
         for marg in margs:
-            if not any(v is marg for v in state.variables):
-                owner = _find_owner(state, marg)
-                if owner is not None:
-                    raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
-                                     f"{state.variable_name(owner)}; only whole variables can "
-                                     "be marginalized")
-                raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+            _check_top_level(state, marg)
         if not margs:
             return
         if len({id(m) for m in margs}) != len(margs):
