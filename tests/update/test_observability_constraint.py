@@ -205,20 +205,28 @@ def test_oc_slam_update_adds_no_information_along_the_first_estimates_yaw(rep):
     assert gains[("oc", False)] > 1e-4  # plain EKF: the yaw looks observable
 
 
+@pytest.mark.parametrize("mode", ["batch", "sequential"])
 @pytest.mark.parametrize("rep", [rp.GLOBAL_3D, rp.ANCHORED_INVERSE_DEPTH_SINGLE])
-def test_oc_delayed_init_system_annihilates_the_first_estimates_yaw(rep, monkeypatch):
+def test_oc_delayed_init_system_annihilates_the_first_estimates_yaw(rep, mode, monkeypatch):
     seen = []
-    real = StateHelper.initialize
+    real, real_batch = StateHelper.initialize, StateHelper.initialize_batch
 
     def spy(state, lm, H_order, H_x, H_f, R, r, mult):
         seen.append((state, lm, list(H_order), np.hstack([H_x, H_f])))
         return real(state, lm, H_order, H_x, H_f, R, r, mult)
 
+    def spy_batch(state, items, H_order):
+        seen.extend((state, lm, list(H_order), np.hstack([H_x, H_f]))
+                    for lm, H_x, H_f, _, _, _ in items)
+        return real_batch(state, items, H_order)
+
     monkeypatch.setattr(StateHelper, "initialize", staticmethod(spy))
+    monkeypatch.setattr(StateHelper, "initialize_batch", staticmethod(spy_batch))
     rng = np.random.default_rng(50)
     st = _make_state(rng)
     st.options.feat_rep_slam = rp.REP_NAMES[rep]
     st.options.update_jacobians = "oc"
+    st.options.slam_delayed_init = mode
     _moved_estimates(st, rng, dtheta=0.01, dp=0.05)
     assert len(_updater().delayed_init(st, [_feature(st, rng, 3, [0.3, 0.1, 4.5])])) == 1
     state, lm, order, H = seen[0]
