@@ -1,7 +1,9 @@
 """EKF operations on a :class:`State`: propagation, update, marginalization, cloning and
 delayed initialization, with covariance health checks."""
 
+import bisect
 import functools
+import itertools
 
 import numpy as np
 from scipy.linalg.lapack import dtrtrs
@@ -16,36 +18,84 @@ _CHECK_NAMES = {1: "non-finite", 2: "non-symmetric", 3: "negative diagonal"}
 SYMMETRY_REL_TOL = 1e-6
 
 
+# Up to this many contiguous runs of indices, a gather is done as block copies (cheaper than
+# NumPy's fancy indexing; the same values).
+_MAX_RUNS = 4
+
+
 def _indices(variables, what):
     """Covariance indices of a list of variables (in order), validating their ids."""
+    return _index_runs(variables, what)[0]
+
+
+def _index_runs(variables, what):
+    """``(idx, runs)``: :func:`_indices` and its contiguous runs ``[(position in idx, first
+    index, length)]`` (None beyond ``_MAX_RUNS``), for :func:`_square_block` / :func:`_columns`."""
     starts, stops = [], []
     for var in variables:
         if not isinstance(var, Type):
             raise TypeError(f"{what}: expected Type variables, got {type(var).__name__}")
-        i0 = var.id
+        i0 = var._id
         if i0 < 0:
             raise ValueError(f"{what}: variable {var!r} is not in the covariance (id -1)")
         if stops and stops[-1] == i0:   # adjacent to the previous block: one run
-            stops[-1] = i0 + var.size
+            stops[-1] = i0 + var._size
         else:
             starts.append(i0)
-            stops.append(i0 + var.size)
+            stops.append(i0 + var._size)
     if len(starts) == 1:
-        return np.arange(starts[0], stops[0], dtype=np.int64)
+        return np.arange(starts[0], stops[0], dtype=np.int64), [(0, starts[0],
+                                                                 stops[0] - starts[0])]
     idx = []
+    runs = [] if len(starts) <= _MAX_RUNS else None
     for a, b in zip(starts, stops):
+        if runs is not None:
+            runs.append((len(idx), a, b - a))
         idx.extend(range(a, b))
-    return np.asarray(idx, dtype=np.int64)
+    return np.asarray(idx, dtype=np.int64), runs
 
 
-def _square_block(P, idx):
-    """``P[np.ix_(idx, idx)]`` (a new C-ordered array): a slice copy when ``idx`` is one
-    increasing run (the usual window of clones), else the gather."""
+def _runs(idx):
+    """``[(position in idx, first index, length)]`` of the increasing contiguous runs of
+    ``idx``, or None when there are more than ``_MAX_RUNS``."""
     n = idx.size
-    if n and idx[n - 1] - idx[0] == n - 1 and (n < 3 or bool((np.diff(idx) == 1).all())):
-        a = int(idx[0])
+    if n == 0:
+        return []
+    cuts = np.flatnonzero(np.diff(idx) != 1) + 1
+    if cuts.size >= _MAX_RUNS:
+        return None
+    bounds = [0] + cuts.tolist() + [n]
+    return [(a, int(idx[a]), b - a) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def _square_block(P, idx, runs=False):
+    """``P[np.ix_(idx, idx)]`` (a new C-ordered array): block copies when ``idx`` is a few
+    contiguous runs (the usual window of clones, then landmarks), else the gather. ``runs``:
+    those of :func:`_index_runs` (found here when not given)."""
+    if runs is False:
+        runs = _runs(idx)
+    if runs is None:
+        return P[np.ix_(idx, idx)]
+    if len(runs) == 1:
+        _, a, n = runs[0]
         return P[a:a + n, a:a + n].copy()
-    return P[np.ix_(idx, idx)]
+    out = np.empty((idx.size, idx.size))
+    for o, a, k in runs:
+        for o2, a2, k2 in runs:
+            out[o:o + k, o2:o2 + k2] = P[a:a + k, a2:a2 + k2]
+    return out
+
+
+def _columns(P, idx, runs=False):
+    """``P[:, idx]`` (a new C-ordered array): block copies for a few contiguous runs."""
+    if runs is False:
+        runs = _runs(idx)
+    if runs is None:
+        return P[:, idx]
+    out = np.empty((P.shape[0], idx.size))
+    for o, a, k in runs:
+        out[:, o:o + k] = P[:, a:a + k]
+    return out
 
 
 def _solve_lower(L, B):
@@ -71,6 +121,17 @@ def _find_owner(state, var):
         if top is var or top.check_if_subvariable(var) is not None:
             return top
     return None
+
+
+def _check_top_level(state, marg):
+    """Raise ValueError unless ``marg`` is a whole variable of ``state.variables``."""
+    if not any(v is marg for v in state.variables):
+        owner = _find_owner(state, marg)
+        if owner is not None:
+            raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
+                             f"{state.variable_name(owner)}; only whole variables can be "
+                             "marginalized")
+        raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
 
 
 @functools.lru_cache(maxsize=None)
@@ -232,7 +293,7 @@ class StateHelper:
         sees the update's factorization before it is applied; when it returns True it has
         changed ``state.Cov`` (the innovation monitor's recovery) and the gain is formed again.
         """
-        idx = _indices(H_order, "EKFUpdate(H_order)")
+        idx, runs = _index_runs(H_order, "EKFUpdate(H_order)")
         H = np.atleast_2d(np.asarray(H, dtype=np.float64))
         res = np.asarray(res, dtype=np.float64).reshape(-1)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
@@ -244,18 +305,18 @@ class StateHelper:
             raise ValueError(f"EKFUpdate: R must be {(m, m)}, got {R.shape}")
         if not (np.isfinite(H).all() and np.isfinite(res).all() and np.isfinite(R).all()):
             raise ValueError("EKFUpdate: H, res or R contains a non-finite value")
-        W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+        W, z = StateHelper._gain(state.Cov, idx, H, res, R, runs)
         if observe_gain is not None and observe_gain(W, z):
-            W, z = StateHelper._gain(state.Cov, idx, H, res, R)
+            W, z = StateHelper._gain(state.Cov, idx, H, res, R, runs)
         dx = W @ z
         state.Cov -= W @ W.T
         StateHelper.check_covariance(state, "EKFUpdate")
         StateHelper._apply_correction(state, dx)
 
     @staticmethod
-    def _gain(P, idx, H, res, R):
+    def _gain(P, idx, H, res, R, runs=False):
         """``(W, z)``: ``W = P H^T L^-T`` (n x m) and ``z = L^-1 res`` with ``L L^T = S``."""
-        M = P[:, idx] @ H.T                          # P H^T  (n x m)
+        M = _columns(P, idx, runs) @ H.T             # P H^T  (n x m)
         S = H @ M[idx, :] + R
         S = 0.5 * (S + S.T)
         try:
@@ -292,20 +353,14 @@ class StateHelper:
     @staticmethod
     def get_marginal_covariance(state, small_variables):
         """Covariance of the listed variables (in the given order)."""
-        idx = _indices(small_variables, "get_marginal_covariance")
-        return _square_block(state.Cov, idx)
+        idx, runs = _index_runs(small_variables, "get_marginal_covariance")
+        return _square_block(state.Cov, idx, runs)
 
     # ------------------------------------------------------------------ structure
     @staticmethod
     def marginalize(state, marg):
         """Remove a top-level variable from the covariance and from ``state.variables``."""
-        if not any(v is marg for v in state.variables):
-            owner = _find_owner(state, marg)
-            if owner is not None:
-                raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
-                                 f"{state.variable_name(owner)}; only whole variables can be "
-                                 "marginalized")
-            raise ValueError(f"marginalize: {marg!r} is not a variable of the state")
+        _check_top_level(state, marg)
         i0, size = marg.id, marg.size
         n = state.Cov.shape[0]
         # The four blocks around the removed rows / columns, copied (same values as a gather).
@@ -325,6 +380,55 @@ class StateHelper:
             remaining.append(var)
         state.variables = remaining
         marg.set_local_id(-1)
+
+    @staticmethod
+    def marginalize_many(state, margs):
+        """:meth:`marginalize` of several top-level variables at once: one copy of the kept
+        blocks of the covariance (the same values as removing them one by one)."""
+        margs = list(margs)
+        if len(margs) == 1:
+            return StateHelper.marginalize(state, margs[0])
+        for marg in margs:
+            _check_top_level(state, marg)
+        if not margs:
+            return
+        if len({id(m) for m in margs}) != len(margs):
+            raise ValueError("marginalize: a variable is given twice")
+        n = state.Cov.shape[0]
+        removed = sorted((m.id, m.size) for m in margs)
+        # kept runs [a, b) between the removed blocks, and where they land
+        keep, a = [], 0
+        for i0, size in removed:
+            if i0 > a:
+                keep.append((a, i0))
+            a = i0 + size
+        if a < n:
+            keep.append((a, n))
+        dest, o = [], 0
+        for a, b in keep:
+            dest.append(o)
+            o += b - a
+        # The kept blocks, copied (same values as a gather).
+        P = state.Cov
+        out = np.empty((o, o))
+        for (a, b), d in zip(keep, dest):
+            for (a2, b2), d2 in zip(keep, dest):
+                out[d:d + b - a, d2:d2 + b2 - a2] = P[a:b, a2:b2]
+        state.Cov = out
+        gone = {id(m) for m in margs}
+        starts = [i0 for i0, _ in removed]
+        shift = list(itertools.accumulate(size for _, size in removed))
+        remaining = []
+        for var in state.variables:
+            if id(var) in gone:
+                continue
+            k = bisect.bisect_left(starts, var.id)   # removed blocks before this variable
+            if k:
+                var.set_local_id(var.id - shift[k - 1])
+            remaining.append(var)
+        state.variables = remaining
+        for marg in margs:
+            marg.set_local_id(-1)
 
     @staticmethod
     def clone(state, variable_to_clone):
@@ -357,6 +461,71 @@ class StateHelper:
         ``R`` must be isotropic (``sigma^2 I``), as the rotations then leave it unchanged.
         Returns False (state untouched) when the chi2 test fails.
         """
+        idx, runs = _index_runs(H_order, "initialize(H_order)")
+        split = StateHelper._init_split(state, new_variable, idx, H_R, H_L, R, res)
+        H_x_init, H_f_init, res_init, H_up, res_up, sigma2 = split
+        if H_up.shape[0] > 0 and not StateHelper._init_chi2(
+                _square_block(state.Cov, idx, runs), H_up, res_up, sigma2, chi_2_mult):
+            return False
+        StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
+                                          sigma2 * np.eye(new_variable.size), res_init)
+        if H_up.shape[0] > 0:
+            StateHelper.EKFUpdate(state, H_order, H_up, res_up, sigma2 * np.eye(H_up.shape[0]))
+        return True
+
+    @staticmethod
+    def initialize_batch(state, items, H_order):
+        """Delayed initialization of several new variables at once (one covariance growth and
+        one EKF update), each from its own system ``res_i = H_R_i x~ + H_L_i f_i~ + n_i``.
+
+        ``items``: ``(new_variable, H_R, H_L, R, res, chi_2_mult)`` as for :meth:`initialize`
+        (``R_i = sigma_i^2 I``; the noises of different items independent). Every system is
+        split by its own Givens QR and gated by the chi2 test of its remaining rows against the
+        covariance *before* the batch (the sequential :meth:`initialize` calls test each one
+        after the previous variables' updates). The accepted ones are added together by
+        :meth:`initialize_invertible_batch` (their invertible rows stacked, ``H_L`` block
+        diagonal), then one EKF update with all their remaining rows stacked (noise
+        ``diag(sigma_i^2 I)``). For a linear model at one linearization point this is the same
+        posterior as the sequential calls: both are the exact linear-Gaussian posterior of the
+        same rows with a diffuse prior on each new variable, and the rows of different items
+        have independent noise, so the order of processing does not matter.
+
+        Returns one bool per item (False: rejected, not added).
+        """
+        idx, runs = _index_runs(H_order, "initialize_batch(H_order)")
+        P_small = None
+        accepted, ok = [], []
+        for var, H_R, H_L, R, res, chi_2_mult in items:
+            H_x_init, H_f_init, res_init, H_up, res_up, sigma2 = StateHelper._init_split(
+                state, var, idx, H_R, H_L, R, res)
+            if H_up.shape[0] > 0:
+                if P_small is None:
+                    P_small = _square_block(state.Cov, idx, runs)
+                if not StateHelper._init_chi2(P_small, H_up, res_up, sigma2, chi_2_mult):
+                    ok.append(False)
+                    continue
+            if any(a[0] is var for a in accepted):
+                raise ValueError("initialize_batch: a variable is given twice")
+            ok.append(True)
+            accepted.append((var, H_x_init, H_f_init, res_init, H_up, res_up, sigma2))
+        if not accepted:
+            return ok
+        sig_init = np.concatenate([np.full(a[0].size, a[6]) for a in accepted])
+        StateHelper.initialize_invertible_batch(
+            state, [a[0] for a in accepted], H_order, np.vstack([a[1] for a in accepted]),
+            [a[2] for a in accepted], np.diag(sig_init), np.concatenate([a[3] for a in accepted]))
+        H_up = np.vstack([a[4] for a in accepted])
+        if H_up.shape[0] > 0:
+            res_up = np.concatenate([a[5] for a in accepted])
+            R_up = np.concatenate([np.full(a[5].size, a[6]) for a in accepted])
+            StateHelper.EKFUpdate(state, H_order, H_up, res_up, np.diag(R_up))
+        return ok
+
+    @staticmethod
+    def _init_split(state, new_variable, idx, H_R, H_L, R, res):
+        """Validate one delayed-initialization system and split it by a Givens QR of ``H_L``:
+        ``(H_x_init, H_f_init, res_init, H_up, res_up, sigma2)`` (invertible rows, remaining
+        rows free of the new variable, the isotropic noise variance)."""
         if any(v is new_variable for v in state.variables):
             raise ValueError("initialize: the variable is already in the state")
         H_R = np.array(H_R, dtype=np.float64, order="C")
@@ -374,48 +543,61 @@ class StateHelper:
         if R.shape != (m, m) or not np.array_equal(R, R[0, 0] * np.eye(m)):
             raise ValueError("initialize: R must be isotropic sigma^2 I of size "
                              f"{(m, m)} (got shape {R.shape})")
-        idx = _indices(H_order, "initialize(H_order)")
         if H_R.shape[1] != idx.size:
             raise ValueError(f"initialize: H_R must have {idx.size} columns, got {H_R.shape[1]}")
         givens_qr_inplace(H_L, H_R, res)
-        H_x_init, H_f_init, res_init = H_R[:nf], H_L[:nf, :nf], res[:nf]
-        H_up, res_up = H_R[nf:], res[nf:]
-        sigma2 = R[0, 0]
-        if H_up.shape[0] > 0:
-            P_small = _square_block(state.Cov, idx)
-            S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
-            chi2 = float(res_up @ np.linalg.solve(S, res_up))
-            if chi2 > chi_2_mult * chi2_threshold(H_up.shape[0]):
-                return False
-        StateHelper.initialize_invertible(state, new_variable, H_order, H_x_init, H_f_init,
-                                          sigma2 * np.eye(nf), res_init)
-        if H_up.shape[0] > 0:
-            StateHelper.EKFUpdate(state, H_order, H_up, res_up, sigma2 * np.eye(H_up.shape[0]))
-        return True
+        return H_R[:nf], H_L[:nf, :nf], res[:nf], H_R[nf:], res[nf:], float(R[0, 0])
+
+    @staticmethod
+    def _init_chi2(P_small, H_up, res_up, sigma2, chi_2_mult):
+        """The delayed initialization's chi2 gate on the remaining rows (covariance of the
+        columns ``P_small``): True when ``res^T S^-1 res <= chi_2_mult * chi2_95(rows)``."""
+        S = H_up @ P_small @ H_up.T + sigma2 * np.eye(H_up.shape[0])
+        chi2 = float(res_up @ np.linalg.solve(S, res_up))
+        return not chi2 > chi_2_mult * chi2_threshold(H_up.shape[0])
 
     @staticmethod
     def initialize_invertible(state, new_variable, H_order, H_R, H_L, R, res):
         """Add ``new_variable`` from a square invertible system ``res = H_R x~ + H_L f~ + n``:
         ``P_ff = H_L^-1 (H_R P H_R^T + R) H_L^-T``, ``P_xf = -P H_R^T H_L^-T``, and
         ``f <- f + H_L^-1 res``. Any SPD ``R`` is accepted here (no isotropy needed)."""
-        if any(v is new_variable for v in state.variables):
-            raise ValueError("initialize_invertible: the variable is already in the state")
-        idx = _indices(H_order, "initialize_invertible(H_order)")
-        H_R = np.atleast_2d(np.asarray(H_R, dtype=np.float64))
         H_L = np.atleast_2d(np.asarray(H_L, dtype=np.float64))
+        StateHelper.initialize_invertible_batch(state, [new_variable], H_order, H_R, [H_L], R,
+                                                res)
+
+    @staticmethod
+    def initialize_invertible_batch(state, new_variables, H_order, H_R, H_L_blocks, R, res):
+        """:meth:`initialize_invertible` of several new variables ``f = [f_1; ...; f_K]`` at
+        once (appended in that order, one covariance growth): ``H_L`` is block diagonal with
+        the square invertible ``H_L_blocks[i]`` (``f_i``'s rows), ``H_R`` the stacked rows
+        over ``H_order``, ``R`` their joint noise (any SPD matrix). The formulas are those of
+        one variable with ``H_L^-1 = diag(H_L_i^-1)``; with a block-diagonal ``R`` the blocks
+        ``P_{f_i f_j}`` are the cross terms the sequential growths would give."""
+        new_variables = list(new_variables)
+        for var in new_variables:
+            if any(v is var for v in state.variables):
+                raise ValueError("initialize_invertible: the variable is already in the state")
+        idx, runs = _index_runs(H_order, "initialize_invertible(H_order)")
+        H_R = np.atleast_2d(np.asarray(H_R, dtype=np.float64))
         res = np.asarray(res, dtype=np.float64).reshape(-1)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
-        nf = new_variable.size
-        if H_L.shape != (nf, nf):
-            raise ValueError(f"initialize_invertible: H_L must be {(nf, nf)}, got {H_L.shape}")
+        sizes = [var.size for var in new_variables]
+        nf = sum(sizes)
+        H_Linv = np.zeros((nf, nf))
+        o = 0
+        for var, H_L, k in zip(new_variables, H_L_blocks, sizes):
+            H_L = np.atleast_2d(np.asarray(H_L, dtype=np.float64))
+            if H_L.shape != (k, k):
+                raise ValueError(f"initialize_invertible: H_L must be {(k, k)}, got {H_L.shape}")
+            H_Linv[o:o + k, o:o + k] = np.linalg.inv(H_L)
+            o += k
         if H_R.shape != (nf, idx.size) or res.shape[0] != nf or R.shape != (nf, nf):
             raise ValueError(f"initialize_invertible: shapes H_R {H_R.shape}, res {res.shape}, "
                              f"R {R.shape} do not match ({nf}, {idx.size})")
         P = state.Cov
         n = P.shape[0]
-        M_a = P[:, idx] @ H_R.T                       # n x nf
+        M_a = _columns(P, idx, runs) @ H_R.T          # n x nf
         M = H_R @ M_a[idx, :] + R
-        H_Linv = np.linalg.inv(H_L)
         P_LL = H_Linv @ M @ H_Linv.T
         P_new = np.empty((n + nf, n + nf))
         P_new[:n, :n] = P
@@ -423,9 +605,13 @@ class StateHelper:
         P_new[n:, :n] = P_new[:n, n:].T
         P_new[n:, n:] = 0.5 * (P_LL + P_LL.T)
         state.Cov = P_new
-        new_variable.update(H_Linv @ res)
-        new_variable.set_local_id(n)
-        state.variables.append(new_variable)
+        df = H_Linv @ res
+        o = n
+        for var, k in zip(new_variables, sizes):
+            var.update(df[o - n:o - n + k])
+            var.set_local_id(o)
+            state.variables.append(var)
+            o += k
         StateHelper.check_covariance(state, "initialize_invertible")
 
     # ------------------------------------------------------------------ clones
@@ -470,8 +656,9 @@ class StateHelper:
     def marginalize_slam(state, *, use_aruco):
         """Marginalize the SLAM landmarks flagged ``should_marg``; ArUco tags
         (:meth:`is_aruco_feature`, only with ``use_aruco``) are never marginalized."""
-        for featid in list(state.features_SLAM):
-            lm = state.features_SLAM[featid]
-            if lm.should_marg and not StateHelper.is_aruco_feature(state, lm.featid, use_aruco):
-                StateHelper.marginalize(state, lm)
-                del state.features_SLAM[featid]
+        lost = [featid for featid, lm in state.features_SLAM.items()
+                if lm.should_marg and not StateHelper.is_aruco_feature(state, lm.featid,
+                                                                       use_aruco)]
+        StateHelper.marginalize_many(state, [state.features_SLAM[f] for f in lost])
+        for featid in lost:
+            del state.features_SLAM[featid]
