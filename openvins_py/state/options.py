@@ -22,7 +22,7 @@ SLAM_DELAYED_INIT = ("batch", "sequential")
 class StateOptions:
     do_fej: bool = True                      # use_fej
     update_jacobians: str = "fej"            # update_jacobians: fej | oc
-    slam_delayed_init: str = "batch"         # slam_delayed_init: batch | sequential (OpenVINS)
+    slam_delayed_init: str = "sequential"    # slam_delayed_init: sequential (OpenVINS) | batch
     integration: str = "rk4"                 # integration: discrete | rk4 | analytical
     # IMU gaps up to this long [s] are propagated through with a WARNING and inflated noise;
     # longer ones are refused (loaders: file and line; propagator: the times).

@@ -8,9 +8,9 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
 - :meth:`UpdaterSLAM.delayed_init`: triangulate tracks, linearize ``r = H_x x~ + H_f f~ + n``
   in the SLAM representation and hand it to :meth:`StateHelper.initialize` (Givens split,
   chi2 on the rows free of the feature, invertible initialization, update with the rest):
-  with ``slam_delayed_init: batch`` (default) all new landmarks of the frame together
+  with ``slam_delayed_init: batch`` all new landmarks of the frame together
   (:meth:`StateHelper.initialize_batch`: linearized and gated at the estimate before the
-  batch, one covariance growth, one update), with ``sequential`` (OpenVINS) one after the
+  batch, one covariance growth, one update), with ``sequential`` (default, OpenVINS) one after the
   other, each relinearized after the previous one's update (docs/estimator.md).
 - :meth:`UpdaterSLAM.update`: landmarks already in the state are ordinary state variables:
   their ``H_f`` columns join ``H_x`` and the update is a plain EKF update (per-feature chi2).

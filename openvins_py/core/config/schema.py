@@ -81,10 +81,10 @@ KEYS = (
        "estimates' unobservable directions (global yaw, position) projected out of H "
        "(observability-constrained update; the shipped simulation configs use it)"),
     _k("slam_delayed_init", "state.slam_delayed_init", SLAM_DELAYED_INIT, None, "estimator",
-       "new SLAM landmarks of a frame: batch (one covariance growth and one EKF update for all, each "
-       "linearized and chi2-tested at the estimate before the batch; the same posterior for a "
-       "linear model, the same accuracy measured, faster) or sequential (OpenVINS: one by one, each "
-       "chi2-tested and relinearized after the previous one's update)", consumer="update/updater_slam.py"),
+       "new SLAM landmarks of a frame: sequential (OpenVINS: one by one, each chi2-tested and "
+       "relinearized after the previous one's update) or batch (one covariance growth and one EKF "
+       "update for all, each linearized and chi2-tested at the estimate before the batch; the same "
+       "posterior for a linear model, equal accuracy measured, faster)", consumer="update/updater_slam.py"),
     _k("integration", "state.integration", INTEGRATION_METHODS, None, "estimator",
        "IMU mean integration: discrete, rk4 or analytical"),
     _k("use_stereo", "use_stereo", "bool", None, "estimator",
