@@ -10,11 +10,11 @@ INTEGRATION_METHODS = ("discrete", "rk4", "analytical")
 # first estimates (OpenVINS), or at the current estimates with the first estimates' unobservable
 # directions projected out ("oc").
 UPDATE_JACOBIANS = ("fej", "oc")
-# How the new SLAM landmarks of one frame are initialized (update/updater_slam.py): all in one
-# covariance growth and one EKF update, every one linearized and chi2-tested at the estimate
-# before the batch ("batch", the default: the same posterior for a linear model, the same
-# accuracy measured in BENCHMARKS.md, faster), or one after the other, each chi2-tested and
-# relinearized after the previous one's update ("sequential", OpenVINS).
+# How the new SLAM landmarks of one frame are initialized (update/updater_slam.py): one after
+# the other, each chi2-tested and relinearized after the previous one's update ("sequential",
+# OpenVINS, the default), or all in one covariance growth and one EKF update, every one
+# linearized and chi2-tested at the estimate before the batch ("batch": the same posterior for
+# a linear model, equal accuracy measured in BENCHMARKS.md, faster).
 SLAM_DELAYED_INIT = ("batch", "sequential")
 
 

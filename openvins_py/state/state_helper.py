@@ -79,7 +79,13 @@ def _square_block(P, idx, runs=False):
     if len(runs) == 1:
         _, a, n = runs[0]
         return P[a:a + n, a:a + n].copy()
-    out = np.empty((idx.size, idx.size))
+    return _copy_runs(P, runs, idx.size)
+
+
+def _copy_runs(P, runs, n):
+    """The (n, n) gather of ``P`` over the contiguous index runs ``[(position in the
+    result, first index, length)]``, as block copies (the same values as the fancy gather)."""
+    out = np.empty((n, n))
     for o, a, k in runs:
         for o2, a2, k2 in runs:
             out[o:o + k, o2:o2 + k2] = P[a:a + k, a2:a2 + k2]
@@ -361,60 +367,34 @@ class StateHelper:
     def marginalize(state, marg):
         """Remove a top-level variable from the covariance and from ``state.variables``."""
         _check_top_level(state, marg)
-        i0, size = marg.id, marg.size
-        n = state.Cov.shape[0]
-        # The four blocks around the removed rows / columns, copied (same values as a gather).
-        P, j = state.Cov, i0 + size
-        out = np.empty((n - size, n - size))
-        out[:i0, :i0] = P[:i0, :i0]
-        out[:i0, i0:] = P[:i0, j:]
-        out[i0:, :i0] = P[j:, :i0]
-        out[i0:, i0:] = P[j:, j:]
-        state.Cov = out
-        remaining = []
-        for var in state.variables:
-            if var is marg:
-                continue
-            if var.id > i0:
-                var.set_local_id(var.id - size)
-            remaining.append(var)
-        state.variables = remaining
-        marg.set_local_id(-1)
+        StateHelper._remove(state, [marg])
 
     @staticmethod
     def marginalize_many(state, margs):
         """:meth:`marginalize` of several top-level variables at once: one copy of the kept
         blocks of the covariance (the same values as removing them one by one)."""
         margs = list(margs)
-        if len(margs) == 1:
-            return StateHelper.marginalize(state, margs[0])
         for marg in margs:
             _check_top_level(state, marg)
-        if not margs:
-            return
         if len({id(m) for m in margs}) != len(margs):
             raise ValueError("marginalize: a variable is given twice")
+        if margs:
+            StateHelper._remove(state, margs)
+
+    @staticmethod
+    def _remove(state, margs):
+        """Drop the (checked, distinct) top-level variables ``margs``: the kept runs of the
+        covariance between their blocks copied (:func:`_copy_runs`), the later variables'
+        ids shifted down by the sizes removed before them."""
         n = state.Cov.shape[0]
         removed = sorted((m.id, m.size) for m in margs)
-        # kept runs [a, b) between the removed blocks, and where they land
-        keep, a = [], 0
-        for i0, size in removed:
+        runs, a, o = [], 0, 0   # kept runs [a, i0): (position in the result, first, length)
+        for i0, size in removed + [(n, 0)]:
             if i0 > a:
-                keep.append((a, i0))
+                runs.append((o, a, i0 - a))
+                o += i0 - a
             a = i0 + size
-        if a < n:
-            keep.append((a, n))
-        dest, o = [], 0
-        for a, b in keep:
-            dest.append(o)
-            o += b - a
-        # The kept blocks, copied (same values as a gather).
-        P = state.Cov
-        out = np.empty((o, o))
-        for (a, b), d in zip(keep, dest):
-            for (a2, b2), d2 in zip(keep, dest):
-                out[d:d + b - a, d2:d2 + b2 - a2] = P[a:b, a2:b2]
-        state.Cov = out
+        state.Cov = _copy_runs(state.Cov, runs, o)
         gone = {id(m) for m in margs}
         starts = [i0 for i0, _ in removed]
         shift = list(itertools.accumulate(size for _, size in removed))

@@ -32,6 +32,11 @@ def mask_lookup(mask, uv):
     return out
 
 
+def _cell_budget(num_features, grid_x, grid_y):
+    """Features per grid cell of the selection's first pass."""
+    return int(math.ceil(num_features / (grid_x * grid_y)))
+
+
 def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_features, grid_x,
                   grid_y, min_px_dist, dedupe_px=None, budget_pass_only=False, keep_existing=None):
     """Choose which existing features to keep and which candidates to add.
@@ -49,8 +54,7 @@ def select_spaced(existing_uv, cand_uv, cand_response, width, height, num_featur
     cand_uv = np.ascontiguousarray(np.asarray(cand_uv, dtype=np.float64).reshape(-1, 2))
     if dedupe_px is None:
         dedupe_px = 0.5 * min_px_dist
-    cells = grid_x * grid_y
-    budget = int(math.ceil(num_features / cells))
+    budget = _cell_budget(num_features, grid_x, grid_y)
     cand_response = np.asarray(cand_response)
     if cand_response.dtype != np.int16:
         cand_response = cand_response.astype(np.float64)
@@ -184,7 +188,7 @@ def detect_grid_features(img, num_features, grid_x, grid_y, fast_threshold, min_
     if missing < max(min(int(min_missing), int(num_features) // 2), 1):
         return (np.zeros((0, 2)), keep) + ((np.zeros(0, np.int16),) if with_response else ())
     accept = None
-    budget = int(math.ceil(num_features / (grid_x * grid_y)))
+    budget = _cell_budget(num_features, grid_x, grid_y)
     cell_open = _k.grid_cell_counts(ex, keep, float(w), float(h), int(grid_x), int(grid_y)) < budget
     if not cell_open.all():
         # The first selection pass takes corners only from cells under their budget: FAST

@@ -616,9 +616,17 @@ def _reanchor(rep, lam, bearing, R_o, p_o, Re_o, pe_o, R_n, p_n, Re_n, pe_n):
     camera ``Re_o, pe_o``) expressed in the new anchor and camera, with its unit bearing
     there (for the single depth)."""
     p_FinG = global_from_lambda(rep, lam, R_o, p_o, Re_o, pe_o, bearing)
+    lam_new, b_new = _lambda_in_anchor(rep, p_FinG, R_n, p_n, Re_n, pe_n)
+    return p_FinG, lam_new, b_new
+
+
+@njit(cache=True)
+def _lambda_in_anchor(rep, p_FinG, R_n, p_n, Re_n, pe_n):
+    """``(lambda, bearing)`` of the global point ``p_FinG`` in the anchor ``R_n, p_n`` seen
+    through the camera ``Re_n, pe_n`` (the unit bearing there, for the single depth)."""
     p_Cn = anchor_point_from_global(p_FinG, R_n, p_n, Re_n, pe_n)
     b_new = p_Cn / math.sqrt(p_Cn[0] * p_Cn[0] + p_Cn[1] * p_Cn[1] + p_Cn[2] * p_Cn[2])
-    return p_FinG, lambda_from_global(rep, p_FinG, R_n, p_n, Re_n, pe_n, b_new), b_new
+    return lambda_from_global(rep, p_FinG, R_n, p_n, Re_n, pe_n, b_new), b_new
 
 
 @njit(cache=True)
@@ -627,9 +635,7 @@ def anchor_change_kernel(rep, lam_old, bearing_old, R_o, p_o, Re_o, pe_o, R_n, p
     ``(lam_new, bearing_new, J_lam, J_anchor_old, J_anchor_new, J_ext_old, J_ext_new)``."""
     p_FinG, F_old, A_old, E_old = representation_jacobians(rep, lam_old, R_o, p_o, Re_o, pe_o,
                                                            bearing_old)
-    p_Cn = anchor_point_from_global(p_FinG, R_n, p_n, Re_n, pe_n)
-    b_new = p_Cn / math.sqrt(p_Cn[0] * p_Cn[0] + p_Cn[1] * p_Cn[1] + p_Cn[2] * p_Cn[2])
-    lam_new = lambda_from_global(rep, p_FinG, R_n, p_n, Re_n, pe_n, b_new)
+    lam_new, b_new = _lambda_in_anchor(rep, p_FinG, R_n, p_n, Re_n, pe_n)
     _, F_new, A_new, E_new = representation_jacobians(rep, lam_new, R_n, p_n, Re_n, pe_n, b_new)
     n = F_new.shape[1]
     F_inv = np.empty((n, 3))
