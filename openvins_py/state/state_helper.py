@@ -4,6 +4,7 @@ delayed initialization, with covariance health checks."""
 import bisect
 import functools
 import itertools
+import operator
 
 import numpy as np
 from scipy.linalg.lapack import dtrtrs
@@ -28,9 +29,38 @@ def _indices(variables, what):
     return _index_runs(variables, what)[0]
 
 
+_ID = operator.attrgetter("_id")
+_SIZE = operator.attrgetter("_size")
+# (ids of the variables, their covariance ids) -> (variables, idx, runs) of _index_runs; the
+# entries hold the variables, so their id() cannot be reused while cached. Small: cleared
+# when full (the window's H_order and a few others repeat until the state layout changes).
+_RUNS_CACHE = {}
+_RUNS_CACHE_SIZE = 32
+
+
 def _index_runs(variables, what):
     """``(idx, runs)``: :func:`_indices` and its contiguous runs ``[(position in idx, first
-    index, length)]`` (None beyond ``_MAX_RUNS``), for :func:`_square_block` / :func:`_columns`."""
+    index, length)]`` (None beyond ``_MAX_RUNS``), for :func:`_square_block` / :func:`_columns`.
+    ``idx`` is read-only (cached per variables and covariance layout)."""
+    try:
+        key = (tuple(map(id, variables)), tuple(map(_ID, variables)),
+               tuple(map(_SIZE, variables)))
+    except AttributeError:   # not Type variables: the checks below say so
+        key = None
+    hit = _RUNS_CACHE.get(key) if key is not None else None
+    if hit is not None:
+        return hit[1], hit[2]
+    idx, runs = _index_runs_uncached(variables, what)
+    idx.setflags(write=False)
+    if key is not None:
+        if len(_RUNS_CACHE) >= _RUNS_CACHE_SIZE:
+            _RUNS_CACHE.clear()
+        _RUNS_CACHE[key] = (list(variables), idx, runs)
+    return idx, runs
+
+
+def _index_runs_uncached(variables, what):
+    """:func:`_index_runs` computed (validating the variables and their ids)."""
     starts, stops = [], []
     for var in variables:
         if not isinstance(var, Type):
@@ -104,6 +134,16 @@ def _columns(P, idx, runs=False):
     return out
 
 
+def _rows(M, idx, runs=False):
+    """``M[idx, :]``: a view for one contiguous run, else the gather (the same values)."""
+    if runs is False:
+        runs = _runs(idx)
+    if runs is not None and len(runs) == 1:
+        _, a, n = runs[0]
+        return M[a:a + n]
+    return M[idx, :]
+
+
 def _solve_lower(L, B):
     """``L^-1 B`` for a lower-triangular float64 ``L`` (m x m) and ``B`` (m,) or (m, k).
 
@@ -143,13 +183,13 @@ def _check_top_level(state, marg):
 @functools.lru_cache(maxsize=None)
 def _stacked_kind(cls):
     """``STACKED_KIND`` of a variable class, or None when a class on its MRO below the one that
-    declares it changes ``update`` / ``update_trusted`` / ``_adopt`` (it is then updated on
+    declares it changes ``update`` / ``update_trusted`` / ``_adopt_targets`` (it is then updated on
     its own)."""
     for base in cls.__mro__:
         if "STACKED_KIND" in base.__dict__:
             kind = base.__dict__["STACKED_KIND"]
             same = all(getattr(cls, n) is getattr(base, n)
-                       for n in ("update", "update_trusted", "_adopt"))
+                       for n in ("update", "update_trusted", "_adopt_targets"))
             return kind if same else None
     return None
 
@@ -159,20 +199,22 @@ class _CorrectionLayout:
     additive segments ``(value offset, dx offset, length)`` and quaternions
     ``(value offset, dx offset)`` for :func:`kernels.stacked_correction`."""
 
-    __slots__ = ("key", "stacked", "entries", "others", "seg_val", "seg_dx", "seg_len",
-                 "quat_val", "quat_dx", "_lists")
+    __slots__ = ("key", "stacked", "others", "seg_val", "seg_dx", "seg_len",
+                 "quat_val", "quat_dx", "value_targets", "rot_targets", "_lists")
 
     def __init__(self, variables, key, base=None):
         """``base``: the layout of the leading variables (``variables`` are then only the ones
         appended after them, e.g. a new SLAM landmark): extended, not rebuilt."""
         self.key = key
         if base is None:
-            self.stacked, self.entries, self.others = [], [], []
+            self.stacked, self.others = [], []
+            self.value_targets, self.rot_targets = [], []
             seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
             pos = 0
         else:
-            self.stacked, self.entries, self.others = (list(base.stacked), list(base.entries),
-                                                       list(base.others))
+            self.stacked, self.others = list(base.stacked), list(base.others)
+            self.value_targets = list(base.value_targets)
+            self.rot_targets = list(base.rot_targets)
             seg_val, seg_dx, seg_len, quat_val, quat_dx, pos = base._lists
             seg_val, seg_dx, seg_len = list(seg_val), list(seg_dx), list(seg_len)
             quat_val, quat_dx = list(quat_val), list(quat_dx)
@@ -196,7 +238,9 @@ class _CorrectionLayout:
                 self.others.append(var)
                 continue
             self.stacked.append(var)
-            self.entries.append((var, pos, pos + n_val, k))
+            values, rots = var._adopt_targets(pos)
+            self.value_targets.extend(values)
+            self.rot_targets.extend((obj, k) for obj in rots)
             pos += n_val
         self._lists = (seg_val, seg_dx, seg_len, quat_val, quat_dx, pos)
         self.seg_val = np.array(seg_val, dtype=np.int64)
@@ -213,11 +257,12 @@ def _correction_layout(variables):
     """The :class:`_CorrectionLayout` of ``variables`` (rebuilt when a variable, its id or the
     order changes)."""
     # The layout holds the variables, so their id() cannot be reused while it is cached.
-    key = tuple([(id(v), v._id) for v in variables])
+    key = (tuple(map(id, variables)), tuple(map(_ID, variables)))
     lay = _layout_cache[0]
     if lay is None or lay.key != key:
-        n = 0 if lay is None else len(lay.key)
-        if 0 < n < len(key) and key[:n] == lay.key:   # variables appended: extend
+        n = 0 if lay is None else len(lay.key[0])
+        if 0 < n < len(key[0]) and key[0][:n] == lay.key[0] and key[1][:n] == lay.key[1]:
+            # variables appended: extend
             lay = _CorrectionLayout(variables[n:], key, base=lay)
         else:
             lay = _CorrectionLayout(variables, key)
@@ -323,7 +368,7 @@ class StateHelper:
     def _gain(P, idx, H, res, R, runs=False):
         """``(W, z)``: ``W = P H^T L^-T`` (n x m) and ``z = L^-1 res`` with ``L L^T = S``."""
         M = _columns(P, idx, runs) @ H.T             # P H^T  (n x m)
-        S = H @ M[idx, :] + R
+        S = H @ _rows(M, idx, runs) + R
         S = 0.5 * (S + S.T)
         try:
             L = np.linalg.cholesky(S)
@@ -347,8 +392,11 @@ class StateHelper:
                                            lay.quat_val, lay.quat_dx)
             values.setflags(write=False)
             R.setflags(write=False)
-            for var, v0, v1, k in lay.entries:
-                var._adopt(values[v0:v1], R[k] if k >= 0 else None)
+            # every variable (and sub-variable) takes its slice: lay.value_targets / rot_targets
+            for obj, v0, v1 in lay.value_targets:
+                obj._value = values[v0:v1]
+            for obj, k in lay.rot_targets:
+                obj._R = R[k]
         for var in lay.others:
             var.update_trusted(dx[var.id:var.id + var.size])
         if state.options.do_calib_camera_intrinsics:
@@ -577,7 +625,7 @@ class StateHelper:
         P = state.Cov
         n = P.shape[0]
         M_a = _columns(P, idx, runs) @ H_R.T          # n x nf
-        M = H_R @ M_a[idx, :] + R
+        M = H_R @ _rows(M_a, idx, runs) + R
         P_LL = H_Linv @ M @ H_Linv.T
         P_new = np.empty((n + nf, n + nf))
         P_new[:n, :n] = P

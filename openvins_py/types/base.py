@@ -71,12 +71,17 @@ class Type:
     # Stacked EKF correction (``StateHelper`` corrects all variables of the state at once):
     # ``"vec"`` for an additive value, ``"quat"`` for a value ``[unit JPL quaternion (4),
     # additive tail]`` with error ``[dtheta (3), tail]``; None: only ``update`` is known.
-    # A subclass that changes ``update`` must declare its own ``STACKED_KIND`` and ``_adopt``.
+    # A subclass that changes ``update`` must declare its own ``STACKED_KIND`` and
+    # ``_adopt_targets``.
     STACKED_KIND = None
 
-    def _adopt(self, value, R):
-        """Take ``value`` (a read-only float64 view of the corrected stacked values, and the
-        rotation ``R`` of its quaternion for ``"quat"``) as the new value, without copies."""
+    def _adopt_targets(self, v0):
+        """How this variable takes its corrected value from the stacked values (without copies),
+        for a value starting at ``v0`` there: ``(values, rotations)``, ``values`` the
+        ``(object, start, stop)`` whose ``_value`` becomes the read-only view
+        ``stacked[start:stop]`` (this variable and every sub-variable), ``rotations`` the
+        objects whose ``_R`` becomes the rotation ``R_GtoI`` of this variable's quaternion.
+        ``StateHelper`` applies the targets of all variables in one loop."""
         raise NotImplementedError
 
     def update_trusted(self, dx):

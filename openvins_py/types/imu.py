@@ -53,12 +53,12 @@ class IMU(Type):
 
     STACKED_KIND = "quat"
 
-    def _adopt(self, value, R):
-        self._value = value
-        self._pose._adopt(value[0:7], R)
-        self._v._adopt(value[7:10], None)
-        self._bg._adopt(value[10:13], None)
-        self._ba._adopt(value[13:16], None)
+    def _adopt_targets(self, v0):
+        values, rots = self._pose._adopt_targets(v0)
+        values = [(self, v0, v0 + 16)] + values
+        for sub, o in ((self._v, 7), (self._bg, 10), (self._ba, 13)):
+            values += sub._adopt_targets(v0 + o)[0]
+        return values, rots
 
     def update(self, dx):
         dx = self._check_dx(dx)

@@ -25,9 +25,8 @@ class JPLQuat(Type):
 
     STACKED_KIND = "quat"
 
-    def _adopt(self, value, R):
-        self._value = value
-        self._R = R
+    def _adopt_targets(self, v0):
+        return [(self, v0, v0 + 4)], [self]
 
     def update(self, dx):
         dx = self._check_dx(dx)

@@ -41,10 +41,10 @@ class PoseJPL(Type):
 
     STACKED_KIND = "quat"
 
-    def _adopt(self, value, R):
-        self._value = value
-        self._q._adopt(value[0:4], R)
-        self._p._adopt(value[4:7], None)
+    def _adopt_targets(self, v0):
+        vq, rq = self._q._adopt_targets(v0)
+        vp, _ = self._p._adopt_targets(v0 + 4)
+        return [(self, v0, v0 + 7)] + vq + vp, rq
 
     def update(self, dx):
         dx = self._check_dx(dx)

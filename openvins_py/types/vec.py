@@ -10,8 +10,8 @@ class Vec(Type):
 
     STACKED_KIND = "vec"
 
-    def _adopt(self, value, R):
-        self._value = value
+    def _adopt_targets(self, v0):
+        return [(self, v0, v0 + self._value_len)], []
 
     def update(self, dx):
         dx = self._check_dx(dx)

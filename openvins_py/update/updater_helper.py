@@ -83,8 +83,8 @@ class UpdateWindow:
         clones = list(state.clones_IMU.values())
         self.clone_vars = clones
         if opts.do_fej:
-            self.R_GtoI_fej = np.ascontiguousarray(np.stack([c.Rot_fej() for c in clones]))
-            self.p_IinG_fej = np.ascontiguousarray(np.stack([c.pos_fej() for c in clones]))
+            self.R_GtoI_fej = np.array([c.Rot_fej() for c in clones])
+            self.p_IinG_fej = np.array([c.pos_fej() for c in clones])
         self.zeros_K3 = np.zeros((len(clones), 3))
 
         self.cam_ids = sorted(state.calib_IMUtoCAM.keys())
@@ -109,8 +109,8 @@ class UpdateWindow:
         state = self.state
         opts = state.options
         clones = self.clone_vars
-        self.R_GtoI = np.ascontiguousarray(np.stack([c.Rot() for c in clones]))
-        self.p_IinG = np.ascontiguousarray(np.stack([c.pos() for c in clones]))
+        self.R_GtoI = np.array([c.Rot() for c in clones])
+        self.p_IinG = np.array([c.pos() for c in clones])
         if not opts.do_fej:
             self.R_GtoI_fej, self.p_IinG_fej = self.R_GtoI, self.p_IinG
         if opts.do_fej and not self.current_jacobians:
@@ -118,10 +118,9 @@ class UpdateWindow:
         else:
             self.R_GtoI_lin, self.p_IinG_lin = self.R_GtoI, self.p_IinG
         exts = [state.calib_IMUtoCAM[c] for c in self.cam_ids]
-        self.R_ItoC = np.ascontiguousarray(np.stack([e.Rot() for e in exts]))
-        self.p_IinC = np.ascontiguousarray(np.stack([e.pos() for e in exts]))
-        self.calib8 = np.ascontiguousarray(np.stack([state.cam_intrinsics[c].value
-                                                     for c in self.cam_ids]))
+        self.R_ItoC = np.array([e.Rot() for e in exts])
+        self.p_IinC = np.array([e.pos() for e in exts])
+        self.calib8 = np.array([state.cam_intrinsics[c].value for c in self.cam_ids])
 
     def refresh(self):
         """Re-reads the current estimates after an EKF update of the same state (e.g. one SLAM
