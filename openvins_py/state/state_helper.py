@@ -161,6 +161,11 @@ def _solve_lower(L, B):
     return x
 
 
+def _in_state(state, var):
+    """Whether ``var`` itself (identity) is one of ``state.variables``."""
+    return id(var) in set(map(id, state.variables))
+
+
 def _find_owner(state, var):
     """The top-level variable of ``state.variables`` that is ``var`` or contains it."""
     for top in state.variables:
@@ -171,7 +176,7 @@ def _find_owner(state, var):
 
 def _check_top_level(state, marg):
     """Raise ValueError unless ``marg`` is a whole variable of ``state.variables``."""
-    if not any(v is marg for v in state.variables):
+    if not _in_state(state, marg):
         owner = _find_owner(state, marg)
         if owner is not None:
             raise ValueError(f"marginalize: {marg!r} is a sub-variable of "
@@ -554,7 +559,7 @@ class StateHelper:
         """Validate one delayed-initialization system and split it by a Givens QR of ``H_L``:
         ``(H_x_init, H_f_init, res_init, H_up, res_up, sigma2)`` (invertible rows, remaining
         rows free of the new variable, the isotropic noise variance)."""
-        if any(v is new_variable for v in state.variables):
+        if _in_state(state, new_variable):
             raise ValueError("initialize: the variable is already in the state")
         H_R = np.array(H_R, dtype=np.float64, order="C")
         H_L = np.array(H_L, dtype=np.float64, order="C")
@@ -602,9 +607,9 @@ class StateHelper:
         one variable with ``H_L^-1 = diag(H_L_i^-1)``; with a block-diagonal ``R`` the blocks
         ``P_{f_i f_j}`` are the cross terms the sequential growths would give."""
         new_variables = list(new_variables)
-        for var in new_variables:
-            if any(v is var for v in state.variables):
-                raise ValueError("initialize_invertible: the variable is already in the state")
+        present = set(map(id, state.variables))
+        if any(id(var) in present for var in new_variables):
+            raise ValueError("initialize_invertible: the variable is already in the state")
         idx, runs = _index_runs(H_order, "initialize_invertible(H_order)")
         H_R = np.atleast_2d(np.asarray(H_R, dtype=np.float64))
         res = np.asarray(res, dtype=np.float64).reshape(-1)

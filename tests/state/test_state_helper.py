@@ -473,3 +473,35 @@ def test_lower_triangular_solve_matches_scipy():
             # the conditioning bound (cond(L) < 10) if scipy ever changed its call.
             np.testing.assert_allclose(_solve_lower(Lx, Bx), ref, rtol=0, atol=1e-14)
     assert _solve_lower(L[:0, :0], np.zeros((0, 3))).shape == (0, 3)
+
+
+def test_index_runs_cache_follows_the_layout():
+    """The cached covariance indices of a variable list follow id changes (marginalization
+    shifts the later variables), are read-only, and the variable checks still apply."""
+    from openvins_py.state.state_helper import _index_runs
+    rng = np.random.default_rng(23)
+    state = _make_state(rng, n_clones=4, n_slam=2)
+    clones = list(state.clones_IMU.values())
+    lms = list(state.features_SLAM.values())
+    order = clones[1:] + lms
+
+    def reference(variables):   # plain concatenation of each variable's id range
+        return np.concatenate([np.arange(v.id, v.id + v.size) for v in variables])
+
+    for _ in range(2):   # computed, then from the cache
+        idx, runs = _index_runs(order, "test")
+        np.testing.assert_array_equal(idx, reference(order))
+        assert not idx.flags.writeable
+        assert runs == [(0, clones[1].id, 18 + 6)]   # clones 1..3 then both landmarks
+    StateHelper.marginalize(state, clones[0])
+    del state.clones_IMU[min(state.clones_IMU)]
+    idx, _ = _index_runs(order, "test")
+    np.testing.assert_array_equal(idx, reference(order))
+    assert idx[0] == clones[1].id == 15
+    idx, runs = _index_runs([lms[1], clones[2]], "test")   # order kept, two runs
+    np.testing.assert_array_equal(idx, reference([lms[1], clones[2]]))
+    assert runs == [(0, lms[1].id, 3), (3, clones[2].id, 6)]
+    with pytest.raises(ValueError, match="not in the covariance"):
+        _index_runs([clones[0]], "test")
+    with pytest.raises(TypeError, match="expected Type"):
+        _index_runs([clones[1], "x"], "test")
