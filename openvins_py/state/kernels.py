@@ -334,6 +334,19 @@ def stacked_correction(values, dx, seg_val, seg_dx, seg_len, quat_val, quat_dx):
 
 
 @njit(cache=True)
+def gather_square(P, idx):
+    """``P[np.ix_(idx, idx)]`` as a new C-ordered array (the same values; NumPy's fancy
+    gather of a square block costs several times more for scattered indices)."""
+    k = idx.shape[0]
+    out = np.empty((k, k))
+    for r in range(k):
+        i = idx[r]
+        for c in range(k):
+            out[r, c] = P[i, idx[c]]
+    return out
+
+
+@njit(cache=True)
 def covariance_health(P, rows, rel_tol):
     """First problem of ``P``: code 0 ok, 1 non-finite, 2 non-symmetric, 3 negative diagonal.
 

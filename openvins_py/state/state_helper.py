@@ -100,12 +100,13 @@ def _runs(idx):
 
 def _square_block(P, idx, runs=False):
     """``P[np.ix_(idx, idx)]`` (a new C-ordered array): block copies when ``idx`` is a few
-    contiguous runs (the usual window of clones, then landmarks), else the gather. ``runs``:
+    contiguous runs (the usual window of clones, then landmarks), else the gather kernel
+    (:func:`kernels.gather_square`). ``runs``:
     those of :func:`_index_runs` (found here when not given)."""
     if runs is False:
         runs = _runs(idx)
     if runs is None:
-        return P[np.ix_(idx, idx)]
+        return kernels.gather_square(np.ascontiguousarray(P), idx)
     if len(runs) == 1:
         _, a, n = runs[0]
         return P[a:a + n, a:a + n].copy()
@@ -202,27 +203,25 @@ def _stacked_kind(cls):
 class _CorrectionLayout:
     """Where every variable's value sits in the stacked values and its error in ``dx``:
     additive segments ``(value offset, dx offset, length)`` and quaternions
-    ``(value offset, dx offset)`` for :func:`kernels.stacked_correction`."""
+    ``(value offset, dx offset)`` for :func:`kernels.stacked_correction`, and the targets of
+    the corrected slices (:meth:`Type._adopt_targets`)."""
 
     __slots__ = ("key", "stacked", "others", "seg_val", "seg_dx", "seg_len",
-                 "quat_val", "quat_dx", "value_targets", "rot_targets", "_lists")
+                 "quat_val", "quat_dx", "value_targets", "rot_targets", "_lists", "_pos")
 
-    def __init__(self, variables, key, base=None):
-        """``base``: the layout of the leading variables (``variables`` are then only the ones
-        appended after them, e.g. a new SLAM landmark): extended, not rebuilt."""
+    def __init__(self, variables, key):
+        self.stacked, self.others = [], []
+        self.value_targets, self.rot_targets = [], []
+        self._lists = ([], [], [], [], [])   # seg_val, seg_dx, seg_len, quat_val, quat_dx
+        self._pos = 0
+        self.extend(variables, key)
+
+    def extend(self, variables, key):
+        """Append ``variables`` (after the ones already laid out, e.g. a new SLAM landmark):
+        the layout is extended in place, not rebuilt; ``key`` is the new cache key."""
         self.key = key
-        if base is None:
-            self.stacked, self.others = [], []
-            self.value_targets, self.rot_targets = [], []
-            seg_val, seg_dx, seg_len, quat_val, quat_dx = [], [], [], [], []
-            pos = 0
-        else:
-            self.stacked, self.others = list(base.stacked), list(base.others)
-            self.value_targets = list(base.value_targets)
-            self.rot_targets = list(base.rot_targets)
-            seg_val, seg_dx, seg_len, quat_val, quat_dx, pos = base._lists
-            seg_val, seg_dx, seg_len = list(seg_val), list(seg_dx), list(seg_len)
-            quat_val, quat_dx = list(quat_val), list(quat_dx)
+        seg_val, seg_dx, seg_len, quat_val, quat_dx = self._lists
+        pos = self._pos
         for var in variables:
             kind = _stacked_kind(type(var))
             n_val, i0, size = var._value_len, var._id, var._size
@@ -247,7 +246,7 @@ class _CorrectionLayout:
             self.value_targets.extend(values)
             self.rot_targets.extend((obj, k) for obj in rots)
             pos += n_val
-        self._lists = (seg_val, seg_dx, seg_len, quat_val, quat_dx, pos)
+        self._pos = pos
         self.seg_val = np.array(seg_val, dtype=np.int64)
         self.seg_dx = np.array(seg_dx, dtype=np.int64)
         self.seg_len = np.array(seg_len, dtype=np.int64)
@@ -267,8 +266,7 @@ def _correction_layout(variables):
     if lay is None or lay.key != key:
         n = 0 if lay is None else len(lay.key[0])
         if 0 < n < len(key[0]) and key[0][:n] == lay.key[0] and key[1][:n] == lay.key[1]:
-            # variables appended: extend
-            lay = _CorrectionLayout(variables[n:], key, base=lay)
+            lay.extend(variables[n:], key)   # variables appended
         else:
             lay = _CorrectionLayout(variables, key)
         _layout_cache[0] = lay

@@ -505,3 +505,15 @@ def test_index_runs_cache_follows_the_layout():
         _index_runs([clones[0]], "test")
     with pytest.raises(TypeError, match="expected Type"):
         _index_runs([clones[1], "x"], "test")
+
+
+def test_square_block_gather_matches_fancy_indexing():
+    """Covariance blocks over scattered indices (more runs than block copies are used for):
+    the gather kernel copies exactly what NumPy's ``P[np.ix_(idx, idx)]`` gives."""
+    from openvins_py.state.state_helper import _square_block
+    rng = np.random.default_rng(24)
+    P = rng.normal(size=(40, 40))
+    for idx in (np.array([3, 9, 10, 11, 20, 25, 26, 39, 0]), np.arange(5, 17), np.array([7])):
+        got = _square_block(P, idx.astype(np.int64))
+        np.testing.assert_array_equal(got, P[np.ix_(idx, idx)])
+        assert got.flags.c_contiguous
