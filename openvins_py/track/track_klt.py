@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from .grid import detect_grid_features
+from .klt_anchor import AnchorRefiner
 from .track_base import CameraTrackState, TrackBase
 
 __all__ = ["TrackKLT"]
@@ -29,9 +30,13 @@ class TrackKLT(TrackBase):
     60 px motion, and tracks left behind pass the epipolar RANSAC: docs/renderer.md), ``stereo_fb_px``
     the forward-backward gate of left-right matches; other parameters as :class:`TrackBase`."""
 
-    def __init__(self, cameras, options=None, database=None, ransac_px=1.0, win_size=15,
-                 pyr_levels=5, stereo_fb_px=1.0):
+    def __init__(self, cameras, options=None, database=None, ransac_px=1.0, win_size=None,
+                 pyr_levels=None, stereo_fb_px=1.0):
         super().__init__(cameras, options, database, ransac_px)
+        o = self.options
+        # None: the options' klt_win_size / klt_pyr_levels (defaults 15 / 5, OpenVINS's).
+        win_size = o.klt_win_size if win_size is None else win_size
+        pyr_levels = o.klt_pyr_levels if pyr_levels is None else pyr_levels
         # Forward-backward gate of stereo matches [px]; 0 or None disables it (saves one LK call).
         self.stereo_fb_px = float(stereo_fb_px) if stereo_fb_px else 0.0
         if int(win_size) < 3 or int(pyr_levels) < 0:
@@ -40,6 +45,11 @@ class TrackKLT(TrackBase):
         self.pyr_levels = int(pyr_levels)
         self._criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 0.01)
         self._worker = None    # thread of the right camera's temporal tracking (made on first use)
+        # klt_anchor_px > 0: each track refined against its first-frame patch (track/klt_anchor.py).
+        self._anchor = None
+        if float(o.klt_anchor_px) > 0.0:
+            self._anchor = AnchorRefiner(self.win_size[0] // 2, float(o.klt_anchor_px),
+                                         float(o.klt_anchor_max_err))
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -90,6 +100,25 @@ class TrackKLT(TrackBase):
         idx = idx[inl]
         return st.ids[idx], uv1[idx], uvn1[idx]
 
+    def _anchor_refine(self, cam_id, img, ids, uv, uvn):
+        """``klt_anchor_px``: the temporal survivors refined against their first-frame patches
+        (drifted ones dropped); unchanged when off."""
+        if self._anchor is None or ids.shape[0] == 0:
+            return ids, uv, uvn
+        uv_r, keep = self._anchor.refine(cam_id, img, ids, uv)
+        moved = np.flatnonzero(keep & np.any(uv_r != uv, axis=1))
+        uvn = uvn.copy()
+        if moved.size:
+            uvn_m, valid = self._undistort(cam_id, uv_r[moved])
+            uvn[moved] = uvn_m
+            keep[moved[~valid]] = False
+        keep &= self._in_image(cam_id, uv_r)
+        return ids[keep], uv_r[keep], uvn[keep]
+
+    def _anchor_register(self, cam_id, img, ids, uv):
+        if self._anchor is not None:
+            self._anchor.register(cam_id, img, ids, uv)
+
     def _top_up(self, img, cam_id, ids, uv, uvn):
         """Drop converged/masked tracks, add new FAST corners: ``(ids, uv, uvn, n_new)``."""
         o = self.options
@@ -138,9 +167,10 @@ class TrackKLT(TrackBase):
         t = self._check_time(timestamp, cam_id)
         img = self._preprocess(img, cam_id)
         pyr = self._pyramid(img)
-        ids, uv, uvn = self._track_temporal(cam_id, pyr)
+        ids, uv, uvn = self._anchor_refine(cam_id, img, *self._track_temporal(cam_id, pyr))
         ids, uv, uvn, _ = self._top_up(img, cam_id, ids, uv, uvn)
         self._state[cam_id] = CameraTrackState(t, img, pyr, uv, uvn, ids)
+        self._anchor_register(cam_id, img, ids, uv)
         self._publish(t, {cam_id: (ids, uv, uvn)})
 
     def feed_stereo(self, timestamp, img0, img1, cam_id0, cam_id1):
@@ -160,6 +190,8 @@ class TrackKLT(TrackBase):
         else:
             ids0, uv0, uvn0 = self._track_temporal(c0, pyr0)
             ids1, uv1, uvn1 = self._track_temporal(c1, pyr1)
+        ids0, uv0, uvn0 = self._anchor_refine(c0, im0, ids0, uv0, uvn0)
+        ids1, uv1, uvn1 = self._anchor_refine(c1, im1, ids1, uv1, uvn1)
 
         # Existing stereo pairs must still agree with one epipolar geometry (looser threshold:
         # they passed once, and re-running RANSAC on the same pairs every frame would erode the
@@ -189,4 +221,6 @@ class TrackKLT(TrackBase):
 
         self._state[c0] = CameraTrackState(t, im0, pyr0, uv0, uvn0, ids0)
         self._state[c1] = CameraTrackState(t, im1, pyr1, uv1, uvn1, ids1)
+        self._anchor_register(c0, im0, ids0, uv0)
+        self._anchor_register(c1, im1, ids1, uv1)
         self._publish(t, {c0: (ids0, uv0, uvn0), c1: (ids1, uv1, uvn1)})

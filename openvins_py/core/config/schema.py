@@ -296,6 +296,18 @@ KEYS = (
     _k("klt_max_err", "tracker.klt_max_err", "float", _NONNEG, "tracker",
        "KLT: drop a frame-to-frame track whose LK residual (mean absolute grey-level difference of the "
        "window, after equalization) is above this (0: off, OpenVINS)"),
+    _k("klt_win_size", "tracker.klt_win_size", "int", ge(3), "tracker",
+       "KLT: Lucas-Kanade window side [px] (OpenVINS: 15)"),
+    _k("klt_pyr_levels", "tracker.klt_pyr_levels", "int", _NONNEG, "tracker",
+       "KLT: pyramid levels above the image (OpenVINS: 5; the top level at 1/32 keeps fast motions "
+       "in the LK basin)"),
+    _k("klt_anchor_px", "tracker.klt_anchor_px", "float", _NONNEG, "tracker",
+       "KLT: refine every tracked point by aligning the track's first-frame patch (affine + gain/bias "
+       "Lucas-Kanade) and drop the track when the refinement moves it more than this [px] or fails "
+       "(bounds the frame-to-frame drift; 0: off, OpenVINS)"),
+    _k("klt_anchor_max_err", "tracker.klt_anchor_max_err", "float", _NONNEG, "tracker",
+       "KLT with klt_anchor_px: also drop a track whose aligned first-frame patch keeps a mean absolute "
+       "residual above this [grey levels] (0: no residual test)"),
     _k("knn_ratio", "tracker.knn_ratio", "float", gt(0, 1.0), "tracker", "descriptor ratio test threshold"),
     _k("desc_pool_factor", "tracker.desc_pool_factor", "int", ge(1), "tracker",
        "ORB: match the last frame's features into the best num_pts x this FAST corners of the new frame, "
