@@ -31,6 +31,7 @@ from openvins_py.cam import make_camera  # noqa: E402
 from openvins_py.track import make_tracker  # noqa: E402
 
 LAGS = (1, 2, 5, 10, 20)
+LK_CRITERIA = None      # --lk-criteria ITERS EPS: the KLT's LK termination (default 30, 0.01)
 RADII = (0, 100, 200, 250, 400)
 
 
@@ -39,10 +40,8 @@ def run_tracker(folder, opts, frames):
     c = opts.cameras[0]
     cams = {0: make_camera(c.model, c.intrinsics, c.distortion, c.resolution)}
     tr = make_tracker(cams, opts.tracker)
-    import os
-    if getattr(tr, "_anchor", None) is not None and os.environ.get("ANCHOR_ITER"):
-        tr._anchor.max_iter = int(os.environ["ANCHOR_ITER"])
-        tr._anchor.eps = float(os.environ.get("ANCHOR_EPS", "0.01"))
+    if LK_CRITERIA is not None and hasattr(tr, "_criteria"):
+        tr._criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, LK_CRITERIA[0], LK_CRITERIA[1])
     rows = [ln.split(",") for ln in (folder / "mav0/cam0/data.csv").read_text().splitlines()
             if ln and not ln.startswith("#")]
     rows = rows[:frames] if frames else rows
@@ -119,11 +118,16 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=0, help="first N frames (default: all)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--lk-criteria", nargs=2, type=float, default=None, metavar=("ITERS", "EPS"),
+                    help="KLT: LK termination (TrackKLT's 30 iterations, 0.01 px)")
     ap.add_argument("--traj", default=None, help="without render_info.json (rendering in progress)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=60.0)
     a = ap.parse_args(argv)
     folder = Path(a.render)
+    global LK_CRITERIA
+    if a.lk_criteria:
+        LK_CRITERIA = (int(a.lk_criteria[0]), float(a.lk_criteria[1]))
     info = folder / RENDER_INFO
     # a rendering still in progress: pass its --traj, --seed, --duration (the scene depends on them)
     cmd = json.loads(info.read_text())["command"] if info.is_file() else [

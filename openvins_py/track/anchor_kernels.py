@@ -1,4 +1,4 @@
-"""Numba kernels of the KLT anchor refinement (``klt_anchor_px``): each track's patch of its
+"""Numba kernels of the KLT anchor refinement (``track_anchor_px``): each track's patch of its
 first frame (the anchor template) is aligned to the current image by an affine-photometric
 Lucas-Kanade (forward additive Gauss-Newton), so a track's position is measured against its
 first appearance instead of accumulating the frame-to-frame steps' errors.

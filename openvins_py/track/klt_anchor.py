@@ -1,4 +1,5 @@
-"""KLT anchor refinement (``klt_anchor_px``, off by default: OpenVINS tracks frame to frame).
+"""Anchor refinement of KLT and ORB tracks (``track_anchor_px``, off by default: OpenVINS tracks
+frame to frame).
 
 Frame-to-frame KLT adds a small error at every step (patch deformation between frames) that
 accumulates along a track like a random walk (docs/renderer.md: ~0.15 px per step at 10 Hz, 0.5

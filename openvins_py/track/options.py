@@ -16,8 +16,8 @@ class TrackerOptions:
     klt_max_err: float = 10.0       # klt_max_err (KLT temporal LK residual gate [grey levels]; 0: off, OpenVINS)
     klt_win_size: int = 15          # klt_win_size (KLT window side [px]; OpenVINS 15)
     klt_pyr_levels: int = 5         # klt_pyr_levels (KLT pyramid levels above the image; OpenVINS 5)
-    klt_anchor_px: float = 0.0      # klt_anchor_px (KLT first-patch refinement, max correction [px]; 0: off, OpenVINS)
-    klt_anchor_max_err: float = 0.0  # klt_anchor_max_err (its residual gate [grey levels]; 0: none)
+    track_anchor_px: float = 0.0    # track_anchor_px (KLT/ORB first-patch refinement, max correction [px]; 0: off, OpenVINS)
+    track_anchor_max_err: float = 0.0  # track_anchor_max_err (its residual gate [grey levels]; 0: none)
     detect_min_missing: int = 0     # detect_min_missing (KLT top-up; OpenVINS hard-codes 20)
     knn_ratio: float = 0.70         # knn_ratio
     desc_pool_factor: int = 3       # desc_pool_factor (ORB: match into num_pts x this corners; 1: OpenVINS)

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import kernels as _k
 from .grid import detect_grid_features, select_spaced
+from .klt_anchor import AnchorRefiner
 from .track_base import CameraTrackState, TrackBase
 
 __all__ = ["TrackDescriptor", "knn_ratio_mutual_matches"]
@@ -44,6 +45,12 @@ class TrackDescriptor(TrackBase):
     def __init__(self, cameras, options=None, database=None, ransac_px=1.0):
         super().__init__(cameras, options, database, ransac_px)
         self._orb = cv2.ORB_create()
+        # track_anchor_px > 0: matched corners refined against the track's first-frame patch
+        # (track/klt_anchor.py).
+        self._anchor = None
+        if float(self.options.track_anchor_px) > 0.0:
+            self._anchor = AnchorRefiner(7, float(self.options.track_anchor_px),
+                                         float(self.options.track_anchor_max_err))
 
     # ------------------------------------------------------------------ primitives
     def _pool_size(self):
@@ -105,6 +112,24 @@ class TrackDescriptor(TrackBase):
                                      o.num_pts, o.grid_x, o.grid_y, o.min_px_dist)
         return np.concatenate([first[keep], rest[accept]]).astype(np.intp)
 
+    def _anchor_refine(self, cam_id, img, uv, uvn, ids):
+        """``track_anchor_px``: the matched corners (``ids >= 0``) moved to where their track's
+        first-frame patch aligns; a corner whose alignment fails starts a new track (id -1)."""
+        if self._anchor is None:
+            return uv, uvn, ids
+        m = np.flatnonzero(ids >= 0)
+        if m.size == 0:
+            return uv, uvn, ids
+        uv_r, keep = self._anchor.refine(cam_id, img, ids[m], uv[m])
+        uv, uvn, ids = uv.copy(), uvn.copy(), ids.copy()
+        ids[m[~keep]] = -1
+        k = m[keep]
+        uvn_k, valid = self._undistort(cam_id, uv_r[keep])
+        ok = valid & self._in_image(cam_id, uv_r[keep])
+        uv[k[ok]], uvn[k[ok]] = uv_r[keep][ok], uvn_k[ok]
+        ids[k[~ok]] = -1
+        return uv, uvn, ids
+
     def _fill_new(self, ids):
         missing = ids < 0
         ids[missing] = self._new_ids(int(missing.sum()))
@@ -136,9 +161,12 @@ class TrackDescriptor(TrackBase):
         img = self._preprocess(img, cam_id)
         pool = self._detect_describe(img, cam_id, self._pool_size())
         rows, ids = self._frame_features(cam_id, pool)
-        ids = self._fill_new(ids)
         uv, uvn, desc = pool[0][rows], pool[1][rows], np.ascontiguousarray(pool[2][rows])
+        uv, uvn, ids = self._anchor_refine(cam_id, img, uv, uvn, ids)
+        ids = self._fill_new(ids)
         self._state[cam_id] = CameraTrackState(t, img, None, uv, uvn, ids, desc)
+        if self._anchor is not None:
+            self._anchor.register(cam_id, img, ids, uv)
         self._publish(t, {cam_id: (ids, uv, uvn)})
 
     def feed_stereo(self, timestamp, img0, img1, cam_id0, cam_id1):
@@ -148,14 +176,20 @@ class TrackDescriptor(TrackBase):
         pool0 = self._detect_describe(im0, c0, n)
         pool1 = self._detect_describe(im1, c1, n)
         rows0, ids0 = self._frame_features(c0, pool0)
-        ids0 = self._fill_new(ids0)
         uv0, uvn0, desc0 = pool0[0][rows0], pool0[1][rows0], np.ascontiguousarray(pool0[2][rows0])
+        uv0, uvn0, ids0 = self._anchor_refine(c0, im0, uv0, uvn0, ids0)
+        ids0 = self._fill_new(ids0)
         # A right feature stereo-matched to a left one is that feature.
         s0, s1 = self._robust_match(uvn0, desc0, pool1[1], pool1[2], c0, c1)
         rows1, ids1 = self._frame_features(c1, pool1, s1, ids0[s0])
-        ids1 = self._fill_new(ids1)
         uv1, uvn1, desc1 = pool1[0][rows1], pool1[1][rows1], np.ascontiguousarray(pool1[2][rows1])
+        # (a newly stereo-linked id has no right template yet: kept as matched)
+        uv1, uvn1, ids1 = self._anchor_refine(c1, im1, uv1, uvn1, ids1)
+        ids1 = self._fill_new(ids1)
 
         self._state[c0] = CameraTrackState(t, im0, None, uv0, uvn0, ids0, desc0)
         self._state[c1] = CameraTrackState(t, im1, None, uv1, uvn1, ids1, desc1)
+        if self._anchor is not None:
+            self._anchor.register(c0, im0, ids0, uv0)
+            self._anchor.register(c1, im1, ids1, uv1)
         self._publish(t, {c0: (ids0, uv0, uvn0), c1: (ids1, uv1, uvn1)})

@@ -45,11 +45,11 @@ class TrackKLT(TrackBase):
         self.pyr_levels = int(pyr_levels)
         self._criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 0.01)
         self._worker = None    # thread of the right camera's temporal tracking (made on first use)
-        # klt_anchor_px > 0: each track refined against its first-frame patch (track/klt_anchor.py).
+        # track_anchor_px > 0: each track refined against its first-frame patch (track/klt_anchor.py).
         self._anchor = None
-        if float(o.klt_anchor_px) > 0.0:
-            self._anchor = AnchorRefiner(self.win_size[0] // 2, float(o.klt_anchor_px),
-                                         float(o.klt_anchor_max_err))
+        if float(o.track_anchor_px) > 0.0:
+            self._anchor = AnchorRefiner(self.win_size[0] // 2, float(o.track_anchor_px),
+                                         float(o.track_anchor_max_err))
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -101,7 +101,7 @@ class TrackKLT(TrackBase):
         return st.ids[idx], uv1[idx], uvn1[idx]
 
     def _anchor_refine(self, cam_id, img, ids, uv, uvn):
-        """``klt_anchor_px``: the temporal survivors refined against their first-frame patches
+        """``track_anchor_px``: the temporal survivors refined against their first-frame patches
         (drifted ones dropped); unchanged when off."""
         if self._anchor is None or ids.shape[0] == 0:
             return ids, uv, uvn

@@ -1,11 +1,11 @@
-"""KLT anchor refinement (``klt_anchor_px``): the affine-photometric alignment of a track's
+"""KLT anchor refinement (``track_anchor_px``): the affine-photometric alignment of a track's
 first-frame patch against OpenCV-warped images of known motion, its bounded drift on a rotating
 and zooming sequence, and the drop of occluded tracks."""
 import cv2
 import numpy as np
 
 from openvins_py.cam import make_camera
-from openvins_py.track import TrackerOptions, TrackKLT
+from openvins_py.track import TrackerOptions, TrackKLT, make_tracker
 from openvins_py.track.anchor_kernels import align_affine, extract_templates
 from openvins_py.track.klt_anchor import AnchorRefiner
 
@@ -68,7 +68,7 @@ def test_align_affine_recovers_opencv_affine_motion_and_gain():
 def _track_sequence(anchor_px, frames=11, **kw):
     base = _texture(seed=2)
     opts = TrackerOptions(num_pts=100, grid_x=4, grid_y=3, fast_threshold=10, min_px_dist=12,
-                          histogram_method="NONE", klt_anchor_px=anchor_px, **kw)
+                          histogram_method="NONE", track_anchor_px=anchor_px, **kw)
     tr = TrackKLT({0: _pinhole()}, opts)
     start = None
     for k in range(frames):
@@ -107,7 +107,7 @@ def test_anchor_refinement_drops_occluded_tracks_keeps_visible():
     img1 = _warp(base, M)
     img1[:, 180:] = _warp(_texture(seed=4), np.array([[1.0, 0, 0], [0, 1.0, 0]]))[:, 180:]
     out = {}
-    for name, kw in (("off", {}), ("anchor", {"klt_anchor_px": 1.0, "klt_anchor_max_err": 15.0})):
+    for name, kw in (("off", {}), ("anchor", {"track_anchor_px": 1.0, "track_anchor_max_err": 15.0})):
         opts = TrackerOptions(num_pts=120, grid_x=4, grid_y=3, fast_threshold=10, min_px_dist=10,
                               histogram_method="NONE", klt_max_err=0.0, **kw)
         tr = TrackKLT({0: _pinhole()}, opts)
@@ -141,3 +141,53 @@ def test_anchor_refiner_tables_follow_the_live_tracks():
     assert np.allclose(uv[0], [100, 100], atol=0.05) and np.allclose(uv[1:], [[2, 2], [10, 10]])
     ref.register(0, img, np.array([9, 11]), uv[[0, 2]])
     assert ref._cams[0][0].tolist() == [9, 11]
+
+
+def test_anchor_refinement_of_orb_matches():
+    """ORB (``use_klt: false``) re-detects its corners every frame; with ``track_anchor_px`` the
+    matched corners are moved to where their first-frame patch aligns: on a rotating, zooming
+    texture the surviving tracks follow their first surface point more closely."""
+    base = _texture(seed=7, blur=1.5)
+    errs = {}
+    for a in (0.0, 2.0):
+        opts = TrackerOptions(use_klt=False, num_pts=150, grid_x=4, grid_y=3, fast_threshold=10,
+                              min_px_dist=8, histogram_method="NONE", track_anchor_px=a)
+        tr = make_tracker({0: _pinhole()}, opts)
+        first, e = {}, []
+        for k in range(6):
+            M = _motion(k, rot_deg=1.0, zoom=0.005, shift=(1.3, 0.6))
+            tr.feed_monocular(0.1 * k, _warp(base, M), 0)
+            ids, uv = tr.get_last_obs()[0]
+            for i, p in zip(ids.tolist(), uv):
+                if i not in first:
+                    first[i] = (k, p)
+                    continue
+                k0, p0 = first[i]
+                M0 = _motion(k0, rot_deg=1.0, zoom=0.005, shift=(1.3, 0.6))
+                x = np.linalg.solve(M0[:, :2], p0 - M0[:, 2])       # the point in the base image
+                if np.all((p > 25) & (p < [W - 25, H - 25])):
+                    e.append(np.linalg.norm(M[:, :2] @ x + M[:, 2] - p))
+        errs[a] = np.array(e)
+    assert errs[2.0].size >= 100 and errs[0.0].size >= 100, (errs[2.0].size, errs[0.0].size)
+    assert np.median(errs[2.0]) < 0.05, np.median(errs[2.0])
+    assert np.median(errs[2.0]) < 0.5 * np.median(errs[0.0]), (np.median(errs[2.0]), np.median(errs[0.0]))
+
+
+def test_anchor_refinement_stereo_runs_and_keeps_stereo_links():
+    """Stereo KLT and ORB with the refinement on: tracks are refined in both cameras and the
+    right camera keeps stereo-linked (left) ids."""
+    base = _texture(seed=8)
+    for use_klt in (True, False):
+        tr = make_tracker({0: _pinhole(), 1: _pinhole()},
+                          TrackerOptions(use_klt=use_klt, num_pts=100, grid_x=4, grid_y=3, fast_threshold=10,
+                                         min_px_dist=10, histogram_method="NONE", track_anchor_px=2.0))
+        for k in range(4):
+            sh = np.array([[1.0, 0, 1.1 * k], [0, 1.0, 0.4 * k]])
+            right = sh.copy()
+            right[0, 2] -= 6.0                                      # constant disparity
+            tr.feed(0.1 * k, {0: _warp(base, sh), 1: _warp(base, right)})
+        obs = tr.last_observations()
+        ids0, ids1 = np.asarray(obs[0][0]), np.asarray(obs[1][0])
+        linked = np.isin(ids1, ids0)
+        assert linked.sum() >= 20, (use_klt, linked.sum())
+        assert tr._anchor.stats["refined"] > 0, use_klt

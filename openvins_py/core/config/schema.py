@@ -301,12 +301,13 @@ KEYS = (
     _k("klt_pyr_levels", "tracker.klt_pyr_levels", "int", _NONNEG, "tracker",
        "KLT: pyramid levels above the image (OpenVINS: 5; the top level at 1/32 keeps fast motions "
        "in the LK basin)"),
-    _k("klt_anchor_px", "tracker.klt_anchor_px", "float", _NONNEG, "tracker",
-       "KLT: refine every tracked point by aligning the track's first-frame patch (affine + gain/bias "
-       "Lucas-Kanade) and drop the track when the refinement moves it more than this [px] or fails "
-       "(bounds the frame-to-frame drift; 0: off, OpenVINS)"),
-    _k("klt_anchor_max_err", "tracker.klt_anchor_max_err", "float", _NONNEG, "tracker",
-       "KLT with klt_anchor_px: also drop a track whose aligned first-frame patch keeps a mean absolute "
+    _k("track_anchor_px", "tracker.track_anchor_px", "float", _NONNEG, "tracker",
+       "KLT and ORB: refine every tracked point by aligning the track's first-frame patch "
+       "(affine + gain/bias Lucas-Kanade, 15 x 15) to the new image; a track the refinement moves "
+       "more than this [px] or that fails to align is cut (KLT: dropped, ORB: the corner starts a new "
+       "track). Bounds the frame-to-frame drift (0: off, OpenVINS)"),
+    _k("track_anchor_max_err", "tracker.track_anchor_max_err", "float", _NONNEG, "tracker",
+       "with track_anchor_px: also cut a track whose aligned first-frame patch keeps a mean absolute "
        "residual above this [grey levels] (0: no residual test)"),
     _k("knn_ratio", "tracker.knn_ratio", "float", gt(0, 1.0), "tracker", "descriptor ratio test threshold"),
     _k("desc_pool_factor", "tracker.desc_pool_factor", "int", ge(1), "tracker",
