@@ -3,7 +3,8 @@
 Per frame and camera: pyramidal Lucas-Kanade from the last frame (tracks whose LK residual is
 above ``klt_max_err`` grey levels, or that fail the optional forward-backward check
 ``klt_fb_px``, are dropped: OpenVINS keeps every LK success, ``klt_max_err: 0``), epipolar
-RANSAC on normalized coordinates, then FAST grid re-detection in the empty parts of the current image to
+RANSAC on normalized coordinates, optionally (``track_anchor_px`` > 0) each survivor refined
+against its first-frame patch (:mod:`.klt_anchor`; drifted tracks dropped), then FAST grid re-detection in the empty parts of the current image to
 keep ``num_pts`` features (new features are reported in the frame they are found in). Stereo:
 both cameras are tracked in time; the surviving stereo pairs are re-checked against one
 epipolar geometry; every left feature without a right partner (new ones and earlier failures)

@@ -191,3 +191,24 @@ def test_anchor_refinement_stereo_runs_and_keeps_stereo_links():
         linked = np.isin(ids1, ids0)
         assert linked.sum() >= 20, (use_klt, linked.sum())
         assert tr._anchor.stats["refined"] > 0, use_klt
+
+
+def test_template_sampling_and_solver_against_opencv_and_numpy():
+    """``extract_templates`` against ``cv2.getRectSubPix`` (bilinear patch at a sub-pixel centre,
+    float input: no rounding); ``_solve`` against ``np.linalg.solve`` on well-conditioned systems
+    (condition < 1e3: 1e-9 relative is far above the rounding)."""
+    from openvins_py.track.anchor_kernels import _solve
+    img = _texture(seed=9).astype(np.float32)
+    rng = np.random.default_rng(11)
+    uv = rng.uniform(20, [W - 20, H - 20], (10, 2))
+    half = 7
+    ours = extract_templates(img, uv, half)
+    for i, (u, v) in enumerate(uv):
+        ref = cv2.getRectSubPix(img, (2 * half + 1, 2 * half + 1), (float(u), float(v)))
+        assert np.allclose(ours[i], ref.ravel(), atol=1e-2)       # float32 interpolation weights
+    for _ in range(5):
+        A = rng.standard_normal((8, 8))
+        Hm = A @ A.T + 8 * np.eye(8)
+        g = rng.standard_normal(8)
+        x = _solve(Hm.copy(), g.copy(), 8)
+        assert np.allclose(x, np.linalg.solve(Hm, g), rtol=1e-9, atol=1e-12)
