@@ -1,8 +1,17 @@
-"""A tracked feature: its measurements in every camera and its triangulated position."""
-import bisect
+"""A tracked feature: its measurements in every camera and its triangulated position.
+
+Storage is a column store (:class:`FeatureStore`): every feature owns a slot of preallocated
+arrays (per camera: times, raw pixels, normalized coordinates, grown geometrically), so that a
+whole image's measurements go in with one kernel call and the cleaning, the queries and the
+stacking read arrays (kernels in :mod:`.store_kernels`). A :class:`Feature` is a view of its slot
+(a feature made alone gets a one-slot store of its own; the database's features share the
+database's store).
+"""
 import weakref
 
 import numpy as np
+
+from . import store_kernels as sk
 
 _INF = float("inf")
 
@@ -12,20 +21,168 @@ _edited_features = weakref.WeakSet()
 
 def sync_edited_features(features):
     """Adopts the direct dict edits of those features of the ``{id: Feature}`` map that were
-    edited (the database calls this before it reads the per-feature summaries)."""
+    edited (the database calls this before it reads the store)."""
     if _edited_features:
         for feat in list(_edited_features):
             if features.get(feat.featid) is feat:
                 feat._sync()
 
 
-def _as_time_set(times):
-    """Exact-membership set of float times (list, set, array; a frozenset is used as is)."""
+class FeatureStore:
+    """Column store of feature measurements, one slot per feature.
+
+    Slot ``s``, camera ``c``: the first ``n[s, c]`` entries of ``T[s, c]`` (float64 times,
+    increasing), ``UV[s, c]`` ((K,2) raw pixels) and ``UVN[s, c]`` ((K,2) undistorted normalized)
+    are the measurements; ``seq[s, c]`` orders the cameras of a slot as the insertion order of a
+    dict (a camera that got its first measurement later comes later, also after it was emptied);
+    ``ver[s]`` changes with every change of the slot (the features rebuild their public arrays on
+    it). Capacities (slots ``S``, cameras ``C``, measurements per camera ``K``) grow
+    geometrically. ``indb[s]``: the slot belongs to a database entry (a slot removed from the
+    database stays reserved while a :class:`Feature` view of it is alive).
+    """
+
+    __slots__ = ("T", "UV", "UVN", "n", "seq", "ver", "indb", "_free", "next_seq", "__weakref__")
+
+    def __init__(self, slots=1, cams=1, cap=4):
+        self.T = np.zeros((slots, cams, cap))
+        self.UV = np.zeros((slots, cams, cap, 2))
+        self.UVN = np.zeros((slots, cams, cap, 2))
+        self.n = np.zeros((slots, cams), dtype=np.int64)
+        self.seq = np.zeros((slots, cams), dtype=np.int64)
+        self.ver = np.zeros(slots, dtype=np.int64)
+        self.indb = np.zeros(slots, dtype=np.bool_)
+        self._free = list(range(slots - 1, -1, -1))
+        self.next_seq = 1
+
+    # ------------------------------------------------------------------ capacity
+    def grow(self, slots=0, cams=0, cap=0):
+        """Makes room for at least ``slots`` slots, ``cams`` cameras, ``cap`` measurements per
+        camera (each dimension at least doubles when it grows)."""
+        S, C, K = self.T.shape
+        S2 = max(S, slots if slots <= S else max(slots, 2 * S))
+        C2 = max(C, cams)
+        K2 = max(K, cap if cap <= K else max(cap, 2 * K))
+        if (S2, C2, K2) == (S, C, K):
+            return
+        T = np.zeros((S2, C2, K2))
+        UV = np.zeros((S2, C2, K2, 2))
+        UVN = np.zeros((S2, C2, K2, 2))
+        T[:S, :C, :K] = self.T
+        UV[:S, :C, :K] = self.UV
+        UVN[:S, :C, :K] = self.UVN
+        self.T, self.UV, self.UVN = T, UV, UVN
+        for name in ("n", "seq"):
+            a = np.zeros((S2, C2), dtype=np.int64)
+            a[:S, :C] = getattr(self, name)
+            setattr(self, name, a)
+        if S2 > S:
+            self.ver = np.concatenate([self.ver, np.zeros(S2 - S, dtype=np.int64)])
+            self.indb = np.concatenate([self.indb, np.zeros(S2 - S, dtype=np.bool_)])
+            self._free[:0] = range(S2 - 1, S - 1, -1)  # the new slots are taken last
+
+    def alloc(self, m):
+        """``m`` free slots (int64 array), emptied."""
+        if m > len(self._free):
+            self.grow(slots=self.T.shape[0] + m - len(self._free))
+        free = self._free
+        out = np.array(free[len(free) - m:][::-1], dtype=np.int64)
+        del free[len(free) - m:]
+        self.n[out] = 0
+        self.ver[out] += 1
+        return out
+
+    def release(self, slot):
+        """Returns ``slot`` to the free list."""
+        self.n[slot] = 0
+        self.indb[slot] = False
+        self.ver[slot] += 1
+        self._free.append(int(slot))
+
+    # ------------------------------------------------------------------ writing
+    def insert(self, slots, cam_id, t, uv, uv_norm, featids):
+        """Appends one image's measurements (camera ``cam_id``, time ``t``; ``uv`` /
+        ``uv_norm`` (N,2)) to ``slots`` (N,). Measurements older than their camera's last one
+        are a ValueError (nothing is written then); ``featids`` name them in the message."""
+        cam_id = int(cam_id)
+        if cam_id < 0:
+            raise ValueError(f"camera id must be >= 0, got {cam_id}")
+        if cam_id >= self.n.shape[1]:
+            self.grow(cams=cam_id + 1)
+        while True:
+            status, value = sk.insert(self.T, self.UV, self.UVN, self.n, self.seq, self.ver,
+                                      slots, cam_id, t, uv, uv_norm, self.next_seq)
+            if status == sk.INSERT_OK:
+                self.next_seq = value
+                return
+            if status == sk.INSERT_OLDER:
+                s = slots[value]
+                last = float(self.T[s, cam_id, self.n[s, cam_id] - 1])
+                raise ValueError(f"Feature {featids[value]} cam {cam_id}: measurement at {t!r} is "
+                                 f"older than the last one ({last!r})")
+            self.grow(cap=value)
+
+    def set_cam(self, slot, cam_id, ts, uv, uvn):
+        """Replaces the measurements of ``cam_id`` in ``slot`` (sorted arrays; empty drops the
+        camera). A camera that had measurements keeps its place in the camera order."""
+        cam_id = int(cam_id)
+        if cam_id < 0:
+            raise ValueError(f"camera id must be >= 0, got {cam_id}")
+        m = ts.shape[0]
+        self.grow(cams=cam_id + 1, cap=m)
+        if m and self.n[slot, cam_id] == 0:
+            self.seq[slot, cam_id] = self.next_seq
+            self.next_seq += 1
+        self.T[slot, cam_id, :m] = ts
+        self.UV[slot, cam_id, :m] = uv
+        self.UVN[slot, cam_id, :m] = uvn
+        self.n[slot, cam_id] = m
+        self.ver[slot] += 1
+
+    def copy_slot(self, src, slot, dst):
+        """Copies slot ``slot`` of store ``src`` into slot ``dst`` of this store (same camera
+        order)."""
+        self.n[dst] = 0
+        for c in src.cams(slot):
+            m = src.n[slot, c]
+            self.set_cam(dst, c, src.T[slot, c, :m], src.UV[slot, c, :m], src.UVN[slot, c, :m])
+
+    # ------------------------------------------------------------------ reading
+    def cams(self, slot):
+        """Camera ids of ``slot`` with measurements, in camera order."""
+        n = self.n[slot]
+        cams = np.flatnonzero(n)
+        if cams.shape[0] > 1:
+            cams = cams[np.argsort(self.seq[slot, cams], kind="stable")]
+        return cams.tolist()
+
+    def summary(self, slots):
+        """``(count, oldest, newest, longest)`` per slot (see :func:`store_kernels.summary`)."""
+        return sk.summary(self.T, self.n, slots)
+
+
+def _sorted_times(times):
+    """Sorted float64 array of the distinct ``times`` (list, set, array)."""
+    if isinstance(times, (set, frozenset)):
+        arr = np.fromiter(times, dtype=np.float64, count=len(times))
+    else:
+        arr = np.asarray(times, dtype=np.float64).ravel()
+    return np.unique(arr)
+
+
+_TIMES_CACHE = {}
+
+
+def _time_array(times):
+    """:func:`_sorted_times`, remembered for frozensets (the updaters pass one frozenset of the
+    clone times to every feature of a frame)."""
     if isinstance(times, frozenset):
-        return times
-    if isinstance(times, set):
-        return {float(t) for t in times}
-    return set(np.asarray(times, dtype=np.float64).ravel().tolist())
+        arr = _TIMES_CACHE.get(times)
+        if arr is None:
+            if len(_TIMES_CACHE) > 8:
+                _TIMES_CACHE.clear()
+            arr = _TIMES_CACHE[times] = _sorted_times(times)
+        return arr
+    return _sorted_times(times)
 
 
 class _MeasDict(dict):
@@ -80,94 +237,101 @@ class Feature:
       order; the queries and :meth:`clean_older_measurements` rely on it);
     - ``uvs[cam_id]``: (n,2) raw pixels; ``uvs_norm[cam_id]``: (n,2) undistorted normalized.
 
-    Storage: Python lists per camera (appends and prefix drops are cheap); the three dicts of
-    NumPy arrays are built on read and rebuilt after a change, so arrays held by callers never
-    change. Assigning new arrays to the dicts directly is allowed (assign all three for a
-    camera): the edit is adopted by the next method call or database query. Do not modify the
-    returned arrays in place (they are snapshots).
+    Storage: a slot of a :class:`FeatureStore`; the three dicts of NumPy arrays are built on
+    read and rebuilt after a change, so arrays held by callers never change. Assigning new
+    arrays to the dicts directly is allowed (assign all three for a camera): the edit is
+    adopted by the next method call or database query. Do not modify the returned arrays in
+    place (they are snapshots).
 
     After triangulation: ``anchor_cam_id``, ``anchor_clone_timestamp`` (the anchor frame ``{A}``
     is that camera at that clone time), ``p_FinA`` (3,) and ``p_FinG`` (3,).
     """
 
     __slots__ = ("featid", "to_delete", "anchor_cam_id", "anchor_clone_timestamp", "p_FinA",
-                 "p_FinG", "_t", "_uv", "_uvn", "_ts_d", "_uv_d", "_uvn_d", "_fresh", "_edited",
-                 "_count", "_oldest", "_newest", "__weakref__")
+                 "p_FinG", "_store", "_slot", "_ts_d", "_uv_d", "_uvn_d", "_ver", "_edited",
+                 "__weakref__")
 
     def __init__(self, featid=-1):
-        self.featid = int(featid)
+        store = FeatureStore()
+        self._attach(int(featid), store, int(store.alloc(1)[0]))
+
+    def _attach(self, featid, store, slot):
+        self.featid = featid
         self.to_delete = False
         self.anchor_cam_id = None
         self.anchor_clone_timestamp = None
         self.p_FinA = None
         self.p_FinG = None
-        # cam_id -> list of times / flat [u0, v0, u1, v1, ...] lists (the truth)
-        self._t = {}
-        self._uv = {}
-        self._uvn = {}
-        # cam_id -> arrays (built on first read; they point back weakly)
+        self._store = store
+        self._slot = slot
         self._ts_d = self._uv_d = self._uvn_d = None
-        self._fresh = False    # the dicts exist and reflect the lists
+        self._ver = -1         # store version the dicts were built at (-1: not built)
         self._edited = False   # the dicts were edited directly: they are the truth
-        self._count = 0
-        self._oldest = _INF    # oldest / newest time over all cameras (inf / -inf if none)
-        self._newest = -_INF
 
-    def _new_dict(self, ref=None):
-        d = _MeasDict()
-        d._owner = weakref.ref(self) if ref is None else ref
-        return d
+    @classmethod
+    def _view(cls, featid, store, slot):
+        """The feature of slot ``slot`` of ``store`` (the database's features)."""
+        f = cls.__new__(cls)
+        f._attach(featid, store, slot)
+        return f
+
+    def __del__(self):
+        store = getattr(self, "_store", None)
+        if store is not None and not store.indb[self._slot]:
+            store.release(self._slot)
 
     def __repr__(self):
         return (f"Feature(featid={self.featid}, meas={self.num_measurements()}, "
                 f"cams={sorted(self.timestamps)}, to_delete={self.to_delete})")
 
     # ------------------------------------------------------------------ public dicts
-    def _cleared_public_dicts(self):
-        """The three public dicts (made on first use), emptied for a rebuild."""
+    def _new_dict(self, ref=None):
+        d = _MeasDict()
+        d._owner = weakref.ref(self) if ref is None else ref
+        return d
+
+    def _materialize(self):
         if self._ts_d is None:
             ref = weakref.ref(self)
             self._ts_d = self._new_dict(ref)
             self._uv_d = self._new_dict(ref)
             self._uvn_d = self._new_dict(ref)
-        for d in (self._ts_d, self._uv_d, self._uvn_d):
+        ts_d, uv_d, uvn_d = self._ts_d, self._uv_d, self._uvn_d
+        for d in (ts_d, uv_d, uvn_d):
             dict.clear(d)
-        return self._ts_d, self._uv_d, self._uvn_d
+        st, s = self._store, self._slot
+        setitem = dict.__setitem__
+        for c in st.cams(s):
+            m = st.n[s, c]
+            setitem(ts_d, c, st.T[s, c, :m].copy())
+            setitem(uv_d, c, st.UV[s, c, :m].copy())
+            setitem(uvn_d, c, st.UVN[s, c, :m].copy())
+        self._ver = int(st.ver[s])
 
-    def _materialize(self):
-        ts_d, uv_d, uvn_d = self._cleared_public_dicts()
-        uvl, uvnl = self._uv, self._uvn
-        for cam_id, lt in self._t.items():
-            dict.__setitem__(ts_d, cam_id, np.array(lt, dtype=np.float64))
-            dict.__setitem__(uv_d, cam_id, np.array(uvl[cam_id], dtype=np.float64).reshape(-1, 2))
-            dict.__setitem__(uvn_d, cam_id,
-                             np.array(uvnl[cam_id], dtype=np.float64).reshape(-1, 2))
-        self._fresh = True
+    def _fresh_dicts(self):
+        if not self._edited and self._ver != self._store.ver[self._slot]:
+            self._materialize()
 
     @property
     def timestamps(self):
         """``{cam_id: (n,) float64}`` measurement times."""
-        if not self._fresh:
-            self._materialize()
+        self._fresh_dicts()
         return self._ts_d
 
     @property
     def uvs(self):
         """``{cam_id: (n,2)}`` raw pixels."""
-        if not self._fresh:
-            self._materialize()
+        self._fresh_dicts()
         return self._uv_d
 
     @property
     def uvs_norm(self):
         """``{cam_id: (n,2)}`` undistorted normalized coordinates."""
-        if not self._fresh:
-            self._materialize()
+        self._fresh_dicts()
         return self._uvn_d
 
     def _replace_dict(self, name, value):
-        if not self._fresh:
-            self._materialize()
+        self._fresh_dicts()
         d = self._new_dict()
         dict.update(d, value)
         setattr(self, name, d)
@@ -187,15 +351,14 @@ class Feature:
 
     def _mark_edited(self):
         self._edited = True
-        self._fresh = True
         _edited_features.add(self)
 
     def _sync(self):
-        """Adopts direct dict edits into the lists (ValueError on inconsistent lengths)."""
+        """Adopts direct dict edits into the store (ValueError on inconsistent lengths)."""
         if not self._edited:
             return
         ts_d, uv_d, uvn_d = self._ts_d, self._uv_d, self._uvn_d
-        t_l, uv_l, uvn_l = {}, {}, {}
+        rows = []
         for cam_id, ts in ts_d.items():
             ts = np.asarray(ts, dtype=np.float64).reshape(-1)
             if cam_id not in uv_d or cam_id not in uvn_d:
@@ -208,30 +371,20 @@ class Feature:
                 raise ValueError(
                     f"Feature {self.featid} cam {cam_id}: timestamps ({n}), uvs ({uv.shape[0]}) "
                     f"and uvs_norm ({uvn.shape[0]}) differ in length")
-            if n == 0:
-                continue
-            t_l[cam_id] = ts.tolist()
-            uv_l[cam_id] = uv.ravel().tolist()
-            uvn_l[cam_id] = uvn.ravel().tolist()
-        self._t, self._uv, self._uvn = t_l, uv_l, uvn_l
+            if n:
+                rows.append((cam_id, ts, uv, uvn))
+        st, s = self._store, self._slot
+        st.n[s] = 0
+        for row in rows:
+            st.set_cam(s, *row)
+        st.ver[s] += 1
         self._edited = False
         _edited_features.discard(self)
-        self._fresh = False
-        self._refresh_summary()
 
-    def _refresh_summary(self):
-        count = 0
-        oldest = _INF
-        newest = -_INF
-        for lt in self._t.values():
-            count += len(lt)
-            if lt[0] < oldest:
-                oldest = lt[0]
-            if lt[-1] > newest:
-                newest = lt[-1]
-        self._count = count
-        self._oldest = oldest
-        self._newest = newest
+    def _slots(self):
+        if self._edited:
+            self._sync()
+        return np.array([self._slot], dtype=np.int64)
 
     # ------------------------------------------------------------------ appending
     def add_measurement(self, cam_id, timestamp, u, v, u_n, v_n):
@@ -239,9 +392,9 @@ class Feature:
 
         Measurements of a camera must come in time order (equal times allowed): ValueError else.
         """
-        append_measurements({self.featid: self}, float(timestamp), cam_id,
-                            np.array([self.featid]), np.array([[u, v]], dtype=np.float64),
-                            np.array([[u_n, v_n]], dtype=np.float64))
+        self._store.insert(self._slots(), cam_id, float(timestamp),
+                           np.array([[u, v]], dtype=np.float64),
+                           np.array([[u_n, v_n]], dtype=np.float64), [self.featid])
 
     def set_measurements(self, cam_id, timestamps, uvs, uvs_norm):
         """Replaces all measurements of ``cam_id`` (arrays of length n, (n,2), (n,2)); they are
@@ -252,240 +405,135 @@ class Feature:
         if uv.shape[0] != ts.shape[0] or uvn.shape[0] != ts.shape[0]:
             raise ValueError(f"Feature {self.featid} cam {cam_id}: timestamps ({ts.shape[0]}), "
                              f"uvs ({uv.shape[0]}) and uvs_norm ({uvn.shape[0]}) differ in length")
-        if self._edited:
-            self._sync()
-        if ts.shape[0] == 0:
-            self._drop_cam(cam_id)
-            self._refresh_summary()
-            return
+        self._slots()
         if np.any(ts[1:] < ts[:-1]):
             order = np.argsort(ts, kind="stable")
             ts, uv, uvn = ts[order], uv[order], uvn[order]
-        self._t[cam_id] = ts.tolist()
-        self._uv[cam_id] = uv.ravel().tolist()
-        self._uvn[cam_id] = uvn.ravel().tolist()
-        self._fresh = False
-        self._refresh_summary()
-
-    def _drop_cam(self, cam_id):
-        self._t.pop(cam_id, None)
-        self._uv.pop(cam_id, None)
-        self._uvn.pop(cam_id, None)
-        self._fresh = False
-
-    def _keep_where(self, keep_fn):
-        """Keeps, per camera, the measurements whose time satisfies ``keep_fn``."""
-        if self._edited:
-            self._sync()
-        changed = False
-        for cam_id in list(self._t):
-            lt = self._t[cam_id]
-            idx = [i for i, t in enumerate(lt) if keep_fn(t)]
-            if len(idx) == len(lt):
-                continue
-            changed = True
-            if not idx:
-                self._drop_cam(cam_id)
-                continue
-            luv, luvn = self._uv[cam_id], self._uvn[cam_id]
-            self._t[cam_id] = [lt[i] for i in idx]
-            self._uv[cam_id] = [x for i in idx for x in (luv[2 * i], luv[2 * i + 1])]
-            self._uvn[cam_id] = [x for i in idx for x in (luvn[2 * i], luvn[2 * i + 1])]
-        if changed:
-            self._fresh = False
-            self._refresh_summary()
+        self._store.set_cam(self._slot, cam_id, ts, uv, uvn)
 
     # ------------------------------------------------------------------ cleaning
+    def _keep(self, times, mode):
+        st = self._store
+        sk.keep(st.T, st.UV, st.UVN, st.n, st.ver, self._slots(), times, mode)
+
     def clean_old_measurements(self, valid_times):
         """Keeps only the measurements whose time is exactly one of ``valid_times`` (the clone
         times; image and clone times are the same floats, so exact membership is used)."""
-        valid = _as_time_set(valid_times)
-        if self._edited:
-            self._sync()
-        if all(valid.issuperset(lt) for lt in self._t.values()):
-            return
-        self._keep_where(valid.__contains__)
+        self._keep(_time_array(valid_times), sk.KEEP_MEMBERS)
 
     def clean_invalid_measurements(self, invalid_times):
         """Removes the measurements whose time is exactly one of ``invalid_times``."""
-        invalid = _as_time_set(invalid_times)
-        if self._edited:
-            self._sync()
-        if all(invalid.isdisjoint(lt) for lt in self._t.values()):
-            return
-        self._keep_where(lambda t: t not in invalid)
+        self._keep(_time_array(invalid_times), sk.KEEP_OTHERS)
 
     def clean_older_measurements(self, timestamp):
         """Removes the measurements at or before ``timestamp`` (a prefix: times are sorted)."""
-        if self._edited:
-            self._sync()
-        if self._oldest > timestamp:
-            return
-        for cam_id in list(self._t):
-            lt = self._t[cam_id]
-            if lt[-1] <= timestamp:
-                self._drop_cam(cam_id)
-            elif lt[0] <= timestamp:
-                k = bisect.bisect_right(lt, timestamp)
-                del lt[:k]
-                del self._uv[cam_id][:2 * k]
-                del self._uvn[cam_id][:2 * k]
-        self._fresh = False
-        self._refresh_summary()
+        self._keep(np.array([float(timestamp)]), sk.KEEP_AFTER)
 
     def num_measurements(self):
         """Total number of measurements over all cameras."""
         if self._edited:
             self._sync()
-        return self._count
+        return int(self._store.n[self._slot].sum())
 
     def newest_timestamp(self):
         """Time of the newest measurement over all cameras (-inf if none)."""
-        if self._edited:
-            self._sync()
-        return self._newest
+        return float(self._store.summary(self._slots())[2][0])
 
     def max_track_length(self):
         """Largest number of measurements of one camera."""
         if self._edited:
             self._sync()
-        return max((len(lt) for lt in self._t.values()), default=0)
+        return int(self._store.n[self._slot].max())
 
-    # copy / pickle through the lists (the dicts point back weakly and are rebuilt)
+    # copy / pickle through per-camera lists (the dicts point back weakly and are rebuilt)
+    def _rows(self):
+        st, s = self._store, self._slot
+        return [(c, st.T[s, c, :st.n[s, c]], st.UV[s, c, :st.n[s, c]], st.UVN[s, c, :st.n[s, c]])
+                for c in st.cams(s)]
+
     def __getstate__(self):
         if self._edited:
             self._sync()
+        rows = self._rows()
         return {"featid": self.featid, "to_delete": self.to_delete,
                 "anchor_cam_id": self.anchor_cam_id,
                 "anchor_clone_timestamp": self.anchor_clone_timestamp,
                 "p_FinA": self.p_FinA, "p_FinG": self.p_FinG,
-                "t": self._t, "uv": self._uv, "uvn": self._uvn}
+                "t": {c: t.tolist() for c, t, _, _ in rows},
+                "uv": {c: uv.ravel().tolist() for c, _, uv, _ in rows},
+                "uvn": {c: uvn.ravel().tolist() for c, _, _, uvn in rows}}
 
     def __setstate__(self, state):
         Feature.__init__(self, state["featid"])
         for key in ("to_delete", "anchor_cam_id", "anchor_clone_timestamp", "p_FinA", "p_FinG"):
             setattr(self, key, state[key])
-        self._t = {c: list(v) for c, v in state["t"].items()}
-        self._uv = {c: list(v) for c, v in state["uv"].items()}
-        self._uvn = {c: list(v) for c, v in state["uvn"].items()}
-        self._refresh_summary()
+        for c, t in state["t"].items():
+            self._store.set_cam(self._slot, c, np.array(t, dtype=np.float64),
+                                np.array(state["uv"][c], dtype=np.float64).reshape(-1, 2),
+                                np.array(state["uvn"][c], dtype=np.float64).reshape(-1, 2))
 
     def __deepcopy__(self, memo):
         return self.copy()
 
-    def copy(self):
-        """Independent copy (arrays copied)."""
+    def _copy_into(self, out):
+        """Copies measurements and estimate into the (empty) feature ``out``."""
         if self._edited:
             self._sync()
-        out = Feature(self.featid)
         out.to_delete = self.to_delete
-        for cam_id, lt in self._t.items():
-            out._t[cam_id] = list(lt)
-            out._uv[cam_id] = list(self._uv[cam_id])
-            out._uvn[cam_id] = list(self._uvn[cam_id])
-        out._refresh_summary()
+        out._store.copy_slot(self._store, self._slot, out._slot)
         out.anchor_cam_id = self.anchor_cam_id
         out.anchor_clone_timestamp = self.anchor_clone_timestamp
         out.p_FinA = None if self.p_FinA is None else np.array(self.p_FinA, dtype=np.float64)
         out.p_FinG = None if self.p_FinG is None else np.array(self.p_FinG, dtype=np.float64)
         return out
 
-
-def append_measurements(features, timestamp, cam_id, ids, uv, uv_norm):
-    """Appends one image's measurements to the ``{id: Feature}`` map ``features`` (new ids get
-    a new Feature): ``ids`` (N,) ints, ``uv`` / ``uv_norm`` (N,2) float64, all at float
-    ``timestamp`` from ``cam_id``. The one append path (:meth:`Feature.add_measurement` is the
-    one-measurement call), with the per-measurement work inlined; a
-    measurement older than the camera's last one is a ValueError, as there."""
-    it_uv = iter(uv.ravel().tolist())      # u0, v0, u1, v1, ...: zip takes them in pairs
-    it_uvn = iter(uv_norm.ravel().tolist())
-    get = features.get
-    for fid, u, v, un, vn in zip(ids.tolist(), it_uv, it_uv, it_uvn, it_uvn):
-        feat = get(fid)
-        if feat is None:
-            feat = features[fid] = Feature(fid)
-        elif feat._edited:
-            feat._sync()
-        lt = feat._t.get(cam_id)
-        if lt is None:
-            feat._t[cam_id] = [timestamp]
-            feat._uv[cam_id] = [u, v]
-            feat._uvn[cam_id] = [un, vn]
-        else:
-            if timestamp < lt[-1]:
-                raise ValueError(f"Feature {feat.featid} cam {cam_id}: measurement at "
-                                 f"{timestamp!r} is older than the last one ({lt[-1]!r})")
-            lt.append(timestamp)
-            luv = feat._uv[cam_id]
-            luv.append(u)
-            luv.append(v)
-            luv = feat._uvn[cam_id]
-            luv.append(un)
-            luv.append(vn)
-        feat._count += 1
-        if timestamp > feat._newest:
-            feat._newest = timestamp
-        if timestamp < feat._oldest:
-            feat._oldest = timestamp
-        feat._fresh = False
+    def copy(self):
+        """Independent copy (arrays copied)."""
+        return self._copy_into(Feature(self.featid))
 
 
-def stack_measurements(features, normalized=False):
+def _common_store(features):
+    """``(store, slots)`` when all ``features`` share one store (edits adopted), else None."""
+    if _edited_features:
+        for f in features:
+            if f._edited:
+                f._sync()
+    if not features:
+        return None
+    store = features[0]._store
+    for f in features:
+        if f._store is not store:
+            return None
+    return store, np.fromiter((f._slot for f in features), dtype=np.int64, count=len(features))
+
+
+def stack_measurements(features, normalized=False, anchors=False):
     """Measurements of several features stacked, per feature camera by camera in the order of
     ``feat.timestamps``: ``(counts (F,) int64, cam_ids (N,) int64, times (N,), uv (N,2))`` with
-    raw pixels, or undistorted normalized coordinates with ``normalized``."""
-    counts = []
-    cams = []
-    cam_counts = []
-    times = []
-    uvs = []
-    for feat in features:
-        if feat._edited:
-            feat._sync()
-        src = feat._uvn if normalized else feat._uv
-        c = 0
-        for cam_id, lt in feat._t.items():
-            times += lt
-            uvs += src[cam_id]
-            cams.append(cam_id)
-            cam_counts.append(len(lt))
-            c += len(lt)
-        counts.append(c)
-    cam_ids = np.repeat(np.array(cams, dtype=np.int64), np.array(cam_counts, dtype=np.int64))
-    return (np.array(counts, dtype=np.int64), cam_ids, np.array(times, dtype=np.float64),
-            np.array(uvs, dtype=np.float64).reshape(-1, 2))
+    raw pixels, or undistorted normalized coordinates with ``normalized``. ``anchors`` adds
+    ``anchor (F,)`` (the row of the last measurement of the camera with the most measurements,
+    ties to the lowest camera id; -1 without measurements) and ``anchor_cam (F,)`` (-1 there).
+    """
+    features = list(features)
+    common = _common_store(features)
+    if common is not None:
+        st, slots = common
+        out = sk.stack(st.T, st.UVN if normalized else st.UV, st.n, st.seq, slots)
+    elif not features:
+        z = np.zeros(0, dtype=np.int64)
+        out = (z, z.copy(), np.zeros(0), np.zeros((0, 2)), z.copy(), z.copy())
+    else:  # features of several stores: one by one
+        parts = [stack_measurements([f], normalized, True) for f in features]
+        base = np.cumsum([0] + [p[1].shape[0] for p in parts[:-1]])
+        anchor = np.concatenate([np.where(p[4] >= 0, p[4] + b, -1) for p, b in zip(parts, base)])
+        out = tuple(np.concatenate([p[i] for p in parts]) for i in range(4)) + (
+            anchor, np.concatenate([p[5] for p in parts]))
+    return out if anchors else out[:4]
 
 
 def materialize_features(features):
-    """Builds the public arrays of several features at once (slices of three shared arrays:
-    one NumPy conversion for all instead of three per feature). Same contents as the
-    per-feature build; call it before handing many features to array-reading code."""
-    todo = []
-    big_t, big_uv, big_uvn = [], [], []
+    """Builds the public arrays of several features (their ``timestamps`` / ``uvs`` /
+    ``uvs_norm`` dicts). Optional: the dicts are built on first read anyway, and the batched
+    readers (:func:`stack_measurements`, the triangulation) read the store."""
     for feat in features:
-        if feat._edited:
-            feat._sync()
-        if feat._fresh:
-            continue
-        todo.append(feat)
-        uvl, uvnl = feat._uv, feat._uvn
-        for cam_id, lt in feat._t.items():
-            big_t += lt
-            big_uv += uvl[cam_id]
-            big_uvn += uvnl[cam_id]
-    if not todo:
-        return
-    T = np.array(big_t, dtype=np.float64)
-    UV = np.array(big_uv, dtype=np.float64).reshape(-1, 2)
-    UVN = np.array(big_uvn, dtype=np.float64).reshape(-1, 2)
-    pos = 0
-    setitem = dict.__setitem__
-    for feat in todo:
-        ts_d, uv_d, uvn_d = feat._cleared_public_dicts()
-        for cam_id, lt in feat._t.items():
-            end = pos + len(lt)
-            setitem(ts_d, cam_id, T[pos:end])
-            setitem(uv_d, cam_id, UV[pos:end])
-            setitem(uvn_d, cam_id, UVN[pos:end])
-            pos = end
-        feat._fresh = True
+        feat._fresh_dicts()

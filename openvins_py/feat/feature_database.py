@@ -1,47 +1,110 @@
 """Feature database: all feature tracks by id, with the queries the updaters need."""
 import numpy as np
 
-from .feature import Feature, append_measurements, sync_edited_features
+from . import store_kernels as sk
+from .feature import Feature, FeatureStore, _edited_features, sync_edited_features
 
 
 class FeatureDatabase:
-    """Features by id (``dict[int, Feature]``). Not thread-safe (single-threaded pipeline).
+    """Features by id. Not thread-safe (single-threaded pipeline).
+
+    The measurements live in one :class:`~.feature.FeatureStore` (a slot per feature): an
+    image's measurements are inserted with one kernel call (:meth:`update_features`), and the
+    queries, the cleaning and the stacking are kernels over the slots. :class:`Feature` objects
+    are views of the slots, made when first asked for (queries, :meth:`get_feature`) and kept
+    while the feature is in the database (so the flags and estimates set on them stay).
+    Features are iterated in the order they entered the database.
 
     Measurements of a feature are appended in time order, so the last timestamp of a camera is
-    its newest and the first its oldest; the queries rely on that and read the oldest / newest
-    time each feature keeps (so a query costs one comparison per feature).
+    its newest and the first its oldest; the queries rely on that.
     """
 
     def __init__(self):
-        self._features = {}
+        self._store = FeatureStore(slots=64, cams=1, cap=8)
+        self._slot_of = {}   # featid -> slot, in insertion order
+        self._objs = {}      # featid -> Feature view (those made so far)
+
+    # ------------------------------------------------------------------ internals
+    def _feature(self, fid, slot):
+        f = self._objs.get(fid)
+        if f is None:
+            f = self._objs[fid] = Feature._view(fid, self._store, slot)
+        return f
+
+    def _sync(self):
+        if _edited_features:
+            sync_edited_features(self._objs)
+
+    def _order(self):
+        """``(featids list, slots (F,))`` in database order."""
+        so = self._slot_of
+        return list(so), np.fromiter(so.values(), dtype=np.int64, count=len(so))
+
+    def _remove(self, fid):
+        slot = self._slot_of.pop(fid)
+        st = self._store
+        st.indb[slot] = False
+        if self._objs.pop(fid, None) is None:
+            st.release(slot)
+        # else the view releases the slot when it is no longer used
+
+    def _live_slots(self):
+        """Slots of the features in database order (after adopting direct edits)."""
+        self._sync()
+        return self._order()[1]
 
     # ------------------------------------------------------------------ insertion
     def update_feature(self, id, timestamp, cam_id, u, v, u_n, v_n):
         """Appends one measurement to feature ``id`` (created if new)."""
-        feat = self._features.get(id)
-        if feat is None:
-            feat = Feature(id)
-            self._features[id] = feat
-        feat.add_measurement(cam_id, timestamp, u, v, u_n, v_n)
+        self.update_features(timestamp, cam_id, [id], [[u, v]], [[u_n, v_n]])
 
     def update_features(self, timestamp, cam_id, ids, uv, uv_norm):
         """Appends the measurements of one image: ``ids`` (N,), ``uv`` (N,2) raw pixels and
-        ``uv_norm`` (N,2) normalized coordinates, all at ``timestamp`` from camera ``cam_id``."""
+        ``uv_norm`` (N,2) normalized coordinates, all at ``timestamp`` from camera ``cam_id``.
+        New ids make new features. Nothing is inserted when a measurement is older than its
+        feature's last one of that camera (ValueError)."""
         ids = np.asarray(ids).reshape(-1)
-        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-        uv_norm = np.asarray(uv_norm, dtype=np.float64).reshape(-1, 2)
+        uv = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 2)
+        uv_norm = np.ascontiguousarray(uv_norm, dtype=np.float64).reshape(-1, 2)
         if uv.shape[0] != ids.shape[0] or uv_norm.shape[0] != ids.shape[0]:
             raise ValueError(f"update_features: ids ({ids.shape[0]}), uv ({uv.shape[0]}) and "
                              f"uv_norm ({uv_norm.shape[0]}) differ in length")
-        append_measurements(self._features, float(timestamp), cam_id, ids, uv, uv_norm)
+        if ids.shape[0] == 0:
+            return
+        self._sync()
+        idl = ids.tolist()
+        get = self._slot_of.get
+        slots = np.fromiter(map(get, idl, (-1,) * len(idl)), dtype=np.int64, count=len(idl))
+        new = slots < 0
+        fresh = []
+        if new.any():
+            fresh = list(dict.fromkeys(ids[new].tolist()))  # first-seen order, no repeats
+            got = self._store.alloc(len(fresh))
+            self._slot_of.update(zip(fresh, got.tolist()))
+            self._store.indb[got] = True
+            slots[new] = np.fromiter(map(self._slot_of.__getitem__, ids[new].tolist()),
+                                     dtype=np.int64, count=int(new.sum()))
+        try:
+            self._store.insert(slots, cam_id, float(timestamp), uv, uv_norm, idl)
+        except ValueError:
+            for fid in fresh:  # nothing inserted: the new features go again
+                self._remove(fid)
+            raise
+
+    def _adopt(self, other):
+        """Copies the feature ``other`` (of another store) in as a new entry."""
+        slot = int(self._store.alloc(1)[0])
+        self._store.indb[slot] = True
+        self._slot_of[other.featid] = slot
+        other._copy_into(self._feature(other.featid, slot))
 
     def append_new_measurements(self, other_db):
         """Merges ``other_db`` into this database: new features are copied, known features get
         the measurements whose (camera, time) they do not have yet (kept in time order)."""
         for fid, other in other_db.get_internal_data().items():
-            mine = self._features.get(fid)
+            mine = self.get_feature(fid)
             if mine is None:
-                self._features[fid] = other.copy()
+                self._adopt(other)
                 continue
             for cam_id, ts_other in other.timestamps.items():
                 ts_other = np.asarray(ts_other, dtype=np.float64)
@@ -62,98 +125,88 @@ class FeatureDatabase:
                 mine.set_measurements(cam_id, ts[order], uv[order], uvn[order])
 
     # ------------------------------------------------------------------ queries
-    def _select(self, hits, remove):
-        if remove and hits:
-            chosen = {id(f) for f in hits}
-            for fid in [k for k, f in self._features.items() if id(f) in chosen]:
-                del self._features[fid]
-        return hits
-
-    def _candidates(self, skip_deleted):
-        sync_edited_features(self._features)
-        feats = self._features.values()
+    def _query(self, select, remove, skip_deleted):
+        """Features (database order) of the slots where ``select(slots)`` is True."""
+        self._sync()
+        fids, slots = self._order()
+        idx = np.flatnonzero(select(slots)).tolist()
+        hits = [self._feature(fids[i], slots[i]) for i in idx]
         if skip_deleted:
-            return [f for f in feats if not f.to_delete]
-        return feats
+            hits = [f for f in hits if not f.to_delete]
+        if remove:
+            for f in hits:
+                self._remove(f.featid)
+        return hits
 
     def features_not_containing_newer(self, timestamp, remove=False, skip_deleted=False):
         """Features with no measurement at or after ``timestamp`` (tracks that were lost)."""
-        timestamp = float(timestamp)
-        hits = [f for f in self._candidates(skip_deleted) if f._newest < timestamp]
-        return self._select(hits, remove)
+        t = float(timestamp)
+        st = self._store
+        return self._query(lambda s: st.summary(s)[2] < t, remove, skip_deleted)
 
     def features_containing_older(self, timestamp, remove=False, skip_deleted=False):
         """Features with at least one measurement strictly before ``timestamp``."""
-        timestamp = float(timestamp)
-        hits = [f for f in self._candidates(skip_deleted) if f._oldest < timestamp]
-        return self._select(hits, remove)
+        t = float(timestamp)
+        st = self._store
+        return self._query(lambda s: st.summary(s)[1] < t, remove, skip_deleted)
 
     def features_containing(self, timestamp, remove=False, skip_deleted=False):
         """Features with a measurement exactly at ``timestamp``."""
-        timestamp = float(timestamp)
-        hits = [f for f in self._candidates(skip_deleted)
-                if f._oldest == timestamp or f._newest == timestamp
-                or (f._oldest < timestamp < f._newest
-                    and any(timestamp in lt for lt in f._t.values()))]
-        return self._select(hits, remove)
+        t = float(timestamp)
+        st = self._store
+        return self._query(lambda s: sk.containing(st.T, st.n, s, t), remove, skip_deleted)
 
     def get_feature(self, id, remove=False):
         """Feature ``id`` or None; ``remove`` also takes it out of the database."""
+        slot = self._slot_of.get(id)
+        if slot is None:
+            return None
+        f = self._feature(id, slot)
         if remove:
-            return self._features.pop(id, None)
-        return self._features.get(id)
+            self._remove(id)
+        return f
 
     def get_internal_data(self):
-        """Shallow copy of the ``{id: Feature}`` map (features are shared, not copied)."""
-        return dict(self._features)
+        """Copy of the ``{id: Feature}`` map (features are shared, not copied)."""
+        return {fid: self._feature(fid, s) for fid, s in self._slot_of.items()}
 
     def get_oldest_timestamp(self):
         """Oldest measurement time over all features, or None when there is none."""
-        sync_edited_features(self._features)
-        oldest = min((f._oldest for f in self._features.values()), default=float("inf"))
-        return None if oldest == float("inf") else float(oldest)
+        slots = self._live_slots()
+        oldest = float(self._store.summary(slots)[1].min()) if slots.shape[0] else np.inf
+        return None if oldest == np.inf else oldest
 
     def size(self):
         """Number of features."""
-        return len(self._features)
+        return len(self._slot_of)
 
     def __len__(self):
-        return len(self._features)
+        return len(self._slot_of)
 
     def __contains__(self, id):
-        return id in self._features
+        return id in self._slot_of
 
     # ------------------------------------------------------------------ removal
     def cleanup(self):
         """Deletes the features flagged ``to_delete``."""
-        dead = [fid for fid, feat in self._features.items() if feat.to_delete]
-        for fid in dead:
-            del self._features[fid]
+        for fid in [fid for fid, f in self._objs.items() if f.to_delete]:
+            self._remove(fid)
 
-    def _drop_empty(self):
-        dead = [fid for fid, feat in self._features.items() if feat._count == 0]
-        for fid in dead:
-            del self._features[fid]
+    def _keep(self, timestamp, mode):
+        """Keeps the measurements passing ``mode`` against ``timestamp`` (see
+        :func:`store_kernels.keep`); deletes the features left empty."""
+        self._sync()
+        fids, slots = self._order()
+        st = self._store
+        left = sk.keep(st.T, st.UV, st.UVN, st.n, st.ver, slots,
+                       np.array([float(timestamp)]), mode)
+        for i in np.flatnonzero(left == 0).tolist():
+            self._remove(fids[i])
 
     def cleanup_measurements(self, timestamp):
         """Drops measurements at or before ``timestamp``; deletes features left empty."""
-        sync_edited_features(self._features)
-        timestamp = float(timestamp)
-        dead = []
-        for fid, feat in self._features.items():
-            if feat._oldest <= timestamp:
-                feat.clean_older_measurements(timestamp)
-            if feat._count == 0:
-                dead.append(fid)
-        for fid in dead:
-            del self._features[fid]
+        self._keep(timestamp, sk.KEEP_AFTER)
 
     def cleanup_measurements_exact(self, timestamp):
         """Drops measurements exactly at ``timestamp``; deletes features left empty."""
-        sync_edited_features(self._features)
-        timestamp = float(timestamp)
-        times = [timestamp]
-        for feat in self._features.values():
-            if feat._oldest <= timestamp <= feat._newest:
-                feat.clean_invalid_measurements(times)
-        self._drop_empty()
+        self._keep(timestamp, sk.KEEP_OTHERS)

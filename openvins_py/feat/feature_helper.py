@@ -1,9 +1,8 @@
 """Feature-track helpers on the database (as OpenVINS's ``FeatureHelper``): the one image
 disparity function of the package, used by the zero-velocity detector and the initializer."""
-import bisect
 import math
 
-from .feature import sync_edited_features
+from . import store_kernels
 
 
 def compute_disparity(featdb, newest_time, oldest_time=None):
@@ -19,35 +18,15 @@ def compute_disparity(featdb, newest_time, oldest_time=None):
 
     Times are camera-clock seconds; pixel distances are ``hypot(du, dv)``.
     """
-    feats = featdb.get_internal_data()
-    sync_edited_features(feats)
-    total = 0.0
-    count = 0
+    slots = featdb._live_slots()
+    st = featdb._store
     newest_time = float(newest_time)
-    if oldest_time is None:
-        for feat in feats.values():
-            uvs = feat._uv
-            for cam_id, lt in feat._t.items():
-                n = len(lt)
-                if n < 2 or lt[-1] != newest_time:
-                    continue
-                uv = uvs[cam_id]
-                total += math.hypot(uv[2 * n - 2] - uv[2 * n - 4], uv[2 * n - 1] - uv[2 * n - 3])
-                count += 1
-    else:
-        oldest_time = float(oldest_time)
-        for feat in feats.values():
-            if feat._newest < oldest_time or feat._oldest > newest_time:
-                continue
-            uvs = feat._uv
-            for cam_id, lt in feat._t.items():
-                if len(lt) < 2:
-                    continue
-                i0 = bisect.bisect_left(lt, oldest_time)
-                i1 = bisect.bisect_right(lt, newest_time) - 1
-                if i1 <= i0:
-                    continue
-                uv = uvs[cam_id]
-                total += math.hypot(uv[2 * i1] - uv[2 * i0], uv[2 * i1 + 1] - uv[2 * i0 + 1])
-                count += 1
+    last_two = oldest_time is None
+    oldest_time = newest_time if last_two else float(oldest_time)
+    du, dv = store_kernels.disparity_steps(st.T, st.UV, st.n, st.seq, slots, oldest_time,
+                                           newest_time, last_two)
+    total = 0.0
+    for step in map(math.hypot, du.tolist(), dv.tolist()):  # sequential, as in OpenVINS
+        total += step
+    count = du.shape[0]
     return (total / count if count else float("nan")), count

@@ -10,6 +10,7 @@ camera id), at the time of its newest measurement; the newest clone stays longes
 import numpy as np
 
 from . import kernels
+from .feature import stack_measurements
 from .options import FeatureInitializerOptions
 
 
@@ -75,62 +76,34 @@ class _Stack:
 
 
 def _stack_features(features, clones):
-    t_chunks = []
-    uv_chunks = []
-    cam_chunks = []
-    size_chunks = []
-    offsets = [0]
-    anchor_meas = []
-    anchor_cams = []
-    anchor_times = []
-    total = 0
-    for feat in features:
-        best_cam = None
-        best_n = 0
-        best_end = 0
-        uvs_norm = feat.uvs_norm
-        for cam_id, ts in feat.timestamps.items():
-            n = len(ts)
-            if n == 0:
-                continue
-            t_chunks.append(ts)
-            uv_chunks.append(uvs_norm[cam_id])
-            cam_chunks.append(cam_id)
-            size_chunks.append(n)
-            total += n
-            if n > best_n or (n == best_n and cam_id < best_cam):
-                best_cam = cam_id
-                best_n = n
-                best_end = total
-        offsets.append(total)
-        anchor_meas.append(best_end - 1)
-        anchor_cams.append(best_cam)
-        anchor_times.append(None if best_cam is None else float(feat.timestamps[best_cam][-1]))
-
+    counts, cams, ts_all, uvn, anchor, anchor_cam = stack_measurements(
+        features, normalized=True, anchors=True)
     st = _Stack()
-    st.offsets = np.array(offsets, dtype=np.int64)
-    st.anchor_meas = np.array(anchor_meas, dtype=np.int64)
-    st.anchor_cams = anchor_cams
-    st.anchor_times = anchor_times
+    st.offsets = np.zeros(len(features) + 1, dtype=np.int64)
+    np.cumsum(counts, out=st.offsets[1:])
+    st.anchor_meas = anchor
+    st.anchor_cams = [None if c < 0 else c for c in anchor_cam.tolist()]
+    st.anchor_times = [None if a < 0 else t for a, t in
+                       zip(anchor.tolist(), ts_all[np.maximum(anchor, 0)].tolist()
+                           if ts_all.shape[0] else [None] * len(features))]
+    total = ts_all.shape[0]
     if total == 0:
         st.pose_idx = np.zeros(0, dtype=np.int64)
         st.uv_norm = np.zeros((0, 2))
         return st
-    ts_all = np.concatenate(t_chunks).astype(np.float64, copy=False)
-    st.uv_norm = np.ascontiguousarray(np.concatenate(uv_chunks), dtype=np.float64).reshape(-1, 2)
-    if len(set(cam_chunks)) == 1:
-        pose_idx = clones.pose_indices(cam_chunks[0], ts_all)
+    st.uv_norm = uvn
+    present = np.unique(cams).tolist()
+    if len(present) == 1:
+        pose_idx = clones.pose_indices(present[0], ts_all)
     else:
-        cam_all = np.repeat(np.array(cam_chunks), size_chunks)
         pose_idx = np.empty(total, dtype=np.int64)
-        for cam_id in set(cam_chunks):
-            mask = cam_all == cam_id
+        for cam_id in present:
+            mask = cams == cam_id
             pose_idx[mask] = clones.pose_indices(cam_id, ts_all[mask])
     if (pose_idx < 0).any():
         j = int(np.flatnonzero(pose_idx < 0)[0])
         f = int(np.searchsorted(st.offsets, j, side="right")) - 1
-        cam_all = np.repeat(np.array(cam_chunks), size_chunks)
-        raise KeyError(f"feature {features[f].featid}: no clone pose for camera {cam_all[j]} at "
+        raise KeyError(f"feature {features[f].featid}: no clone pose for camera {cams[j]} at "
                        f"time {ts_all[j]!r} in clonesCAM (clean the measurements first)")
     st.pose_idx = pose_idx
     return st

@@ -1,7 +1,6 @@
 """MSCKF update: triangulate lost/old tracks, project out the feature, gate, compress, update."""
 import numpy as np
 
-from ..feat.feature import materialize_features
 from ..feat.feature_initializer import FeatureInitializer
 from ..state.state_helper import StateHelper
 from . import kernels as uk
@@ -112,7 +111,6 @@ class UpdaterMSCKF:
         if not features:
             return
 
-        materialize_features(features)  # the triangulation reads the arrays
         oc = uses_oc_update(state)
         window = UpdateWindow(state, current_jacobians=oc)
         good = [f for f, ok in zip(features, window.triangulate(self.initializer, features)) if ok]
