@@ -92,10 +92,8 @@ class FeatureStore:
         return out
 
     def release(self, slot):
-        """Returns ``slot`` to the free list."""
-        self.n[slot] = 0
-        self.indb[slot] = False
-        self.ver[slot] += 1
+        """Returns ``slot`` (no longer in a database) to the free list (:meth:`alloc` empties
+        it)."""
         self._free.append(int(slot))
 
     # ------------------------------------------------------------------ writing
@@ -161,28 +159,33 @@ class FeatureStore:
 
 
 def _sorted_times(times):
-    """Sorted float64 array of the distinct ``times`` (list, set, array)."""
+    """``(sorted float64 array, frozenset)`` of the distinct ``times`` (list, set, array)."""
     if isinstance(times, (set, frozenset)):
         arr = np.fromiter(times, dtype=np.float64, count=len(times))
     else:
         arr = np.asarray(times, dtype=np.float64).ravel()
-    return np.unique(arr)
+    arr = np.unique(arr)
+    return arr, frozenset(arr.tolist())
 
 
 _TIMES_CACHE = {}
 
 
 def _time_array(times):
-    """:func:`_sorted_times`, remembered for frozensets (the updaters pass one frozenset of the
-    clone times to every feature of a frame)."""
+    """:func:`_sorted_times`, remembered for the last few sets (the updaters pass the same
+    clone times, as a frozenset or an array, to every feature of a frame)."""
     if isinstance(times, frozenset):
-        arr = _TIMES_CACHE.get(times)
-        if arr is None:
-            if len(_TIMES_CACHE) > 8:
-                _TIMES_CACHE.clear()
-            arr = _TIMES_CACHE[times] = _sorted_times(times)
-        return arr
-    return _sorted_times(times)
+        key = times
+    elif isinstance(times, np.ndarray) and times.dtype == np.float64:
+        key = times.tobytes()
+    else:
+        return _sorted_times(times)
+    arr = _TIMES_CACHE.get(key)
+    if arr is None:
+        if len(_TIMES_CACHE) > 8:
+            _TIMES_CACHE.clear()
+        arr = _TIMES_CACHE[key] = _sorted_times(times)
+    return arr
 
 
 class _MeasDict(dict):
@@ -248,8 +251,8 @@ class Feature:
     """
 
     __slots__ = ("featid", "to_delete", "anchor_cam_id", "anchor_clone_timestamp", "p_FinA",
-                 "p_FinG", "_store", "_slot", "_ts_d", "_uv_d", "_uvn_d", "_ver", "_edited",
-                 "__weakref__")
+                 "p_FinG", "_store", "_slot", "_sl", "_ts_d", "_uv_d", "_uvn_d", "_ver",
+                 "_edited", "__weakref__")
 
     def __init__(self, featid=-1):
         store = FeatureStore()
@@ -264,6 +267,7 @@ class Feature:
         self.p_FinG = None
         self._store = store
         self._slot = slot
+        self._sl = np.array([slot], dtype=np.int64)  # the slot as the kernels take it
         self._ts_d = self._uv_d = self._uvn_d = None
         self._ver = -1         # store version the dicts were built at (-1: not built)
         self._edited = False   # the dicts were edited directly: they are the truth
@@ -384,7 +388,7 @@ class Feature:
     def _slots(self):
         if self._edited:
             self._sync()
-        return np.array([self._slot], dtype=np.int64)
+        return self._sl
 
     # ------------------------------------------------------------------ appending
     def add_measurement(self, cam_id, timestamp, u, v, u_n, v_n):
@@ -416,34 +420,46 @@ class Feature:
         st = self._store
         sk.keep(st.T, st.UV, st.UVN, st.n, st.ver, self._slots(), times, mode)
 
+    def _keep_set(self, times, mode):
+        arr, tset = _time_array(times)
+        st, s = self._store, self._slot
+        T = st.T[s]
+        test = tset.issuperset if mode == sk.KEEP_MEMBERS else tset.isdisjoint
+        if all(test(T[c, :m].tolist()) for c, m in enumerate(self._counts()) if m):
+            return  # nothing to remove (the common case: one check per camera)
+        self._keep(arr, mode)
+
     def clean_old_measurements(self, valid_times):
         """Keeps only the measurements whose time is exactly one of ``valid_times`` (the clone
         times; image and clone times are the same floats, so exact membership is used)."""
-        self._keep(_time_array(valid_times), sk.KEEP_MEMBERS)
+        self._keep_set(valid_times, sk.KEEP_MEMBERS)
 
     def clean_invalid_measurements(self, invalid_times):
         """Removes the measurements whose time is exactly one of ``invalid_times``."""
-        self._keep(_time_array(invalid_times), sk.KEEP_OTHERS)
+        self._keep_set(invalid_times, sk.KEEP_OTHERS)
 
     def clean_older_measurements(self, timestamp):
         """Removes the measurements at or before ``timestamp`` (a prefix: times are sorted)."""
         self._keep(np.array([float(timestamp)]), sk.KEEP_AFTER)
 
-    def num_measurements(self):
-        """Total number of measurements over all cameras."""
+    def _counts(self):
         if self._edited:
             self._sync()
-        return int(self._store.n[self._slot].sum())
+        return self._store.n[self._slot].tolist()
+
+    def num_measurements(self):
+        """Total number of measurements over all cameras."""
+        return sum(self._counts())
 
     def newest_timestamp(self):
         """Time of the newest measurement over all cameras (-inf if none)."""
-        return float(self._store.summary(self._slots())[2][0])
+        T = self._store.T[self._slot]
+        return max((float(T[c, m - 1]) for c, m in enumerate(self._counts()) if m),
+                   default=-_INF)
 
     def max_track_length(self):
         """Largest number of measurements of one camera."""
-        if self._edited:
-            self._sync()
-        return int(self._store.n[self._slot].max())
+        return max(self._counts())
 
     # copy / pickle through per-camera lists (the dicts point back weakly and are rebuilt)
     def _rows(self):
