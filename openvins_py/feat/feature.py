@@ -281,8 +281,11 @@ class Feature:
 
     def __del__(self):
         store = getattr(self, "_store", None)
-        if store is not None and not store.indb[self._slot]:
-            store.release(self._slot)
+        try:
+            if store is not None and not store.indb[self._slot]:
+                store.release(self._slot)
+        except (AttributeError, TypeError, IndexError):  # interpreter shutdown
+            pass
 
     def __repr__(self):
         return (f"Feature(featid={self.featid}, meas={self.num_measurements()}, "

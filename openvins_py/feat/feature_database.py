@@ -24,6 +24,15 @@ class FeatureDatabase:
         self._slot_of = {}   # featid -> slot, in insertion order
         self._objs = {}      # featid -> Feature view (those made so far)
 
+    # copy / pickle as the features (each pickles its own measurements), adopted on load
+    def __getstate__(self):
+        return {"features": self.get_internal_data()}
+
+    def __setstate__(self, state):
+        FeatureDatabase.__init__(self)
+        for feat in state["features"].values():
+            self._adopt(feat)
+
     # ------------------------------------------------------------------ internals
     def _feature(self, fid, slot):
         f = self._objs.get(fid)

@@ -23,17 +23,17 @@ def insert(T, UV, UVN, n, seq, ver, slots, cam, t, uv, uvn, next_seq):
     free camera sequence number on success."""
     N = slots.shape[0]
     K = T.shape[2]
-    need = 0
     for i in range(N):
         s = slots[i]
         c = n[s, cam]
         if c > 0 and T[s, cam, c - 1] > t:
-            for j in range(i):  # undo the counting of the earlier ones
-                n[slots[j], cam] -= 1
             return INSERT_OLDER, i
-        n[s, cam] = c + 1
-        if c + 1 > need:
-            need = c + 1
+    need = 0
+    for i in range(N):  # counted in place (a slot may repeat), then restored
+        s = slots[i]
+        n[s, cam] += 1
+        if n[s, cam] > need:
+            need = n[s, cam]
     for i in range(N):
         n[slots[i], cam] -= 1
     if need > K:

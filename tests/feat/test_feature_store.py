@@ -201,3 +201,33 @@ def test_slots_are_reused_after_removal():
         db.cleanup_measurements(k - 0.5)
     assert db.size() == 10 and db._store.T.shape[0] <= 64
     np.testing.assert_array_equal(db.get_feature(1995).uvs[0], [[199.0, 199.0]])
+
+
+def test_repeated_id_in_a_reused_slot_ignores_stale_contents():
+    db = FeatureDatabase()
+    db.update_features(5.0, 0, [1, 1, 1], np.ones((3, 2)), np.ones((3, 2)))
+    db.cleanup_measurements(6.0)  # slot of 1 freed with times 5.0 left behind in its arrays
+    db.update_features(1.0, 0, [2, 2], [[1.0, 2.0], [3.0, 4.0]], np.zeros((2, 2)))
+    np.testing.assert_array_equal(db.get_feature(2).timestamps[0], [1.0, 1.0])
+    np.testing.assert_array_equal(db.get_feature(2).uvs[0], [[1.0, 2.0], [3.0, 4.0]])
+
+
+def test_database_copy_and_pickle_are_independent():
+    import copy
+    import pickle
+    rng = np.random.default_rng(7)
+    db = FeatureDatabase()
+    for k in range(6):
+        ids = rng.choice(20, size=12, replace=False)
+        db.update_features(float(k), k % 2, ids, rng.uniform(0, 9, (12, 2)), rng.normal(size=(12, 2)))
+    db.get_feature(int(ids[0])).p_FinG = np.ones(3)
+    for other in (copy.deepcopy(db), pickle.loads(pickle.dumps(db))):
+        assert list(other.get_internal_data()) == list(db.get_internal_data())
+        for fid, f in db.get_internal_data().items():
+            g = other.get_feature(fid)
+            assert list(g.timestamps) == list(f.timestamps)
+            for c in f.timestamps:
+                np.testing.assert_array_equal(g.uvs_norm[c], f.uvs_norm[c])
+        np.testing.assert_array_equal(other.get_feature(int(ids[0])).p_FinG, np.ones(3))
+        other.cleanup_measurements(10.0)
+        assert other.size() == 0 and db.size() > 0
