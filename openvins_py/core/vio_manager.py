@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..feat.feature import feature_summaries
 from ..feat.feature_database import FeatureDatabase
 from ..init.inertial_initializer import TRACK_MARGIN, InertialInitializer
 from ..state.propagator import Propagator
@@ -533,8 +534,11 @@ class VioManager:
         feats_marg = [f for f in feats_marg if f.featid not in lost_ids and f.featid not in slam]
         feats_marg, feats_slam_new = self._select_new_slam(feats_marg)
         feats = feats_lost + feats_marg
-        # Longest tracks carry the most information: use those first.
-        feats.sort(key=lambda f: f.num_measurements(), reverse=True)
+        # Longest tracks carry the most information: use those first (stable sort, counts
+        # of all features from one kernel call).
+        counts = feature_summaries(feats)[0].tolist()
+        feats = [feats[i] for i in sorted(range(len(feats)), key=counts.__getitem__,
+                                          reverse=True)]
         use = feats[:st.options.max_msckf_in_update]
         self.updater_msckf.update(st, use)
         for f in feats:
@@ -578,11 +582,15 @@ class VioManager:
         ``should_marg`` on the lost landmarks and on those that failed updates twice. ArUco
         corners come from their own database and are never flagged (they stay)."""
         st = self.state
-        tracked = []
+        found = []
         for fid, lm in st.features_SLAM.items():
             aruco = StateHelper.is_aruco_feature(st, fid, self.use_aruco)
-            f = (self.featdb_aruco if aruco else self.featdb).get_feature(fid)
-            if f is not None and f.newest_timestamp() >= st.timestamp:
+            found.append((lm, aruco, (self.featdb_aruco if aruco else self.featdb).get_feature(fid)))
+        have = [f for _, _, f in found if f is not None]
+        newest = iter(feature_summaries(have)[2].tolist())  # one kernel call for all
+        tracked = []
+        for lm, aruco, f in found:
+            if f is not None and next(newest) >= st.timestamp:
                 tracked.append(f)
             elif not aruco:
                 lm.should_marg = True
@@ -602,7 +610,8 @@ class VioManager:
                 or st.timestamp - self.startup_time < self.options.dt_slam_delay):
             return feats_marg, []
         n_max = st.options.max_clone_size
-        maxtracks = [f for f in feats_marg if f.max_track_length() > n_max]
+        longest = feature_summaries(feats_marg)[3].tolist()
+        maxtracks = [f for f, m in zip(feats_marg, longest) if m > n_max]
         if not maxtracks:
             return feats_marg, []
         maxtracks.sort(key=lambda f: f.featid)

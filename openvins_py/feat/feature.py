@@ -526,6 +526,21 @@ def _common_store(features):
     return store, np.fromiter((f._slot for f in features), dtype=np.int64, count=len(features))
 
 
+def feature_summaries(features):
+    """``(count, oldest, newest, longest)`` arrays (F,) of ``features``: measurements over all
+    cameras, oldest and newest time (inf / -inf without any), largest per-camera count; one
+    kernel call when they share a store (the database's)."""
+    features = list(features)
+    common = _common_store(features)
+    if common is not None:
+        return common[0].summary(common[1])
+    if not features:
+        z = np.zeros(0, dtype=np.int64)
+        return z, np.zeros(0), np.zeros(0), z.copy()
+    parts = [f._store.summary(f._sl) for f in features]
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
+
+
 def stack_measurements(features, normalized=False, anchors=False):
     """Measurements of several features stacked, per feature camera by camera in the order of
     ``feat.timestamps``: ``(counts (F,) int64, cam_ids (N,) int64, times (N,), uv (N,2))`` with
