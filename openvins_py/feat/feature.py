@@ -147,11 +147,11 @@ class FeatureStore:
     # ------------------------------------------------------------------ reading
     def cams(self, slot):
         """Camera ids of ``slot`` with measurements, in camera order."""
-        n = self.n[slot]
-        cams = np.flatnonzero(n)
-        if cams.shape[0] > 1:
-            cams = cams[np.argsort(self.seq[slot, cams], kind="stable")]
-        return cams.tolist()
+        cams = [c for c, m in enumerate(self.n[slot].tolist()) if m]
+        if len(cams) > 1:
+            seq = self.seq[slot].tolist()
+            cams.sort(key=seq.__getitem__)
+        return cams
 
     def summary(self, slots):
         """``(count, oldest, newest, longest)`` per slot (see :func:`store_kernels.summary`)."""
@@ -159,13 +159,12 @@ class FeatureStore:
 
 
 def _sorted_times(times):
-    """``(sorted float64 array, frozenset)`` of the distinct ``times`` (list, set, array)."""
+    """Sorted float64 array of the distinct ``times`` (list, set, array)."""
     if isinstance(times, (set, frozenset)):
         arr = np.fromiter(times, dtype=np.float64, count=len(times))
     else:
         arr = np.asarray(times, dtype=np.float64).ravel()
-    arr = np.unique(arr)
-    return arr, frozenset(arr.tolist())
+    return np.unique(arr)
 
 
 _TIMES_CACHE = {}
@@ -267,7 +266,7 @@ class Feature:
         self.p_FinG = None
         self._store = store
         self._slot = slot
-        self._sl = np.array([slot], dtype=np.int64)  # the slot as the kernels take it
+        self._sl = None        # the slot as the kernels take it (made on first use)
         self._ts_d = self._uv_d = self._uvn_d = None
         self._ver = -1         # store version the dicts were built at (-1: not built)
         self._edited = False   # the dicts were edited directly: they are the truth
@@ -391,7 +390,10 @@ class Feature:
     def _slots(self):
         if self._edited:
             self._sync()
-        return self._sl
+        sl = self._sl
+        if sl is None:
+            sl = self._sl = np.array([self._slot], dtype=np.int64)
+        return sl
 
     # ------------------------------------------------------------------ appending
     def add_measurement(self, cam_id, timestamp, u, v, u_n, v_n):
@@ -423,23 +425,14 @@ class Feature:
         st = self._store
         sk.keep(st.T, st.UV, st.UVN, st.n, st.ver, self._slots(), times, mode)
 
-    def _keep_set(self, times, mode):
-        arr, tset = _time_array(times)
-        st, s = self._store, self._slot
-        T = st.T[s]
-        test = tset.issuperset if mode == sk.KEEP_MEMBERS else tset.isdisjoint
-        if all(test(T[c, :m].tolist()) for c, m in enumerate(self._counts()) if m):
-            return  # nothing to remove (the common case: one check per camera)
-        self._keep(arr, mode)
-
     def clean_old_measurements(self, valid_times):
         """Keeps only the measurements whose time is exactly one of ``valid_times`` (the clone
         times; image and clone times are the same floats, so exact membership is used)."""
-        self._keep_set(valid_times, sk.KEEP_MEMBERS)
+        self._keep(_time_array(valid_times), sk.KEEP_MEMBERS)
 
     def clean_invalid_measurements(self, invalid_times):
         """Removes the measurements whose time is exactly one of ``invalid_times``."""
-        self._keep_set(invalid_times, sk.KEEP_OTHERS)
+        self._keep(_time_array(invalid_times), sk.KEEP_OTHERS)
 
     def clean_older_measurements(self, timestamp):
         """Removes the measurements at or before ``timestamp`` (a prefix: times are sorted)."""
@@ -537,7 +530,7 @@ def feature_summaries(features):
     if not features:
         z = np.zeros(0, dtype=np.int64)
         return z, np.zeros(0), np.zeros(0), z.copy()
-    parts = [f._store.summary(f._sl) for f in features]
+    parts = [f._store.summary(f._slots()) for f in features]
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
 
 

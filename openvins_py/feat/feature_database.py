@@ -23,6 +23,7 @@ class FeatureDatabase:
         self._store = FeatureStore(slots=64, cams=1, cap=8)
         self._slot_of = {}   # featid -> slot, in insertion order
         self._objs = {}      # featid -> Feature view (those made so far)
+        self._ord = None     # cached _order() (reset when features come or go)
 
     # copy / pickle as the features (each pickles its own measurements), adopted on load
     def __getstate__(self):
@@ -46,11 +47,14 @@ class FeatureDatabase:
 
     def _order(self):
         """``(featids list, slots (F,))`` in database order."""
-        so = self._slot_of
-        return list(so), np.fromiter(so.values(), dtype=np.int64, count=len(so))
+        if self._ord is None:
+            so = self._slot_of
+            self._ord = list(so), np.fromiter(so.values(), dtype=np.int64, count=len(so))
+        return self._ord
 
     def _remove(self, fid):
         slot = self._slot_of.pop(fid)
+        self._ord = None
         st = self._store
         st.indb[slot] = False
         if self._objs.pop(fid, None) is None:
@@ -90,6 +94,7 @@ class FeatureDatabase:
             fresh = list(dict.fromkeys(ids[new].tolist()))  # first-seen order, no repeats
             got = self._store.alloc(len(fresh))
             self._slot_of.update(zip(fresh, got.tolist()))
+            self._ord = None
             self._store.indb[got] = True
             slots[new] = np.fromiter(map(self._slot_of.__getitem__, ids[new].tolist()),
                                      dtype=np.int64, count=int(new.sum()))
@@ -105,6 +110,7 @@ class FeatureDatabase:
         slot = int(self._store.alloc(1)[0])
         self._store.indb[slot] = True
         self._slot_of[other.featid] = slot
+        self._ord = None
         other._copy_into(self._feature(other.featid, slot))
 
     def append_new_measurements(self, other_db):
