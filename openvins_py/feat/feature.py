@@ -519,6 +519,20 @@ def _common_store(features):
     return store, np.fromiter((f._slot for f in features), dtype=np.int64, count=len(features))
 
 
+def clean_old_measurements_many(features, valid_times):
+    """:meth:`Feature.clean_old_measurements` of several features with one kernel call when they
+    share a store (the database's): for the updaters, which clean every feature of a frame to
+    the same clone times (one call per feature costs a kernel dispatch each)."""
+    features = list(features)
+    common = _common_store(features)
+    if common is None:
+        for f in features:
+            f.clean_old_measurements(valid_times)
+        return
+    st, slots = common
+    sk.keep(st.T, st.UV, st.UVN, st.n, st.ver, slots, _time_array(valid_times), sk.KEEP_MEMBERS)
+
+
 def feature_summaries(features):
     """``(count, oldest, newest, longest)`` arrays (F,) of ``features``: measurements over all
     cameras, oldest and newest time (inf / -inf without any), largest per-camera count; one

@@ -231,3 +231,30 @@ def test_database_copy_and_pickle_are_independent():
         np.testing.assert_array_equal(other.get_feature(int(ids[0])).p_FinG, np.ones(3))
         other.cleanup_measurements(10.0)
         assert other.size() == 0 and db.size() > 0
+
+
+def test_clean_old_measurements_many_equals_one_by_one():
+    from openvins_py.feat.feature import clean_old_measurements_many
+    rng = np.random.default_rng(11)
+    dbs = [FeatureDatabase(), FeatureDatabase()]
+    for k in range(15):
+        ids = rng.choice(30, size=20, replace=False)
+        uv, uvn = rng.uniform(0, 9, (20, 2)), rng.normal(size=(20, 2))
+        for db in dbs:
+            db.update_features(float(k), k % 2, ids, uv, uvn)
+    window = np.array([3.0, 5.0, 8.0, 9.0, 14.0])
+    a, b = (list(db.get_internal_data().values()) for db in dbs)
+    clean_old_measurements_many(a[::2], window)
+    for f in b[::2]:
+        f.clean_old_measurements(window)
+    clean_old_measurements_many(a[1::2], frozenset(window))
+    for f in b[1::2]:
+        f.clean_old_measurements(frozenset(window))
+    for f, g in zip(a, b):
+        assert list(f.timestamps) == list(g.timestamps)
+        for c in f.timestamps:
+            np.testing.assert_array_equal(f.timestamps[c], g.timestamps[c])
+            np.testing.assert_array_equal(f.uvs[c], g.uvs[c])
+    loose = a[0].copy()  # features of several stores go one by one
+    clean_old_measurements_many([loose, a[1]], [14.0])
+    assert all(t == 14.0 for ts in loose.timestamps.values() for t in ts)
