@@ -144,8 +144,13 @@ class FeatureDatabase:
         """Features (database order) of the slots where ``select(slots)`` is True."""
         self._sync()
         fids, slots = self._order()
-        idx = np.flatnonzero(select(slots)).tolist()
-        hits = [self._feature(fids[i], slots[i]) for i in idx]
+        idx = np.flatnonzero(select(slots))
+        hit = [fids[i] for i in idx.tolist()]
+        hits = list(map(self._objs.get, hit))  # the views made before (C-level lookups)
+        if None in hits:
+            sl = slots[idx].tolist()
+            hits = [f if f is not None else self._feature(fid, s)
+                    for f, fid, s in zip(hits, hit, sl)]
         if skip_deleted:
             hits = [f for f in hits if not f.to_delete]
         if remove:
