@@ -1,6 +1,7 @@
 """MSCKF update: triangulate lost/old tracks, project out the feature, gate, compress, update."""
 import numpy as np
 
+from ..feat.feature import clean_old_measurements_many
 from ..feat.feature_initializer import FeatureInitializer
 from ..state.state_helper import StateHelper
 from . import kernels as uk
@@ -103,8 +104,7 @@ class UpdaterMSCKF:
         if not features or len(state.clones_IMU) == 0:
             return
         clone_times = frozenset(float(t) for t in state.clones_IMU)
-        for feat in features:
-            feat.clean_old_measurements(clone_times)
+        clean_old_measurements_many(features, clone_times)
         features = [f for f in features if f.num_measurements() >= 2]
         for f in features:
             f.to_delete = True

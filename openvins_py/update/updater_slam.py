@@ -35,6 +35,7 @@ anchor camera ``anchor_cam_id`` at the clone ``anchor_clone_timestamp``).
 """
 import numpy as np
 
+from ..feat.feature import clean_old_measurements_many
 from ..feat.feature_initializer import FeatureInitializer
 from ..state.state_helper import StateHelper
 from ..types import Landmark
@@ -173,8 +174,7 @@ class UpdaterSLAM:
     @staticmethod
     def _clean(state, features):
         clone_times = np.array(list(state.clones_IMU.keys()), dtype=np.float64)
-        for f in features:
-            f.clean_old_measurements(clone_times)
+        clean_old_measurements_many(features, clone_times)
 
     # ------------------------------------------------------------------ delayed init
     def _init_system(self, window, feat, rep):
