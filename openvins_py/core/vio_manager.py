@@ -535,10 +535,12 @@ class VioManager:
         feats = feats_lost + feats_marg
         # Longest tracks carry the most information: use those first.
         feats.sort(key=lambda f: f.num_measurements(), reverse=True)
+        # The updater flags the features it is given (used or failed) for deletion. The ones
+        # beyond max_msckf_in_update stay in the database, as in OpenVINS: a lost track is
+        # offered again with the next image, a track reaching the oldest clone loses that
+        # measurement with the marginalization and is offered again while it spans the window.
         use = feats[:st.options.max_msckf_in_update]
         self.updater_msckf.update(st, use)
-        for f in feats:
-            f.to_delete = True
         timing["msckf_update"] = time.perf_counter() - t0
 
         # SLAM: update the landmarks in batches, then initialize the new ones.

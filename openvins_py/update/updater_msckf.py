@@ -27,7 +27,8 @@ class UpdaterMSCKF:
                        "retest_used": 0}
 
     def update(self, state, features):
-        """Update ``state`` with the given ``Feature`` tracks; marks every one ``to_delete``.
+        """Update ``state`` with the given ``Feature`` tracks; marks every one ``to_delete`` (the
+        caller keeps the tracks it did not give, OpenVINS's ``max_msckf_in_update``).
 
         All features go through one kernel call (Jacobian, nullspace projection, chi2 gate,
         stacking: ``kernels.msckf_features_gate``); the stacked system is compressed by
@@ -101,14 +102,14 @@ class UpdaterMSCKF:
             int(np.count_nonzero(status == uk.FEATURE_CHI2_REJECTED)))
 
     def _update(self, state, features, stats):
+        for f in features:  # every feature given is used up, as in OpenVINS (also the ones
+            f.to_delete = True  # left with < 2 measurements or failing below)
         if not features or len(state.clones_IMU) == 0:
             return
         clone_times = frozenset(float(t) for t in state.clones_IMU)
         for feat in features:
             feat.clean_old_measurements(clone_times)
         features = [f for f in features if f.num_measurements() >= 2]
-        for f in features:
-            f.to_delete = True
         if not features:
             return
 
