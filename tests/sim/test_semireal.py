@@ -198,3 +198,27 @@ def test_perturbed_start_is_one_draw_from_the_start_covariance(stereo_rec, tmp_p
     R_rel = quat_2_rot(moved[1:5]) @ quat_2_rot(truth[1:5]).T
     np.testing.assert_allclose(-Rotation.from_matrix(R_rel).as_rotvec(), draws[0], atol=1e-12)
     np.testing.assert_allclose(moved[5:17] - truth[5:17], np.concatenate(draws[1:]), atol=1e-12)
+
+
+def test_mono_msckf_recovers_from_a_perturbed_start(tmp_path):
+    """Issue 14 regression (session 8): map seed 2, mono MSCKF, started from the draw
+    ``default_rng(1002)`` of the start covariance (tilt 1.6 / 1.3 sigma, gyro bias ~1 sigma).
+    The first window's tracks all reach the oldest clone together; with more of them than
+    ``max_msckf_in_update`` (40 of 150), the ones not used must stay for the next images
+    (OpenVINS). When they were deleted, the filter dead-reckoned to the next batch, a
+    2-feature update moved the gyro bias the wrong way and the run diverged (4 s: ATE
+    0.31 m / 6.3 deg; 14 m after 20 s). Measured now: 0.064 m / 2.6 deg (truth start 0.018 m /
+    0.39 deg). The bounds sit between the two."""
+    rec_dir = tmp_path / "rec"
+    make_semireal(EUROC, rec_dir, SemirealOptions(cams=1, seed=2, duration=4.0))
+    from openvins_py.cli.common import parse_overrides
+    from openvins_py.core.config import load_config
+    from openvins_py.runs.recording_run import prepare_recording_options, run_on_recording
+    opts = load_config(str(CONFIG), overrides=parse_overrides(
+        ["max_cameras=1", "use_stereo=false", "max_slam=0", "calib_cam_extrinsics=false",
+         "calib_cam_intrinsics=false", "calib_cam_timeoffset=false"]))
+    rec = load_recording(rec_dir)
+    prepare_recording_options(opts, rec, "recording")
+    s = run_on_recording(opts, rec, str(tmp_path / "run"), start_error_seed=1002)
+    assert not s.error
+    assert s.ate_pos < 0.15 and s.ate_ori < 4.0
