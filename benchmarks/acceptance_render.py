@@ -110,6 +110,8 @@ def ensure_render(out, case, duration, seed):
 
 
 EXTRA = {}      # --set KEY=VALUE: config overrides of every run (image and simulation)
+IMAGE_EXTRA = {}  # --image-set KEY=VALUE: overrides of the image run only (e.g. the filter's
+                  # pixel sigma for refined tracks; the reference keeps its noise)
 
 
 def overrides(case):
@@ -305,7 +307,7 @@ def run_case(case, out, duration, seed, decompose=False):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         # --- image pipeline
-        opts = load_config(cfg, overrides=ov)
+        opts = load_config(cfg, overrides={**ov, **IMAGE_EXTRA})
         ds = dataset_run.open_euroc(folder, opts)
         opts = dataset_run.prepare_options(opts)
         rec = Recorder()
@@ -407,6 +409,9 @@ def main(argv=None):
                     help="white pixel noise of the --decompose run [px] (default: up_msckf_sigma_px)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="config overrides of every run (values parsed as YAML), e.g. desc_pool_factor=3")
+    ap.add_argument("--image-set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="config overrides of the image run only, after --set (the feature-level "
+                         "reference keeps the config's noise), e.g. up_msckf_sigma_px=0.3")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
     global RENDERS, TRUEPX_SIGMA, DROP_PX
@@ -417,6 +422,9 @@ def main(argv=None):
     for kv in args.set:
         k, _, v = kv.partition("=")
         EXTRA[k.strip()] = yaml.safe_load(v)
+    for kv in args.image_set:
+        k, _, v = kv.partition("=")
+        IMAGE_EXTRA[k.strip()] = yaml.safe_load(v)
     limit_blas_threads()
     cases = all_cases()
     if args.list:
