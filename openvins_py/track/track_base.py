@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .klt_anchor import AnchorRefiner
 from .options import HISTOGRAM_METHODS, TrackerOptions
 
 __all__ = ["TrackBase", "CameraTrackState"]
@@ -263,6 +264,28 @@ class TrackBase:
             return np.zeros((0, 2)), np.zeros(0, dtype=bool)
         uvn = np.asarray(self._camera(cam_id).undistort(uv), dtype=np.float64).reshape(-1, 2)
         return uvn, np.isfinite(uvn).all(axis=1)
+
+    def _make_anchor_refiner(self, half):
+        """The ``track_anchor_px`` refiner (:mod:`.klt_anchor`) with ``2 half + 1`` pixel
+        templates, or None when the key is 0 (off, OpenVINS)."""
+        o = self.options
+        if float(o.track_anchor_px) <= 0.0:
+            return None
+        return AnchorRefiner(half, float(o.track_anchor_px), float(o.track_anchor_max_err))
+
+    def _refine_to_anchor(self, cam_id, img, ids, uv, uvn):
+        """Points of tracks ``ids`` aligned to their first-frame patches: ``(uv, uvn, ok)``, the
+        moved points undistorted again; ``ok`` false where the alignment failed or the refined
+        point left the image or the camera model (rows without a template come back as given)."""
+        uv_r, ok = self._anchor.refine(cam_id, img, ids, uv)
+        uvn = uvn.copy()
+        moved = np.flatnonzero(ok & np.any(uv_r != uv, axis=1))
+        if moved.size:
+            uvn_m, valid = self._undistort(cam_id, uv_r[moved])
+            uvn[moved] = uvn_m
+            ok[moved[~valid]] = False
+        ok &= self._in_image(cam_id, uv_r)
+        return uv_r, uvn, ok
 
     def _in_image(self, cam_id, uv, border=0.0):
         cam = self._camera(cam_id)

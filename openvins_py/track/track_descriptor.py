@@ -12,7 +12,6 @@ import numpy as np
 
 from . import kernels as _k
 from .grid import detect_grid_features, select_spaced
-from .klt_anchor import AnchorRefiner
 from .track_base import CameraTrackState, TrackBase
 
 __all__ = ["TrackDescriptor", "knn_ratio_mutual_matches"]
@@ -47,10 +46,7 @@ class TrackDescriptor(TrackBase):
         self._orb = cv2.ORB_create()
         # track_anchor_px > 0: matched corners refined against the track's first-frame patch
         # (track/klt_anchor.py).
-        self._anchor = None
-        if float(self.options.track_anchor_px) > 0.0:
-            self._anchor = AnchorRefiner(7, float(self.options.track_anchor_px),
-                                         float(self.options.track_anchor_max_err))
+        self._anchor = self._make_anchor_refiner(7)
 
     # ------------------------------------------------------------------ primitives
     def _pool_size(self):
@@ -120,14 +116,10 @@ class TrackDescriptor(TrackBase):
         m = np.flatnonzero(ids >= 0)
         if m.size == 0:
             return uv, uvn, ids
-        uv_r, keep = self._anchor.refine(cam_id, img, ids[m], uv[m])
+        uv_r, uvn_r, ok = self._refine_to_anchor(cam_id, img, ids[m], uv[m], uvn[m])
         uv, uvn, ids = uv.copy(), uvn.copy(), ids.copy()
-        ids[m[~keep]] = -1
-        k = m[keep]
-        uvn_k, valid = self._undistort(cam_id, uv_r[keep])
-        ok = valid & self._in_image(cam_id, uv_r[keep])
-        uv[k[ok]], uvn[k[ok]] = uv_r[keep][ok], uvn_k[ok]
-        ids[k[~ok]] = -1
+        uv[m[ok]], uvn[m[ok]] = uv_r[ok], uvn_r[ok]
+        ids[m[~ok]] = -1
         return uv, uvn, ids
 
     def _fill_new(self, ids):

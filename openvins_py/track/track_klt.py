@@ -18,7 +18,6 @@ import cv2
 import numpy as np
 
 from .grid import detect_grid_features
-from .klt_anchor import AnchorRefiner
 from .track_base import CameraTrackState, TrackBase
 
 __all__ = ["TrackKLT"]
@@ -47,10 +46,7 @@ class TrackKLT(TrackBase):
         self._criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 0.01)
         self._worker = None    # thread of the right camera's temporal tracking (made on first use)
         # track_anchor_px > 0: each track refined against its first-frame patch (track/klt_anchor.py).
-        self._anchor = None
-        if float(o.track_anchor_px) > 0.0:
-            self._anchor = AnchorRefiner(self.win_size[0] // 2, float(o.track_anchor_px),
-                                         float(o.track_anchor_max_err))
+        self._anchor = self._make_anchor_refiner(self.win_size[0] // 2)
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -106,15 +102,8 @@ class TrackKLT(TrackBase):
         (drifted ones dropped); unchanged when off."""
         if self._anchor is None or ids.shape[0] == 0:
             return ids, uv, uvn
-        uv_r, keep = self._anchor.refine(cam_id, img, ids, uv)
-        moved = np.flatnonzero(keep & np.any(uv_r != uv, axis=1))
-        uvn = uvn.copy()
-        if moved.size:
-            uvn_m, valid = self._undistort(cam_id, uv_r[moved])
-            uvn[moved] = uvn_m
-            keep[moved[~valid]] = False
-        keep &= self._in_image(cam_id, uv_r)
-        return ids[keep], uv_r[keep], uvn[keep]
+        uv, uvn, ok = self._refine_to_anchor(cam_id, img, ids, uv, uvn)
+        return ids[ok], uv[ok], uvn[ok]
 
     def _anchor_register(self, cam_id, img, ids, uv):
         if self._anchor is not None:
